@@ -19,7 +19,7 @@ import threading
 import time
 import urllib.error
 import urllib.request
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
@@ -112,6 +112,9 @@ class StackConfig:
     router_command: Sequence[str] | None = None
     """Run this router instead of ``python -m shared.router`` (e.g. ``zenohd -l <endpoint>``);
     it must listen on :attr:`router_endpoint`."""
+    extra_processes: Mapping[str, Sequence[str]] = field(default_factory=dict)
+    """More processes (name → command, e.g. a zenoh-bridge-ros2dds), started after the router
+    and before the services with the same environment, stopped after them."""
 
     @property
     def router_endpoint(self) -> str:
@@ -168,6 +171,8 @@ class Stack:
                 return port_open(self.config.router_port)
 
             wait_until(router_listening, timeout=timeout, what="the router")
+            for name, command in self.config.extra_processes.items():
+                self._spawn_command(name, list(command))
             for name in SERVICES:
                 self._spawn(name, name)
             self._wait_ready(timeout)

@@ -41,6 +41,16 @@ class SimSettings(BaseSettings):
     depth_encoding: Literal["16UC1", "32FC1"] = "16UC1"
     result_timeout_s: float = Field(default=3600.0, gt=0.0)
     """Longest a get_result query waits for its goal to end before answering with its status."""
+    ros_transport: Literal["zenoh", "dds"] = "zenoh"
+    """Where each robot's ROS side lives: ``zenoh`` puts it straight on the keys its bridge would
+    use; ``dds`` makes each robot a ROS 2 node on DDS (CycloneDDS, as rmw_cyclonedds_cpp), for a
+    zenoh-bridge-ros2dds per robot (``--namespace /<namespace> --domain <its domain>``) to carry
+    to those same keys. Simulator-only keys (state, pose, liveliness, the VLM server) stay on
+    Zenoh."""
+    dds_domain: int = Field(default=0, ge=0, le=232)
+    """DDS domain of the first robot in ``dds`` mode; the i-th robot of ``robots`` (from 0) is on
+    ``dds_domain + i``, a DDS network of its own like a real robot's. ``CYCLONEDDS_URI``
+    configures the rest (e.g. loopback-only discovery)."""
     vlm_enabled: bool = True
     """Serve the simulated VLM server (off when a real VLM server is used)."""
     vlm_host: str = "127.0.0.1"
@@ -55,6 +65,12 @@ class SimSettings(BaseSettings):
         namespaces = [r.bridge_namespace for r in self.robots]
         if len(set(names)) != len(names) or len(set(namespaces)) != len(namespaces):
             raise ValueError("robot names and bridge namespaces must be unique")
+        last_domain = self.dds_domain + len(self.robots) - 1
+        if self.ros_transport == "dds" and last_domain > 232:
+            raise ValueError(
+                f"dds_domain {self.dds_domain} + {len(self.robots)} robots needs DDS domains up "
+                f"to {last_domain}; the highest is 232"
+            )
         unknown = sorted(set(self.start_poses) - set(names))
         if unknown:
             raise ValueError(f"start_poses names unknown robots {unknown}; robots are {names}")

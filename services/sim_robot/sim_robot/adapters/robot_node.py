@@ -1,10 +1,11 @@
-"""One simulated robot on the bus, on the keys zenoh-bridge-ros2dds would give a real one.
+"""One simulated robot: its ROS side through a :class:`RosLink`, the simulator's keys on the bus.
 
-Publishes (CDR): colour + aligned depth images (same stamp) at ``frame_rate``; /tf (map → odom,
-odom → base_link) at ``tf_rate``; /tf_static, camera_info and the map every second, each also
-served as a queryable returning the latest sample. Serves NavigateToPose's send_goal /
-get_result / cancel_goal queryables and publishes its feedback (10 Hz) and status. Rates are in
-wall-clock time, every stamp is simulated time (:class:`SimClock`). Publishes its pose as
+ROS side (CDR, by ROS name; on the bridge's Zenoh keys or as a ROS 2 node on DDS, see
+``ros_link``): colour + aligned depth images (same stamp) at ``frame_rate``; /tf (map → odom,
+odom → base_link) at ``tf_rate``; /tf_static, camera_info and the map, latched, every second;
+NavigateToPose's send_goal / get_result / cancel_goal services, its feedback (10 Hz) and its
+status (latched). Rates are in wall-clock time, every stamp is simulated time
+(:class:`SimClock`). On the bus, whatever the link: publishes its pose as
 :class:`SimRobotState` and treats every other robot's (from this process or another) as an
 obstacle and draws it in its images; serves ``keys.sim_pose`` to place the robot. Two threads:
 motion (steps the NavCore, publishes TF, feedback, status, state) and camera (renders and
@@ -30,6 +31,7 @@ from shared.ros import (
     CANCEL_GOAL_REQUEST,
     CANCEL_GOAL_RESPONSE,
     GOAL_STATUS_ARRAY,
+    IMAGE,
     NTP,
     NTP_FEEDBACK_MESSAGE,
     NTP_GET_RESULT_REQUEST,
@@ -37,6 +39,7 @@ from shared.ros import (
     NTP_SEND_GOAL_REQUEST,
     NTP_SEND_GOAL_RESPONSE,
     OCCUPANCY_GRID,
+    TF_MESSAGE,
     GoalStatus,
     RosCodec,
     depth_image,
@@ -47,6 +50,7 @@ from shared.ros import (
     tf_message,
 )
 from shared.settings import RobotConfig
+from sim_robot.adapters.ros_link import RosLink, ZenohRosLink
 from sim_robot.camera import (
     OPTICAL_FRAME,
     camera_info_values,
@@ -76,7 +80,10 @@ def _uuid(goal_id: bytes) -> dict[str, Any]:
 
 
 class RobotNode:
-    """A simulated robot: renders, publishes sensors, TF and map, and serves NavigateToPose."""
+    """A simulated robot: renders, publishes sensors, TF and map, and serves NavigateToPose.
+
+    ``link`` carries its ROS side (default: the bridge's keys on ``bus``); the node owns it.
+    """
 
     def __init__(
         self,
@@ -86,6 +93,7 @@ class RobotNode:
         start: Pose2D,
         history: FrameHistory,
         *,
+        link: RosLink | None = None,
         grid: OccupancyMap,
         clock: SimClock,
         nav: NavParams | None = None,
@@ -99,6 +107,7 @@ class RobotNode:
         self.history = history
         self.clock = clock
         self._bus = bus
+        self.link: RosLink = link if link is not None else ZenohRosLink(bus, robot.bridge_namespace)
         self._world = world
         self._grid = grid
         self._codec = RosCodec(robot.ros_distro)
@@ -120,11 +129,11 @@ class RobotNode:
         self._threads: list[threading.Thread] = []
         self._handles: list[Closeable] = []
         self._started_stamp = seconds_to_stamp(clock.now())
-        self._latest: dict[str, bytes] = {}
-        self._latest_lock = threading.Lock()
         self._others: dict[str, tuple[SimRobotState, float]] = {}
         self._others_lock = threading.Lock()
 
+        # The keys this robot's ROS side has on Zenoh: its own in "zenoh" mode, its bridge's
+        # (run with --namespace /<namespace>) in "dds" mode.
         ns, topics = robot.bridge_namespace, robot.topics
         self.color_key = keys.ros_key(ns, topics.color_image)
         self.depth_key = keys.ros_key(ns, topics.depth_image)
@@ -144,21 +153,33 @@ class RobotNode:
         self._has_error_code = any(
             name == "error_code" for name, _ in self._codec.store.fielddefs[f"{NTP}_Result"][1]
         )
+        action = f"{topics.navigate_to_pose}/_action"
+        self._action_name = action
+        publisher = self.link.publisher
+        self._publish_color = publisher(topics.color_image, IMAGE)
+        self._publish_depth = publisher(topics.depth_image, IMAGE)
+        self._publish_info = publisher(topics.camera_info, CAMERA_INFO, latched=True)
+        self._publish_tf = publisher(topics.tf, TF_MESSAGE)
+        self._publish_tf_static = publisher(topics.tf_static, TF_MESSAGE, latched=True)
+        self._publish_map = publisher(topics.map, OCCUPANCY_GRID, latched=True)
+        self._publish_feedback = publisher(f"{action}/feedback", NTP_FEEDBACK_MESSAGE)
+        # Transient local in ROS 2 (rcl_action's status QoS).
+        self._publish_goal_status = publisher(f"{action}/status", GOAL_STATUS_ARRAY, latched=True)
 
     # ------------------------------------------------------------ lifecycle
 
     def start(self) -> None:
-        """Declare the queryables and subscriptions, then start the motion and camera threads."""
+        """Declare the services and subscriptions, then start the motion and camera threads."""
         self._publish_latched()
-        serve = self._bus.serve
+        services = [
+            ("send_goal", NTP_SEND_GOAL_REQUEST, NTP_SEND_GOAL_RESPONSE, self._send_goal),
+            ("get_result", NTP_GET_RESULT_REQUEST, NTP_GET_RESULT_RESPONSE, self._get_result),
+            ("cancel_goal", CANCEL_GOAL_REQUEST, CANCEL_GOAL_RESPONSE, self._cancel_goal),
+        ]
+        for name, request_type, reply_type, handler in services:
+            self.link.serve(f"{self._action_name}/{name}", request_type, reply_type, handler)
         self._handles = [
-            serve(self.tf_static_key, lambda q: self._reply_latest(q, self.tf_static_key)),
-            serve(self.info_key, lambda q: self._reply_latest(q, self.info_key)),
-            serve(self.map_key, lambda q: self._reply_latest(q, self.map_key)),
-            serve(self.action.send_goal, self._on_send_goal),
-            serve(self.action.get_result, self._on_get_result),
-            serve(self.action.cancel_goal, self._on_cancel_goal),
-            serve(self.place_key, self._on_place),
+            self._bus.serve(self.place_key, self._on_place),
             self._bus.subscribe(keys.sim_robot_state(), self._on_state),
         ]
         self._publish_status()
@@ -169,10 +190,11 @@ class RobotNode:
             thread.start()
             self._threads.append(thread)
         log.info(
-            "robot %s up: images on %s, action on %s",
+            "robot %s up on %s: images on %s, action %s",
             self.robot.name,
-            self.color_key,
-            self.action.send_goal.rsplit("/", 1)[0],
+            self.link.description,
+            self.robot.topics.color_image,
+            self.robot.topics.navigate_to_pose,
         )
 
     def close(self, timeout: float = 5.0) -> None:
@@ -191,6 +213,7 @@ class RobotNode:
         for handle in self._handles:
             handle.close()
         self._handles = []
+        self.link.close()
 
     # ------------------------------------------------------------ other robots
 
@@ -267,7 +290,7 @@ class RobotNode:
                     (stamp, robot_transform(pose, self.robot.base_frame)),
                 ],
             )
-            self._bus.publish(self.tf_key, self._codec.encode(tf))
+            self._publish_tf(self._codec.encode(tf))
             publish_model(
                 self._bus,
                 self.state_key,
@@ -294,7 +317,7 @@ class RobotNode:
                         },
                     },
                 )
-                self._bus.publish(self.action.feedback, self._codec.encode(message))
+                self._publish_feedback(self._codec.encode(message))
             self._publish_status()
             if wall >= next_latched:
                 next_latched = wall + LATCHED_PERIOD_S
@@ -316,8 +339,8 @@ class RobotNode:
             )
             # Recorded before publishing: the VLM server may be asked about it right away.
             self.history.add(frame.ground_truth(stamp_s))
-            self._bus.publish(self.color_key, self._codec.encode(color))
-            self._bus.publish(self.depth_key, self._codec.encode(depth))
+            self._publish_color(self._codec.encode(color))
+            self._publish_depth(self._codec.encode(depth))
 
         self._run_every(self._frame_period, tick)
 
@@ -334,20 +357,9 @@ class RobotNode:
         info = self._codec.build(
             CAMERA_INFO, camera_info_values(self._world.camera, seconds_to_stamp(self.clock.now()))
         )
-        payloads = [
-            (self.tf_static_key, self._codec.encode(static)),
-            (self.info_key, self._codec.encode(info)),
-            (self.map_key, self._map_payload),
-        ]
-        for key, payload in payloads:
-            with self._latest_lock:
-                self._latest[key] = payload
-            self._bus.publish(key, payload)
-
-    def _reply_latest(self, query: Query, key: str) -> None:
-        with self._latest_lock:
-            payload = self._latest[key]
-        query.reply(payload, key=key)
+        self._publish_tf_static(self._codec.encode(static))
+        self._publish_info(self._codec.encode(info))
+        self._publish_map(self._map_payload)
 
     # ------------------------------------------------------------ placing the robot
 
@@ -401,20 +413,14 @@ class RobotNode:
                     ]
                 }
             message = self._codec.build(GOAL_STATUS_ARRAY, values)
-            self._bus.publish(self.action.status, self._codec.encode(message))
+            self._publish_goal_status(self._codec.encode(message))
             self._published_status = version
 
-    def _decode(self, query: Query, typename: str) -> Any | None:
-        try:
-            return self._codec.decode(query.payload, typename)
-        except ValueError as exc:
-            reply_error(query, ErrorCode.INVALID_REQUEST, f"{query.key}: {exc}")
-            return None
+    # Each handler maps request CDR to reply CDR; a ValueError (undecodable request) is answered
+    # by the link: an invalid_request error on Zenoh, no reply on DDS (as a ROS 2 service).
 
-    def _on_send_goal(self, query: Query) -> None:
-        request = self._decode(query, NTP_SEND_GOAL_REQUEST)
-        if request is None:
-            return
+    def _send_goal(self, payload: bytes) -> bytes:
+        request = self._codec.decode(payload, NTP_SEND_GOAL_REQUEST)
         goal_id = bytes(request.goal_id.uuid)
         pose = request.goal.pose
         goal = GoalRequest(
@@ -451,16 +457,14 @@ class RobotNode:
                 self.robot.name,
                 goal_id.hex(),
             )
+        self._publish_status()
         response = self._codec.build(
             NTP_SEND_GOAL_RESPONSE, {"accepted": accepted, "stamp": seconds_to_stamp(stamp_s)}
         )
-        query.reply(self._codec.encode(response))
-        self._publish_status()
+        return self._codec.encode(response)
 
-    def _on_get_result(self, query: Query) -> None:
-        request = self._decode(query, NTP_GET_RESULT_REQUEST)
-        if request is None:
-            return
+    def _get_result(self, payload: bytes) -> bytes:
+        request = self._codec.decode(payload, NTP_GET_RESULT_REQUEST)
         goal_id = bytes(request.goal_id.uuid)
         with self._cond:
             goal = self.nav.goal(goal_id)
@@ -478,7 +482,7 @@ class RobotNode:
                 goal.error_msg,
             )
         response = self._codec.build(NTP_GET_RESULT_RESPONSE, {"status": status, "result": result})
-        query.reply(self._codec.encode(response))
+        return self._codec.encode(response)
 
     def _result_of(self, goal: Goal | None) -> tuple[int, dict[str, Any]]:
         if goal is None:
@@ -488,10 +492,8 @@ class RobotNode:
             return int(goal.status), {}
         return int(goal.status), {"error_code": int(goal.error_code), "error_msg": goal.error_msg}
 
-    def _on_cancel_goal(self, query: Query) -> None:
-        request = self._decode(query, CANCEL_GOAL_REQUEST)
-        if request is None:
-            return
+    def _cancel_goal(self, payload: bytes) -> bytes:
+        request = self._codec.decode(payload, CANCEL_GOAL_REQUEST)
         goal_id = bytes(request.goal_info.goal_id.uuid)
         with self._cond:
             outcome = self.nav.cancel(goal_id, stamp_to_seconds(request.goal_info.stamp))
@@ -513,5 +515,5 @@ class RobotNode:
                 ],
             },
         )
-        query.reply(self._codec.encode(response))
         self._publish_status()
+        return self._codec.encode(response)

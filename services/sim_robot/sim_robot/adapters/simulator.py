@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 
 from shared import keys
 from shared.bus import Bus, Closeable
 from shared.messages import Pose2D
+from shared.settings import RobotConfig
+from sim_robot.adapters.dds import RosNode
 from sim_robot.adapters.http_server import UvicornThread
 from sim_robot.adapters.robot_node import RobotNode
+from sim_robot.adapters.ros_link import RosLink, ZenohRosLink
 from sim_robot.clock import SimClock
 from sim_robot.config import SimSettings
 from sim_robot.ground_truth import FrameHistory
@@ -32,6 +36,20 @@ def vlm_settings_for(world: World, settings: VlmServerSettings) -> VlmServerSett
     if world.robot.description:
         extra.setdefault(world.robot.label, world.robot.description)
     return settings.model_copy(update={"descriptions": {**extra, **settings.descriptions}})
+
+
+def ros_node_name(robot: RobotConfig) -> str:
+    """Return the ROS node name of a simulated robot in ``dds`` mode (``langnav_sim_<name>``)."""
+    return "langnav_sim_" + re.sub(r"[^A-Za-z0-9_]", "_", robot.name)
+
+
+def ros_link_for(bus: Bus, settings: SimSettings, index: int) -> RosLink:
+    """Return the ROS side of the ``index``-th robot: the bridge's keys, or a node on DDS."""
+    robot = settings.robots[index]
+    if settings.ros_transport == "zenoh":
+        return ZenohRosLink(bus, robot.bridge_namespace)
+    # Not namespaced: the robot's bridge adds its namespace to every name, as on a real robot.
+    return RosNode(settings.dds_domain + index, ros_node_name(robot), distro=robot.ros_distro)
 
 
 def _check_apart(starts: dict[str, Pose], radius: float) -> None:
@@ -80,6 +98,7 @@ class Simulator:
                 world,
                 pose,
                 FrameHistory(),
+                link=ros_link_for(bus, settings, index),
                 grid=self.grid,
                 clock=self.clock,
                 nav=settings.nav,
@@ -89,10 +108,12 @@ class Simulator:
                 result_timeout_s=settings.result_timeout_s,
                 noise_seed=_noise_seed(world, index),
             )
+            self.nodes.append(node)
             problem = node.nav.place(pose)
             if problem is not None:
+                for made in self.nodes:  # each holds its ROS side (a DDS participant, queryables)
+                    made.close()
                 raise ValueError(f"start pose of robot {robot.name}: {problem}")
-            self.nodes.append(node)
         histories = [node.history for node in self.nodes]
         self.http: UvicornThread | None = None
         if settings.vlm_enabled:

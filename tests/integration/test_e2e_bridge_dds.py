@@ -1,0 +1,147 @@
+"""A user request end to end over ROS 2 DDS and zenoh-bridge-ros2dds, on the simulator.
+
+Opt-in like test_bridge_ros2dds.py: needs our bridge build (LANGNAV_BRIDGE, ``make bridge``).
+The whole system runs as in tests/e2e (``shared.stack``: router, simulator, vlm, grounding,
+navigator, coordinator, gateway), except that the simulator is in ``dds`` mode: its robot is a
+ROS 2 node on a DDS domain of this test (loopback discovery only), and the bridge, run as on a
+robot (deploy/bridge/bridge.json5, ``--namespace /bot1``), is the only way between that node and
+Zenoh. So the camera frames, camera_info, TF, the map and every NavigateToPose call and
+publication of the request below cross DDS and the bridge; only the simulator's own keys (its
+liveliness, pose, the VLM server) do not.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from shared.messages import RequestEvent, RequestRecord, RequestStage
+from shared.settings import ZenohSettings
+from shared.stack import Stack, StackConfig, free_port, wait_until
+from shared.zenoh_bus import ZenohBus, open_session
+from sim_robot.adapters.dds import LOOPBACK_CONFIG
+from sim_robot.world import load_world
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
+
+BRIDGE_CONFIG = Path(__file__).resolve().parents[2] / "deploy" / "bridge" / "bridge.json5"
+PROMPT = "I need to send a letter. Can you give me a way to send it?"
+START = {"x": -1.93, "y": 1.95, "yaw": 0.0}  # the paper's Exp. 2 start for the mailbox
+ROUTES = {
+    "MP/bot1§camera§color§image_raw",
+    "MP/bot1§camera§aligned_depth_to_color§image_raw",
+    "MP/bot1§camera§color§camera_info",
+    "MP/bot1§tf",
+    "MP/bot1§tf_static",
+    "MP/bot1§map",
+    "AS/bot1§navigate_to_pose",
+}
+"""What the bridge must route from DDS to Zenoh (its liveliness tokens, `/` written `§`)."""
+
+
+def _bridge_binary() -> str:
+    value = os.environ.get("LANGNAV_BRIDGE", "")
+    if not value or not Path(value).is_file():
+        pytest.skip(
+            f"zenoh-bridge-ros2dds not built (LANGNAV_BRIDGE={value!r}): `make bridge` builds "
+            "deploy/bridge (~10 min, needs libclang-dev)"
+        )
+    return value
+
+
+def _routes(bus: ZenohBus) -> set[str]:
+    """Return the bridge's routes as ``<kind>/<key>`` (from ``@/<zid>/@ros2_lv/<kind>/<key>/…``)."""
+    tokens = bus.alive("@/*/@ros2_lv/**", timeout=2.0)
+    return {"/".join(t.split("/")[3:5]) for t in tokens if t.count("/") >= 4}
+
+
+def _request_over_http(base_url: str, text: str, timeout: float) -> list[RequestEvent]:
+    with httpx.Client(base_url=base_url, timeout=10) as client:
+        sent = client.post("/api/v1/robots/bot1/requests", json={"text": text})
+        assert sent.status_code == 202, sent.text
+        url = f"/api/v1/robots/bot1/requests/{sent.json()['request_id']}"
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            record = RequestRecord.model_validate(client.get(url).json())
+            if record.stage.terminal:
+                return record.events
+            time.sleep(0.5)
+    raise AssertionError(f"request did not end within {timeout} s: {record}")
+
+
+def test_a_chat_request_runs_over_dds_and_the_bridge(tmp_path: Path) -> None:
+    bridge = _bridge_binary()
+    domain = random.randrange(100, 200)
+    router_port = free_port()
+    router = f"tcp/127.0.0.1:{router_port}"
+    stack = Stack(
+        StackConfig(
+            router_port=router_port,
+            gateway_port=free_port(),
+            vlm_server_port=free_port(),
+            log_dir=tmp_path,
+            env={
+                # For the simulator's DDS participant and the bridge alike.
+                "CYCLONEDDS_URI": LOOPBACK_CONFIG,
+                "ROS_DISTRO": "jazzy",
+                "RUST_LOG": "warn",
+                "LANGNAV_SIM_ROS_TRANSPORT": "dds",
+                "LANGNAV_SIM_DDS_DOMAIN": str(domain),
+                "LANGNAV_SIM_START_POSES": json.dumps({"bot1": START}),
+                "LANGNAV_SIM_SPEED": "4",
+            },
+            extra_processes={
+                "bridge": [
+                    bridge,
+                    "-c",
+                    str(BRIDGE_CONFIG),
+                    "--namespace",
+                    "/bot1",
+                    "--domain",
+                    str(domain),
+                    "--connect",
+                    router,
+                    "--cfg",
+                    "plugins/ros2dds/ros_localhost_only:true",
+                ]  # fmt: skip
+            },
+        )
+    )
+    try:
+        # Returns once the coordinator has RGB-D frames of bot1: they came through the bridge.
+        stack.start(timeout=45)
+    except Exception:
+        for log in sorted(tmp_path.glob("*.log")):
+            print(f"--- {log.name}\n{log.read_text()[-3000:]}")  # noqa: T201 - test diagnostics
+        raise
+    try:
+        with open_session(ZenohSettings(connect=[router])) as session:
+            bus = ZenohBus(session)
+            try:
+                wait_until(lambda: ROUTES <= _routes(bus), timeout=10, what="the bridge's routes")
+            finally:
+                bus.close()
+        events = _request_over_http(stack.config.gateway_url, PROMPT, timeout=45)
+        assert [e.stage for e in events if e.stage.terminal] == [RequestStage.SUCCEEDED], events
+        stages = {e.stage for e in events}
+        for stage in ("capturing", "locating", "grounding", "navigating"):
+            assert RequestStage(stage) in stages
+        replies = [e.reply for e in events if e.reply]
+        assert replies and "mailbox" in replies[0].lower()
+        # Feedback crossed the bridge too: progress while driving.
+        assert any(e.progress is not None for e in events)
+        result = events[-1].result
+        assert result is not None and result.final_pose is not None
+        [mailbox] = [o for o in load_world("exp2_person_mailbox").objects if o.label == "mailbox"]
+        # δ = 0.3 m short of its near face (0.225 m from its centre), within Nav2's tolerance.
+        gap = math.hypot(result.final_pose.x - mailbox.pose.x, result.final_pose.y - mailbox.pose.y)
+        assert gap < 0.9, (result.final_pose, gap)
+    finally:
+        stack.stop()
