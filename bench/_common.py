@@ -7,6 +7,11 @@
   chat-completions protocol. It forwards the first request to the simulated VLM server, records
   its answer (correct for the scene: the robot stays at its start pose) and from then on replies
   with that answer at once, so the VLM's own latency drops out of the figures.
+  :func:`instant_vlm` runs it in a process of its own, as a VLM server is on a host of its own.
+- :func:`robot_side_priority`: the simulator and the VLM double stand in for the robots' own
+  computers and a GPU host; on this one machine they run at a lower CPU priority (nice
+  ``ROBOT_SIDE_NICE``), so a burst of requests measures langnav's overhead, not how the kernel
+  shares two cores between langnav and the robots' rendering and path planning.
 - :class:`LangnavClient`: submits requests over Zenoh exactly as another app would, and records
   each request's event stamps plus the moment the robot received its goal (the stamp of the
   goal in the robot's ``navigate_to_pose`` action status).
@@ -20,6 +25,7 @@ import math
 import os
 import queue
 import signal
+import subprocess
 import sys
 import tempfile
 import threading
@@ -52,7 +58,8 @@ from shared.messages import (
 )
 from shared.ros import GOAL_STATUS_ARRAY, RosCodec, stamp_to_seconds
 from shared.settings import RobotConfig, ZenohSettings
-from shared.stack import Stack, StackConfig, free_port
+from shared.stack import Stack, StackConfig
+from shared.stack import free_port as free_port  # the scripts take it from here
 from shared.zenoh_bus import ZenohBus, open_session
 
 WORLD = "exp2_person_mailbox"
@@ -138,14 +145,18 @@ def running_stack(
     robots: Sequence[str] = ("bot1",),
     env: Mapping[str, str] | None = None,
     timeout: float = 150.0,
+    vlm_server_port: int | None = None,
 ) -> Iterator[Stack]:
-    """Run the whole system on free loopback ports; yield it once it answers requests."""
+    """Run the whole system on free loopback ports; yield it once it answers requests.
+
+    ``vlm_server_port``: where the simulated VLM server listens (a free port if None).
+    """
     with tempfile.TemporaryDirectory(prefix="langnav-bench-") as logs:
         stack = Stack(
             StackConfig(
                 router_port=free_port(),
                 gateway_port=free_port(),
-                vlm_server_port=free_port(),
+                vlm_server_port=vlm_server_port or free_port(),
                 robots=tuple(robots),
                 log_dir=Path(logs),
                 env={"LANGNAV_SIM_WORLD": WORLD, **(env or {})},
@@ -172,6 +183,25 @@ def _print_log_tails(logs: Path, lines: int = 15) -> None:
 def sim_vlm_url(stack: Stack) -> str:
     """Return the base URL of the simulated VLM server inside ``stack``."""
     return f"http://127.0.0.1:{stack.config.vlm_server_port}/v1"
+
+
+ROBOT_SIDE_NICE = 10
+"""Nice value of the robot-side stand-ins (simulator, VLM double); langnav's services run at 0."""
+
+
+def lower_priority(pid: int, nice: int = ROBOT_SIDE_NICE) -> None:
+    """Set the nice value of every thread of process ``pid`` (Linux keeps one per thread)."""
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            os.setpriority(os.PRIO_PROCESS, int(task.name), nice)
+        except ProcessLookupError:
+            pass  # the thread ended meanwhile
+
+
+def robot_side_priority(stack: Stack) -> None:
+    """Lower the simulator's CPU priority (see the module docstring); threads it starts later
+    inherit it."""
+    lower_priority(stack.processes["sim_robot"].pid)
 
 
 # ---------------------------------------------------------------- the instant VLM server
@@ -245,6 +275,54 @@ class InstantVlmServer:
         self._thread.join(timeout=5)
 
 
+@dataclass
+class InstantVlm:
+    """An :class:`InstantVlmServer` running in a child process."""
+
+    base_url: str
+    """The API root to give the vlm service (``LANGNAV_VLM_BASE_URL``)."""
+
+    def describe(self) -> str:
+        """Say in one line what the recorded answer is (asked of the child)."""
+        with urllib.request.urlopen(f"{self.base_url}/bench/recorded", timeout=5) as resp:  # noqa: S310
+            return str(resp.read().decode())
+
+
+@contextmanager
+def instant_vlm(upstream_port: int) -> Iterator[InstantVlm]:
+    """Run an InstantVlmServer in a child process at the robot side's CPU priority.
+
+    It records its answer from the simulated VLM server at ``upstream_port`` on the first call.
+    """
+    child = subprocess.Popen(
+        [sys.executable, __file__, "instant-vlm", f"http://127.0.0.1:{upstream_port}/v1"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert child.stdout is not None
+        line = child.stdout.readline().strip()  # the child's first line: its API root
+        if not line.startswith("http://"):
+            raise RuntimeError(f"the instant VLM server did not start (said {line!r})")
+        yield InstantVlm(base_url=line)
+    finally:
+        child.terminate()
+        try:
+            child.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait(timeout=5)
+
+
+def _serve_instant_vlm(upstream: str) -> None:
+    os.nice(ROBOT_SIDE_NICE)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    with InstantVlmServer() as server:
+        server.upstream = upstream
+        print(server.base_url, flush=True)
+        threading.Event().wait()
+
+
 def _openai_error(message: str) -> bytes:
     error = {"message": message, "type": "server_error", "code": None}
     return json.dumps({"error": error}).encode()
@@ -271,6 +349,8 @@ def _handler_for(server: InstantVlmServer) -> type[BaseHTTPRequestHandler]:
         def do_GET(self) -> None:  # noqa: N802 - http.server's naming
             if self.path.rstrip("/") == "/v1/models":
                 self._send(200, server.models())
+            elif self.path.rstrip("/") == "/v1/bench/recorded":
+                self._send(200, server.describe().encode())
             else:
                 self._send(404, _openai_error(f"no route {self.path}"))
 
@@ -616,4 +696,10 @@ def tree_memory(pid: int) -> Memory:
 
 
 if __name__ == "__main__":
-    print("bench/_common.py holds the helpers of the other benchmarks; nothing to measure.")
+    # Run by instant_vlm(); on its own this file has nothing to measure.
+    if sys.argv[1:2] != ["instant-vlm"] or len(sys.argv) != 3:
+        raise SystemExit(
+            "bench/_common.py holds the helpers of the other benchmarks; nothing to measure "
+            "(usage as the instant VLM server: python bench/_common.py instant-vlm <API root>)"
+        )
+    _serve_instant_vlm(sys.argv[2])

@@ -1,9 +1,11 @@
 """Pipeline overhead: request accepted -> goal sent, with a zero-latency VLM server.
 
 The whole system runs as processes (``shared.stack.Stack``) on the simulator; the vlm service
-talks to an instant OpenAI-compatible server (``_common.InstantVlmServer``) that replays the
-simulated VLM server's answer for the scene, so what is left is langnav's own cost: capture,
-the vlm proxy (JPEG encoding, HTTP, parsing), grounding, the navigator and every Zenoh hop.
+talks to an instant OpenAI-compatible server (``_common.InstantVlmServer``, a process of its
+own) that replays the simulated VLM server's answer for the scene, so what is left is
+langnav's own cost: capture, the vlm proxy (JPEG encoding, HTTP, parsing), grounding, the
+navigator and every Zenoh hop. The simulator and that server run at a lower CPU priority
+(``_common.robot_side_priority``).
 Requests go over Zenoh, one at a time; each is canceled once it is navigating.
 
 Run: ``.venv/bin/python bench/pipeline_overhead.py [--requests 100] [--warmup 5]``.
@@ -17,14 +19,15 @@ from _common import (
     STILL_ROBOTS,
     TEXT,
     WORLD,
-    InstantVlmServer,
     LangnavClient,
+    free_port,
     header,
+    instant_vlm,
     print_drift,
     print_overhead,
+    robot_side_priority,
     run_main,
     running_stack,
-    sim_vlm_url,
 )
 
 TARGET_P95_MS = 50.0
@@ -42,10 +45,11 @@ def main() -> None:
         "each canceled once navigating. Stamps: the coordinator's RequestEvents; the goal's",
         "arrival at the robot from its action status. Target: p95 <= 50 ms.",
     )
-    with InstantVlmServer() as vlm:
+    sim_vlm_port = free_port()
+    with instant_vlm(sim_vlm_port) as vlm:
         env = {"LANGNAV_VLM_BASE_URL": vlm.base_url, **STILL_ROBOTS}
-        with running_stack(env=env) as stack:
-            vlm.upstream = sim_vlm_url(stack)
+        with running_stack(env=env, vlm_server_port=sim_vlm_port) as stack:
+            robot_side_priority(stack)
             with LangnavClient(stack.config.router_endpoint, stack.config.robots) as client:
                 warmup = [client.run_request("bot1") for _ in range(args.warmup)]
                 failed = [t for t in warmup if t.error is not None]

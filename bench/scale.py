@@ -2,8 +2,10 @@
 
 For each robot count a fresh stack runs on the simulator with that many robots (one simulator
 process renders every robot's camera) and the zero-latency VLM server of
-``pipeline_overhead.py``. The robots stand on an arc around the mailbox, each facing it, so all
-of them see it at the same place in their image and the one recorded answer fits every robot.
+``pipeline_overhead.py``; both stand-ins run at a lower CPU priority than langnav's services
+(``_common.robot_side_priority``). The robots stand on an arc around the mailbox, each facing
+it, so all of them see it at the same place in their image and the one recorded answer fits
+every robot.
 Each round sends one request to every robot at once over Zenoh and waits until all have ended
 (each is canceled once navigating); then the next round starts.
 
@@ -23,15 +25,16 @@ from _common import (
     STILL_ROBOTS,
     TEXT,
     WORLD,
-    InstantVlmServer,
     LangnavClient,
     RequestTiming,
+    free_port,
     header,
+    instant_vlm,
     print_drift,
     print_overhead,
+    robot_side_priority,
     run_main,
     running_stack,
-    sim_vlm_url,
 )
 
 TARGET_P95_MS = 50.0
@@ -64,12 +67,22 @@ def frame_rate_for(robots: int) -> float:
     return min(DEFAULT_FRAME_RATE_HZ, RENDER_BUDGET_FRAMES_PER_S / robots)
 
 
-def run_config(vlm: InstantVlmServer, count: int, rounds: int) -> None:
+def run_config(count: int, rounds: int) -> None:
     """Run ``rounds`` rounds of concurrent requests on a stack of ``count`` robots."""
     robots = [f"bot{i + 1}" for i in range(count)]
     rate = frame_rate_for(count)
+    sim_vlm_port = free_port()
+    with instant_vlm(sim_vlm_port) as vlm:
+        run_robots(robots, rounds, rate, vlm.base_url, sim_vlm_port)
+
+
+def run_robots(
+    robots: list[str], rounds: int, rate: float, vlm_url: str, sim_vlm_port: int
+) -> None:
+    """Time ``rounds`` rounds of one request per robot, on a stack with these robots."""
+    count = len(robots)
     env = {
-        "LANGNAV_VLM_BASE_URL": vlm.base_url,
+        "LANGNAV_VLM_BASE_URL": vlm_url,
         "LANGNAV_SIM_FRAME_RATE": f"{rate:g}",
         "LANGNAV_SIM_START_POSES": json.dumps(start_poses(robots)),
         **STILL_ROBOTS,
@@ -82,8 +95,8 @@ def run_config(vlm: InstantVlmServer, count: int, rounds: int) -> None:
     )
     print(f"-- {count} robot(s): camera {rate:g} Hz{lowered}")
     started = time.monotonic()
-    with running_stack(robots=robots, env=env) as stack:
-        vlm.upstream = sim_vlm_url(stack)
+    with running_stack(robots=robots, env=env, vlm_server_port=sim_vlm_port) as stack:
+        robot_side_priority(stack)
         print(f"   stack up in {time.monotonic() - started:.1f} s")
         # The client closes first: on Ctrl-C that wakes the workers the pool then waits for.
         with (
@@ -119,9 +132,8 @@ def main() -> None:
         "Overhead = accepted -> navigating / -> goal at the robot, as in pipeline_overhead.py.",
         f"Target: 10 robots with overhead p95 <= {TARGET_P95_MS:g} ms.",
     )
-    with InstantVlmServer() as vlm:
-        for count in args.robots:
-            run_config(vlm, count, args.rounds)
+    for count in args.robots:
+        run_config(count, args.rounds)
 
 
 if __name__ == "__main__":

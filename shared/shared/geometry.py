@@ -7,7 +7,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from shared.messages import Point3, Quaternion, Transform
+from shared.messages import BBox, Point3, Quaternion, Transform
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -73,3 +73,18 @@ def transform_from_matrix(matrix: FloatArray, parent_frame: str, child_frame: st
         translation=Point3(x=float(t[0]), y=float(t[1]), z=float(t[2])),
         rotation=Quaternion(x=x, y=y, z=z, w=w),
     )
+
+
+def box_region(bbox: BBox, width: int, height: int, margin: int) -> tuple[int, int, int, int]:
+    """Return the pixels ``[col0, col1) x [row0, row1)`` a box covers, widened, in the image.
+
+    Pixel ``c`` spans ``[c, c + 1)``. ``margin`` pixels are added on every side, one more on
+    the far sides, so the region holds every pixel within ``margin`` of the pixel nearest the
+    box centre (the paper's depth window of radius ``margin``). The region is clipped to a
+    ``width`` x ``height`` image and may be empty (``col0 >= col1`` or ``row0 >= row1``).
+    """
+    col0 = max(math.floor(bbox.x_min) - margin, 0)
+    row0 = max(math.floor(bbox.y_min) - margin, 0)
+    col1 = min(math.ceil(bbox.x_max) + margin + 1, width)
+    row1 = min(math.ceil(bbox.y_max) + margin + 1, height)
+    return col0, row0, col1, row1

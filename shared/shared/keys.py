@@ -102,6 +102,14 @@ def nav_result(robot: str, request_id: str) -> str:
     return f"{navigate(robot)}/{chunk(request_id)}/result"
 
 
+def nav_request_id(key: str) -> str:
+    """Return the ``<id>`` of a ``robots/<robot>/navigate/<id>/…`` key (ValueError if none)."""
+    parts = key.split("/")
+    if len(parts) != 7 or parts[:3] != ROOT.split("/") + ["robots"] or parts[4] != "navigate":
+        raise ValueError(f"not a navigation key: {key!r}")
+    return chunk(parts[5])
+
+
 def nav_cancel(robot: str, request_id: str) -> str:
     """Return the cancel queryable of one navigation."""
     return f"{navigate(robot)}/{chunk(request_id)}/cancel"

@@ -202,7 +202,12 @@ class GroundingMethod(StrEnum):
 
 
 class GoalQuery(Model):
-    """Turn a box into a map goal (payload: the aligned depth ``sensor_msgs/Image`` CDR)."""
+    """Turn a box into a map goal (payload: the aligned depth ``sensor_msgs/Image`` CDR).
+
+    The payload may be a crop of the depth image: ``depth_offset`` is the (column, row) of its
+    first pixel in the image that ``intrinsics`` and ``bbox`` describe. The coordinator sends
+    the box's region only (``shared.geometry.box_region``), a few kB instead of 600 kB.
+    """
 
     request_id: str
     label: str
@@ -215,6 +220,7 @@ class GoalQuery(Model):
     window_radius: int | None = Field(default=None, ge=0)
     robot: str | None = None
     """The robot the image is from: grounding checks the goal against that robot's map."""
+    depth_offset: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] = (0, 0)
 
 
 class GoalEstimate(Model):

@@ -339,6 +339,41 @@ def image_to_array(image: Any) -> np.ndarray:
     return np.ascontiguousarray(pixels[:, :, :3])
 
 
+def crop_image(codec: RosCodec, image: Any, region: tuple[int, int, int, int]) -> Any:
+    """Return the pixels ``[col0, col1) x [row0, row1)`` of an Image as an Image, bytes as is.
+
+    Same header, encoding and byte order; ``step`` becomes the crop's row size. Raises
+    ``ValueError`` on an encoding we do not read, data shorter than its size, or a region
+    that is empty or not inside the image.
+    """
+    col0, row0, col1, row1 = region
+    encoding = str(image.encoding)
+    if encoding not in _CHANNELS:
+        raise ValueError(f"unsupported image encoding {encoding!r}")
+    height, width, step = int(image.height), int(image.width), int(image.step)
+    if not (0 <= col0 < col1 <= width and 0 <= row0 < row1 <= height):
+        raise ValueError(f"region {region} is empty or not inside the {width}x{height} image")
+    pixel = _CHANNELS[encoding] * _DTYPES.get(encoding, np.dtype(np.uint8)).itemsize
+    data = np.asarray(image.data, dtype=np.uint8)
+    if step < width * pixel or data.size < step * height:
+        raise ValueError(
+            f"image data of {data.size} bytes does not fit {width}x{height} {encoding} step {step}"
+        )
+    rows = data[: step * height].reshape(height, step)[row0:row1, col0 * pixel : col1 * pixel]
+    return codec.build(
+        IMAGE,
+        {
+            "header": codec.to_plain(image.header),
+            "height": row1 - row0,
+            "width": col1 - col0,
+            "encoding": encoding,
+            "is_bigendian": int(image.is_bigendian),
+            "step": (col1 - col0) * pixel,
+            "data": np.ascontiguousarray(rows).reshape(-1),
+        },
+    )
+
+
 def rgb_image(codec: RosCodec, pixels: np.ndarray, stamp: dict[str, int], frame_id: str) -> Any:
     """Build an ``rgb8`` Image from an H×W×3 uint8 array."""
     height, width, _ = pixels.shape

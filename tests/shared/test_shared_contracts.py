@@ -24,6 +24,11 @@ def test_key_space_is_hierarchical_and_versioned() -> None:
     assert keys.nav_result("bot1", "r1") == "langnav/v1/robots/bot1/navigate/r1/result"
     assert keys.alive("coordinator", "c1") == "langnav/v1/alive/coordinator/c1"
     assert keys.robot_of(keys.robot_status("bot7")) == "bot7"
+    assert keys.nav_request_id(keys.nav_progress("bot1", "r-2")) == "r-2"
+    assert keys.nav_request_id(keys.nav_result("bot1", "r1")) == "r1"
+    for other in (keys.request_events("bot1", "r1"), keys.navigate("bot1"), "a/b/c/d/e/f/g"):
+        with pytest.raises(ValueError, match="not a navigation key"):
+            keys.nav_request_id(other)
 
 
 @pytest.mark.parametrize("bad", ["", "a/b", "**", "a*", "$x", "bot 1"])

@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 
 from shared.geometry import (
+    box_region,
     quaternion_multiply,
     rotation_matrix,
     transform_from_matrix,
     transform_matrix,
     transform_point,
 )
-from shared.messages import Point3, Quaternion, Transform
+from shared.messages import BBox, Point3, Quaternion, Transform
 
 OPTICAL = Quaternion(x=-0.5, y=0.5, z=-0.5, w=0.5)  # camera_link ← optical
 
@@ -57,3 +58,13 @@ def test_points_and_products() -> None:
     )
     with pytest.raises(ValueError):
         rotation_matrix(Quaternion(x=0.0, y=0.0, z=0.0, w=0.0))
+
+
+def test_box_region_widens_the_covered_pixels_and_clips_to_the_image() -> None:
+    box = BBox(x_min=10.5, y_min=4.0, x_max=20.2, y_max=9.0)
+    # Columns 10..20 are covered, rows 4..8; 2 more on each side, 3 on the far sides.
+    assert box_region(box, 64, 48, 2) == (8, 2, 24, 12)
+    assert box_region(box, 22, 10, 2) == (8, 2, 22, 10)
+    # Left of the image: an empty region.
+    col0, _, col1, _ = box_region(BBox(x_min=-9.0, y_min=0.0, x_max=-5.0, y_max=1.0), 64, 48, 2)
+    assert col0 >= col1

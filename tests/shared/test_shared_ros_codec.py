@@ -278,6 +278,32 @@ def test_depth_images_round_trip(codec: ros.RosCodec, encoding: str) -> None:
     assert out == pytest.approx(depth, abs=1e-3)
 
 
+def test_crops_keep_the_bytes_header_and_encoding(codec: ros.RosCodec) -> None:
+    pixels = np.random.default_rng(2).integers(0, 255, (4, 5, 3), dtype=np.uint8)
+    padded = codec.build(
+        ros.IMAGE,
+        {
+            "header": {"stamp": {"sec": 3, "nanosec": 4}, "frame_id": "cam"},
+            "height": 4,
+            "width": 5,
+            "encoding": "bgr8",
+            "step": 16,
+            "data": np.pad(pixels[:, :, ::-1].reshape(4, 15), ((0, 0), (0, 1))).reshape(-1),
+        },
+    )
+    crop = codec.decode(codec.encode(ros.crop_image(codec, padded, (1, 2, 4, 4))), ros.IMAGE)
+    assert (crop.width, crop.height, crop.step, crop.encoding) == (3, 2, 9, "bgr8")
+    assert (crop.header.stamp.sec, crop.header.stamp.nanosec, crop.header.frame_id) == (3, 4, "cam")
+    assert np.array_equal(ros.image_to_array(crop), pixels[2:4, 1:4])
+    depth = np.array([[0.0, 1.234, 2.0], [5.5, 0.0, 7.0]], dtype=np.float32)
+    msg = ros.depth_image(codec, depth, ros.seconds_to_stamp(2.0), "cam", "16UC1")
+    crop = ros.crop_image(codec, msg, (1, 0, 3, 2))
+    assert ros.image_to_array(crop) == pytest.approx(depth[:, 1:], abs=1e-3)
+    for region in ((0, 0, 0, 1), (2, 0, 1, 2), (0, 0, 4, 2), (-1, 0, 2, 2)):
+        with pytest.raises(ValueError, match="not inside the 3x2 image"):
+            ros.crop_image(codec, msg, region)
+
+
 def test_short_image_data_is_a_clear_error(codec: ros.RosCodec) -> None:
     msg = codec.build(
         ros.IMAGE, {"height": 4, "width": 4, "encoding": "rgb8", "step": 12, "data": [0] * 10}

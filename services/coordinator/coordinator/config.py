@@ -21,6 +21,9 @@ class CoordinatorSettings(BaseSettings):
     """Bound on the VLM proxy's locate answer."""
     grounding_timeout_s: float = Field(default=5.0, gt=0)
     """Bound on the grounding service's goal answer."""
+    depth_margin_px: int = Field(default=8, ge=0)
+    """Depth pixels sent to grounding beyond the box on each side: at least grounding's window
+    radius (2 unless configured), which it checks."""
     navigate_timeout_s: float = Field(default=15.0, gt=0)
     """Bound on the navigator's accept/reject answer (above its own send-goal timeout)."""
     navigation_timeout_s: float = Field(default=1800.0, gt=0)

@@ -250,7 +250,8 @@ class FakeGrounding:
             return
         depth = image_to_array(self.codec.decode(query.payload, IMAGE))
         u, v = goal_query.bbox.center
-        d = float(depth[int(v), int(u)])
+        x0, y0 = goal_query.depth_offset  # the payload is the box's region of the image
+        d = float(depth[int(v) - y0, int(u) - x0])
         k = goal_query.intrinsics
         camera = ((u - k.cx) * d / k.fx, (v - k.cy) * d / k.fy, d)
         x, y, z = RigidTransform.from_message(goal_query.camera_to_map).apply(camera)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import threading
 
+import numpy as np
 import pytest
 
 from shared import keys
@@ -20,6 +21,7 @@ from shared.messages import (
     RequestStage,
     SubmitReply,
 )
+from shared.ros import IMAGE, RosCodec, image_to_array
 
 S = RequestStage
 ROBOT = "bot1"
@@ -83,7 +85,16 @@ def test_success_end_to_end(world) -> None:
     assert vlm_payload == color
     assert locate == LocateQuery(request_id="r1", text=TEXT)
     depth_payload, goal_query = world.grounding.calls[0]
-    assert depth_payload == depth
+    # Grounding gets the box (22..42 x 14..34) widened by depth_margin_px (8), clipped.
+    assert goal_query.depth_offset == (14, 6)
+    codec = RosCodec()
+    sent, full = (codec.decode(cdr, IMAGE) for cdr in (depth_payload, depth))
+    assert (sent.encoding, sent.header.stamp, sent.header.frame_id) == (
+        full.encoding,
+        full.header.stamp,
+        full.header.frame_id,
+    )
+    assert np.array_equal(image_to_array(sent), image_to_array(full)[6:43, 14:51])
     assert goal_query.label == "mailbox"
     # The robot names the map to check against; no method set: grounding's default applies.
     assert goal_query.robot == ROBOT and goal_query.method is None

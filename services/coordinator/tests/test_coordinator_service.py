@@ -248,3 +248,25 @@ def test_submissions_during_shutdown_are_refused(world) -> None:
         world.service = None
     assert world.events.of("r2") == []
     assert world.events.of("r1")[-1].stage is S.CANCELED
+
+
+def test_nav_mailbox_hands_messages_to_the_request_that_waits(caplog) -> None:
+    from coordinator.adapters.robot import NavMailbox
+    from shared.bus import Sample
+    from shared.messages import NavResult, encode
+
+    mailbox = NavMailbox(ROBOT)
+    result = NavResult(request_id="r1", outcome=NavOutcome.SUCCEEDED)
+    with mailbox.inbox("r1") as inbox:
+        mailbox.on_result(Sample(key=keys.nav_result(ROBOT, "r1"), payload=encode(result)))
+        # Another request's, nobody's, and unreadable ones do not reach this inbox.
+        mailbox.on_result(Sample(key=keys.nav_result(ROBOT, "r2"), payload=encode(result)))
+        mailbox.on_progress(Sample(key=keys.nav_progress(ROBOT, "r1"), payload=b"{}"))
+        mailbox.on_result(Sample(key=keys.navigate(ROBOT), payload=encode(result)))
+        assert inbox.get_nowait() == result
+        assert inbox.empty()
+    assert "unreadable NavProgress" in caplog.text
+    assert "not a navigation key" in caplog.text
+    # Closed: later messages of r1 are for nobody.
+    mailbox.on_result(Sample(key=keys.nav_result(ROBOT, "r1"), payload=encode(result)))
+    assert inbox.empty()

@@ -11,7 +11,14 @@ from hypothesis import event, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from grounding.core import FreeSpace, GroundingError, GroundingParameters, estimate_goal
+from grounding.core import (
+    DEFAULT_WINDOW_RADIUS,
+    FreeSpace,
+    GroundingError,
+    GroundingParameters,
+    estimate_goal,
+)
+from shared.geometry import box_region
 from shared.messages import (
     BBox,
     CameraIntrinsics,
@@ -283,3 +290,71 @@ def test_robust_goal_is_the_standoff_short_of_the_target_and_faces_it(
     if to_target > 1e-6:
         assert estimate.goal.yaw == pytest.approx(math.atan2(t.y - g.y, t.x - g.x), abs=1e-6)
     assert estimate.depth_m == pytest.approx(depth)
+
+
+def outcome(
+    depth: np.ndarray, query: GoalQuery, free_space: FreeSpace | None
+) -> GoalEstimate | ErrorCode:
+    try:
+        return estimate_goal(depth, query, GroundingParameters(), free_space)
+    except GroundingError as exc:
+        return exc.code
+
+
+@pytest.mark.parametrize("method", METHODS)
+@EXAMPLES
+@given(scene=scenes(hostile=False), free_space=maps(), extra=st.integers(0, 5))
+def test_the_box_region_of_the_depth_gives_the_whole_image_estimate(
+    method: GroundingMethod,
+    scene: tuple[np.ndarray, GoalQuery],
+    free_space: FreeSpace | None,
+    extra: int,
+) -> None:
+    depth, query = scene
+    query = query.model_copy(update={"method": method})
+    k = query.intrinsics
+    radius = query.window_radius if query.window_radius is not None else DEFAULT_WINDOW_RADIUS
+    col0, row0, col1, row1 = box_region(query.bbox, k.width, k.height, radius + extra)
+    if col0 >= col1 or row0 >= row1:
+        return  # the coordinator sends the whole image then
+    cropped = query.model_copy(update={"depth_offset": (col0, row0)})
+    whole = outcome(depth, query, free_space)
+    part = outcome(depth[row0:row1, col0:col1], cropped, free_space)
+    event("error" if isinstance(whole, ErrorCode) else "estimate")
+    if isinstance(whole, ErrorCode) or isinstance(part, ErrorCode):
+        assert part == whole
+        return
+    assert part.model_dump(exclude={"target", "goal", "pixel"}) == pytest.approx(
+        whole.model_dump(exclude={"target", "goal", "pixel"})
+    )
+    for a, b in ((part.target, whole.target), (part.goal.position, whole.goal.position)):
+        assert (a.x, a.y, a.z) == pytest.approx((b.x, b.y, b.z), rel=1e-9, abs=1e-9)
+    assert part.pixel == pytest.approx(whole.pixel, rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_crop_missing_pixels_the_estimate_reads_is_refused(method: GroundingMethod) -> None:
+    depth = np.full((48, 64), 2.0, dtype=np.float32)
+    query = GoalQuery(
+        request_id="c",
+        label="thing",
+        bbox=BBox(x_min=20, y_min=10, x_max=30, y_max=20),
+        intrinsics=CameraIntrinsics(width=64, height=48, fx=50, fy=50, cx=32, cy=24),
+        camera_to_map=Transform(
+            parent_frame="map",
+            child_frame=OPTICAL,
+            translation=Point3(x=0.0, y=0.0, z=0.0),
+            rotation=Quaternion(x=0.5, y=-0.5, z=0.5, w=-0.5),
+        ),
+        method=method,
+    )
+    # The box's own pixels start at column 20; this crop starts at 21.
+    short = query.model_copy(update={"depth_offset": (21, 0)})
+    with pytest.raises(GroundingError, match="does not hold the pixels") as info:
+        estimate_goal(depth[:, 21:], short, GroundingParameters())
+    assert info.value.code is ErrorCode.INVALID_DEPTH
+    # A crop that would reach past the image of the intrinsics.
+    with pytest.raises(GroundingError, match="does not fit the 64x48 image"):
+        estimate_goal(
+            depth, query.model_copy(update={"depth_offset": (1, 0)}), GroundingParameters()
+        )

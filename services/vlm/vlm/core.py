@@ -13,6 +13,7 @@ import io
 import json
 import logging
 import math
+import secrets
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -20,6 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+import simplejpeg
 from PIL import Image
 
 from shared.boxes import BoxConvention, BoxFrame
@@ -78,13 +80,21 @@ def encode_image(pixels: npt.NDArray[np.uint8], fmt: ImageFormat, jpeg_quality: 
     """Compress an H×W×3 uint8 RGB array as JPEG or PNG."""
     if pixels.ndim != 3 or pixels.shape[2] != 3 or pixels.dtype != np.uint8:
         raise ValueError(f"expected an H×W×3 uint8 RGB array, got {pixels.dtype} {pixels.shape}")
-    buffer = io.BytesIO()
-    image = Image.fromarray(pixels)
     if fmt is ImageFormat.JPEG:
-        image.save(buffer, format="JPEG", quality=jpeg_quality)
-    else:
-        # Fastest zlib level: PNG is chosen for exactness, and the default level costs ~10x.
-        image.save(buffer, format="PNG", compress_level=1)
+        # libjpeg-turbo straight from the array, with the GIL released: Pillow copies the
+        # frame into an Image first and holds the GIL while encoding, so concurrent requests
+        # queued behind each other's encodes.
+        return bytes(
+            simplejpeg.encode_jpeg(
+                np.ascontiguousarray(pixels),
+                quality=jpeg_quality,
+                colorspace="RGB",
+                colorsubsampling="420",
+            )
+        )
+    buffer = io.BytesIO()
+    # Fastest zlib level: PNG is chosen for exactness, and the default level costs ~10x.
+    Image.fromarray(pixels).save(buffer, format="PNG", compress_level=1)
     return buffer.getvalue()
 
 
@@ -117,13 +127,16 @@ def prepare_call(config: CallConfig, pixels: npt.NDArray[np.uint8], text: str) -
             config.family, config.convention, width=source.width, height=source.height
         ),
         text=user_text(text),
-        image_b64=base64.b64encode(image).decode("ascii"),
+        image_b64=(slot := secrets.token_hex(16)),
         image_mime=f"image/{config.image_format.value}",
         max_tokens=config.max_tokens,
         schema=schema,
     )
     body = build_body(config.backend, request, config.extra_body)
-    return PreparedCall(body=json.dumps(body).encode(), frame=frame)
+    # The image goes in after serializing, in place of a random token: json.dumps would scan
+    # its 100+ kB for characters to escape, and base64 has none.
+    head, tail = json.dumps(body).encode().split(slot.encode(), 1)
+    return PreparedCall(body=b"".join((head, base64.b64encode(image), tail)), frame=frame)
 
 
 def finish_call(

@@ -10,16 +10,13 @@ from __future__ import annotations
 import logging
 import queue
 import time
-from collections.abc import Callable
 
-from pydantic import ValidationError
-
-from coordinator.adapters.robot import RobotLink
+from coordinator.adapters.robot import NavMessage, RobotLink
 from coordinator.config import CoordinatorSettings
-from coordinator.core.frames import CaptureError, capture
+from coordinator.core.frames import CaptureError, capture, depth_for_box
 from coordinator.core.lifecycle import RequestRun, choose_detection
 from shared import keys
-from shared.bus import Bus, BusError, Sample, query_model
+from shared.bus import Bus, BusError, query_model
 from shared.messages import (
     CancelReply,
     ErrorCode,
@@ -31,16 +28,11 @@ from shared.messages import (
     NavigateAccepted,
     NavigateCommand,
     NavProgress,
-    NavResult,
     RequestStage,
-    decode,
     encode,
 )
 
 log = logging.getLogger(__name__)
-
-# What a navigation waits on: the navigator's messages, or None on a cancel or the request's end.
-_NavMessage = NavProgress | NavResult | None
 
 
 class RequestPipeline:
@@ -112,12 +104,15 @@ class RequestPipeline:
         ):
             return
 
+        depth, offset = depth_for_box(
+            link.codec, view.pair.depth, detection.bbox, settings.depth_margin_px
+        )
         try:
             estimate = query_model(
                 self._bus,
                 keys.grounding_goal(),
                 GoalEstimate,
-                view.pair.depth.cdr,
+                depth,
                 attachment=encode(
                     GoalQuery(
                         request_id=run.request_id,
@@ -127,6 +122,7 @@ class RequestPipeline:
                         camera_to_map=view.camera_to_map,
                         method=settings.grounding_method,
                         robot=link.name,
+                        depth_offset=offset,
                     )
                 ),
                 timeout=settings.grounding_timeout_s,
@@ -154,29 +150,8 @@ class RequestPipeline:
     # ------------------------------------------------------------ navigation
 
     def _navigate(self, link: RobotLink, run: RequestRun, estimate: GoalEstimate) -> None:
-        inbox: queue.SimpleQueue[_NavMessage] = queue.SimpleQueue()
-
-        def relay(model: type[NavProgress] | type[NavResult]) -> Callable[[Sample], None]:
-            def on_sample(sample: Sample) -> None:
-                try:
-                    inbox.put(decode(model, sample.payload))
-                except ValidationError as exc:
-                    log.warning(
-                        "%s: unreadable %s on %s: %s",
-                        link.name,
-                        model.__name__,
-                        sample.key,
-                        exc.errors()[:1],
-                    )
-
-            return on_sample
-
-        # Subscribe before sending: the navigator may publish as soon as Nav2 accepts.
-        handles = [
-            self._bus.subscribe(keys.nav_progress(link.name, run.request_id), relay(NavProgress)),
-            self._bus.subscribe(keys.nav_result(link.name, run.request_id), relay(NavResult)),
-        ]
-        try:
+        # Open the inbox before sending: the navigator may publish as soon as Nav2 accepts.
+        with link.nav.inbox(run.request_id) as inbox:
             run.on_stop(lambda: inbox.put(None))
             command = NavigateCommand(request_id=run.request_id, goal=estimate.goal)
             try:
@@ -204,12 +179,9 @@ class RequestPipeline:
                 )
                 return
             self._follow(link, run, inbox)
-        finally:
-            for handle in handles:
-                handle.close()
 
     def _follow(
-        self, link: RobotLink, run: RequestRun, inbox: queue.SimpleQueue[_NavMessage]
+        self, link: RobotLink, run: RequestRun, inbox: queue.SimpleQueue[NavMessage]
     ) -> None:
         settings = self._settings
         deadline = time.monotonic() + settings.navigation_timeout_s

@@ -2,14 +2,19 @@
 
 Subscribes to the colour and aligned depth images, camera_info, /tf and /tf_static (CDR), and
 queries the latched ones (tf_static, camera_info) once at start, since the robot side serves
-the latest sample on the same key.
+the latest sample on the same key. Also subscribes once to the navigator's progress and result
+of all the robot's navigations, and hands each to the request that waits for it: a subscription
+per request would be declared to, and undeclared from, every Zenoh session in the system.
 """
 
 from __future__ import annotations
 
 import logging
+import queue
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 from pydantic import ValidationError
 
@@ -24,7 +29,7 @@ from coordinator.core.lifecycle import RequestBook
 from coordinator.core.tf import TfBuffer, TfError
 from shared import keys
 from shared.bus import Bus, Closeable, Sample, fetch_latched
-from shared.messages import Pose2D, Quaternion, RobotStatus
+from shared.messages import NavProgress, NavResult, Pose2D, Quaternion, RobotStatus, decode
 from shared.ros import (
     CAMERA_INFO,
     TF_MESSAGE,
@@ -36,6 +41,55 @@ from shared.ros import (
 from shared.settings import RobotConfig
 
 log = logging.getLogger(__name__)
+
+NavMessage = NavProgress | NavResult | None
+"""What a navigation waits on: the navigator's messages, or None on a cancel or its end."""
+
+
+class NavMailbox:
+    """The navigator's progress and result messages of one robot, sorted by request."""
+
+    def __init__(self, robot: str) -> None:
+        self.robot = robot
+        self._lock = threading.Lock()
+        self._inboxes: dict[str, queue.SimpleQueue[NavMessage]] = {}
+
+    @contextmanager
+    def inbox(self, request_id: str) -> Iterator[queue.SimpleQueue[NavMessage]]:
+        """Receive ``request_id``'s messages while the context is open."""
+        box: queue.SimpleQueue[NavMessage] = queue.SimpleQueue()
+        with self._lock:
+            self._inboxes[request_id] = box
+        try:
+            yield box
+        finally:
+            with self._lock:
+                self._inboxes.pop(request_id, None)
+
+    def on_progress(self, sample: Sample) -> None:
+        """Deliver a ``nav_progress`` sample."""
+        self._deliver(sample, NavProgress)
+
+    def on_result(self, sample: Sample) -> None:
+        """Deliver a ``nav_result`` sample."""
+        self._deliver(sample, NavResult)
+
+    def _deliver(self, sample: Sample, model: type[NavProgress] | type[NavResult]) -> None:
+        try:
+            request_id = keys.nav_request_id(sample.key)
+            message = decode(model, sample.payload)
+        except (ValueError, ValidationError) as exc:
+            log.warning("%s: unreadable %s on %s: %s", self.robot, model.__name__, sample.key, exc)
+            return
+        with self._lock:
+            box = self._inboxes.get(request_id)
+        if box is None:
+            # A navigation no request follows any more (it ended, or this coordinator restarted).
+            log.debug(
+                "%s: %s of request %s, which nobody follows", self.robot, model.__name__, request_id
+            )
+            return
+        box.put(message)
 
 
 class RobotLink:
@@ -52,6 +106,7 @@ class RobotLink:
         )
         self._bus = bus
         self._settings = settings
+        self.nav = NavMailbox(config.name)
         self._handles: list[Closeable] = []
         self._failing: set[str] = set()
 
@@ -60,7 +115,7 @@ class RobotLink:
         return keys.ros_key(self.config.bridge_namespace, ros_name)
 
     def start(self) -> None:
-        """Subscribe to the robot's sensor keys and fetch the latched topics once."""
+        """Subscribe to the robot's sensor and navigation keys; fetch the latched topics once."""
         topics = self.config.topics
         inputs: list[tuple[str, Callable[[Sample], None]]] = [
             (topics.color_image, self._on_color),
@@ -71,6 +126,10 @@ class RobotLink:
         ]
         for name, callback in inputs:
             self._handles.append(self._bus.subscribe(self.key(name), callback))
+        self._handles += [
+            self._bus.subscribe(keys.nav_progress(self.name, keys.ANY), self.nav.on_progress),
+            self._bus.subscribe(keys.nav_result(self.name, keys.ANY), self.nav.on_result),
+        ]
         for name, callback in (
             (topics.tf_static, self._on_tf_static),
             (topics.camera_info, self._on_camera_info),

@@ -1,8 +1,9 @@
 """The latest synchronized RGB-D pair of a robot, its intrinsics, and capturing a request's view.
 
-Images are kept as the CDR bytes they arrived in (the vlm and grounding services get exactly
-those bytes), with their decoded header beside them. A colour and a depth image form a pair
-when their stamps agree within a tolerance; the newest pair wins.
+Images are kept as the CDR bytes they arrived in (the vlm service gets exactly those bytes,
+grounding the box's region of the depth image), with their decoded header beside them. A
+colour and a depth image form a pair when their stamps agree within a tolerance; the newest
+pair wins.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from coordinator.core.tf import TfBuffer, TfError
-from shared.messages import CameraIntrinsics, ErrorCode, ErrorInfo, Transform
-from shared.ros import IMAGE, RosCodec, stamp_to_seconds
+from shared.geometry import box_region
+from shared.messages import BBox, CameraIntrinsics, ErrorCode, ErrorInfo, Transform
+from shared.ros import IMAGE, RosCodec, crop_image, stamp_to_seconds
 
 COLOR_ENCODINGS = frozenset({"rgb8", "bgr8", "rgba8", "bgra8", "mono8"})
 DEPTH_ENCODINGS = frozenset({"16UC1", "32FC1"})
@@ -66,6 +68,22 @@ def read_image(codec: RosCodec, cdr: bytes, received: float, encodings: frozense
     if header.width <= 0 or header.height <= 0 or not header.frame_id:
         raise ValueError(f"image header {header} has no size or no frame_id")
     return RawImage(cdr=cdr, header=header, received=received)
+
+
+def depth_for_box(
+    codec: RosCodec, depth: RawImage, bbox: BBox, margin: int
+) -> tuple[bytes, tuple[int, int]]:
+    """Return the depth Image CDR of the box's region widened by ``margin``, and its offset.
+
+    Grounding reads only those pixels; a region that misses the image sends the whole image,
+    for grounding to say what is wrong with the box.
+    """
+    width, height = depth.header.width, depth.header.height
+    region = box_region(bbox, width, height, margin)
+    col0, row0, col1, row1 = region
+    if col0 >= col1 or row0 >= row1 or region == (0, 0, width, height):
+        return depth.cdr, (0, 0)
+    return codec.encode(crop_image(codec, codec.decode(depth.cdr, IMAGE), region)), (col0, row0)
 
 
 @dataclass(frozen=True)
