@@ -7,11 +7,12 @@
   chat-completions protocol. It forwards the first request to the simulated VLM server, records
   its answer (correct for the scene: the robot stays at its start pose) and from then on replies
   with that answer at once, so the VLM's own latency drops out of the figures.
-  :func:`instant_vlm` runs it in a process of its own, as a VLM server is on a host of its own.
-- :func:`robot_side_priority`: the simulator and the VLM double stand in for the robots' own
-  computers and a GPU host; on this one machine they run at a lower CPU priority (nice
-  ``ROBOT_SIDE_NICE``), so a burst of requests measures langnav's overhead, not how the kernel
-  shares two cores between langnav and the robots' rendering and path planning.
+  :func:`instant_vlm` runs it in a process of its own, as a VLM server is on a host of its own
+  (at normal priority: a lower one would let langnav's own load delay its answers).
+- :func:`robot_side_priority`: the simulator stands in for the robots' own computers; on this
+  one machine it runs at a lower CPU priority (nice ``ROBOT_SIDE_NICE``), so a burst of
+  requests measures langnav's overhead, not how the kernel shares two cores between langnav
+  and the robots' rendering and path planning.
 - :class:`LangnavClient`: submits requests over Zenoh exactly as another app would, and records
   each request's event stamps plus the moment the robot received its goal (the stamp of the
   goal in the robot's ``navigate_to_pose`` action status).
@@ -39,7 +40,6 @@ from dataclasses import dataclass, field
 from functools import partial
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 from shared import keys
@@ -57,6 +57,7 @@ from shared.messages import (
     encode,
 )
 from shared.ros import GOAL_STATUS_ARRAY, RosCodec, stamp_to_seconds
+from shared.runtime import interrupt_on_signals
 from shared.settings import RobotConfig, ZenohSettings
 from shared.stack import Stack, StackConfig
 from shared.stack import free_port as free_port  # the scripts take it from here
@@ -124,11 +125,7 @@ def header(title: str, *lines: str) -> None:
 
 def run_main(main: Callable[[], None]) -> None:
     """Run ``main``, unwinding on Ctrl-C or SIGTERM so every process it started is stopped."""
-
-    def on_term(signum: int, frame: FrameType | None) -> None:
-        raise SystemExit(128 + signum)
-
-    signal.signal(signal.SIGTERM, on_term)
+    interrupt_on_signals()
     try:
         main()
     except KeyboardInterrupt:
@@ -186,7 +183,7 @@ def sim_vlm_url(stack: Stack) -> str:
 
 
 ROBOT_SIDE_NICE = 10
-"""Nice value of the robot-side stand-ins (simulator, VLM double); langnav's services run at 0."""
+"""Nice value of the simulator (the robots' side); langnav's services run at 0."""
 
 
 def lower_priority(pid: int, nice: int = ROBOT_SIDE_NICE) -> None:
@@ -290,7 +287,7 @@ class InstantVlm:
 
 @contextmanager
 def instant_vlm(upstream_port: int) -> Iterator[InstantVlm]:
-    """Run an InstantVlmServer in a child process at the robot side's CPU priority.
+    """Run an InstantVlmServer in a child process.
 
     It records its answer from the simulated VLM server at ``upstream_port`` on the first call.
     """
@@ -315,7 +312,6 @@ def instant_vlm(upstream_port: int) -> Iterator[InstantVlm]:
 
 
 def _serve_instant_vlm(upstream: str) -> None:
-    os.nice(ROBOT_SIDE_NICE)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     with InstantVlmServer() as server:
         server.upstream = upstream

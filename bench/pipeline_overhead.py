@@ -4,8 +4,8 @@ The whole system runs as processes (``shared.stack.Stack``) on the simulator; th
 talks to an instant OpenAI-compatible server (``_common.InstantVlmServer``, a process of its
 own) that replays the simulated VLM server's answer for the scene, so what is left is
 langnav's own cost: capture, the vlm proxy (JPEG encoding, HTTP, parsing), grounding, the
-navigator and every Zenoh hop. The simulator and that server run at a lower CPU priority
-(``_common.robot_side_priority``).
+navigator and every Zenoh hop. The simulator, standing in for the robot's own computer, runs
+at a lower CPU priority (``_common.robot_side_priority``).
 Requests go over Zenoh, one at a time; each is canceled once it is navigating.
 
 Run: ``.venv/bin/python bench/pipeline_overhead.py [--requests 100] [--warmup 5]``.

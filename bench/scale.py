@@ -2,10 +2,10 @@
 
 For each robot count a fresh stack runs on the simulator with that many robots (one simulator
 process renders every robot's camera) and the zero-latency VLM server of
-``pipeline_overhead.py``; both stand-ins run at a lower CPU priority than langnav's services
-(``_common.robot_side_priority``). The robots stand on an arc around the mailbox, each facing
-it, so all of them see it at the same place in their image and the one recorded answer fits
-every robot.
+``pipeline_overhead.py`` (a process of its own); the simulator runs at a lower CPU priority
+than langnav's services (``_common.robot_side_priority``). The robots stand on an arc around
+the mailbox, each facing it, so all of them see it at the same place in their image and the
+one recorded answer fits every robot.
 Each round sends one request to every robot at once over Zenoh and waits until all have ended
 (each is canceled once navigating); then the next round starts.
 

@@ -1,4 +1,4 @@
-"""Process plumbing shared by every service: wait for a stop signal, run a bus service."""
+"""Process plumbing: wait for a stop signal, run a bus service, unwind a tool on a signal."""
 
 from __future__ import annotations
 
@@ -22,6 +22,25 @@ def wait_for_stop(stop: threading.Event | None = None) -> None:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     stop.wait()
+
+
+def interrupt_on_signals() -> None:
+    """Make SIGINT raise KeyboardInterrupt, and SIGTERM SystemExit(143), in the main thread.
+
+    For command-line tools that own child processes, so every ``finally`` and context manager
+    runs. SIGTERM's default ends the process on the spot and leaves its children running; and
+    under ``asyncio.run`` SIGINT only asks the main task to cancel, which a pending websocket
+    receive did not heed. A handler of our own is not replaced by asyncio's.
+    """
+
+    def on_sigint(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
+    def on_sigterm(signum: int, frame: FrameType | None) -> None:
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGINT, on_sigint)
+    signal.signal(signal.SIGTERM, on_sigterm)
 
 
 class Service(Protocol):

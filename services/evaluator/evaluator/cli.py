@@ -25,6 +25,7 @@ from evaluator.core import CaseResult, score
 from evaluator.report import markdown, plot, report_json
 from shared.bus import Bus, BusError
 from shared.messages import Pose2D
+from shared.runtime import interrupt_on_signals
 from shared.settings import ZenohSettings, configure_logging
 from shared.stack import wait_until
 
@@ -93,6 +94,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ev.add_argument("--timeout", type=float, default=180.0, help="seconds per case")
     args = parser.parse_args(argv)
     configure_logging("INFO")
+    interrupt_on_signals()
 
     from sim_robot.world import WorldError, load_world
 
@@ -118,6 +120,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     except (GatewayError, BusError, TimeoutError) as exc:
         log.error("evaluation stopped: %s", exc)
         raise SystemExit(1) from None
+    except KeyboardInterrupt:
+        log.error("interrupted; no report written")
+        raise SystemExit(130) from None
     args.out.mkdir(parents=True, exist_ok=True)
     stem = f"{cases.name}-{args.label}"
     (args.out / f"{stem}.json").write_text(report_json(cases, results, args.label))

@@ -19,6 +19,7 @@ from evaluator.cases import load_cases
 from evaluator.cli import run_cases
 from evaluator.core import CaseResult, summarise
 from evaluator.report import markdown, plot, report_json
+from shared.runtime import interrupt_on_signals
 from shared.settings import ZenohSettings, configure_logging
 from shared.stack import Stack, StackConfig, free_port
 from shared.zenoh_bus import ZenohBus, open_session
@@ -150,16 +151,21 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--only", action="append", help="experiment name(s) to run")
     args = parser.parse_args(argv)
     configure_logging("INFO")
+    interrupt_on_signals()  # each experiment's stack stops on the way out
     args.out.mkdir(parents=True, exist_ok=True)
     chosen = [e for e in EXPERIMENTS if not args.only or e.name in args.only]
     sections = []
-    for experiment in chosen:
-        for method in METHODS:
-            log.info("running %s with grounding %s", experiment.name, method)
-            results = run_experiment(
-                experiment, method, args.out, speed=args.speed, timeout=args.timeout
-            )
-            sections.append((experiment, method, results))
+    try:
+        for experiment in chosen:
+            for method in METHODS:
+                log.info("running %s with grounding %s", experiment.name, method)
+                results = run_experiment(
+                    experiment, method, args.out, speed=args.speed, timeout=args.timeout
+                )
+                sections.append((experiment, method, results))
+    except KeyboardInterrupt:
+        log.error("interrupted; %s left as it was", args.results)
+        raise SystemExit(130) from None
     args.results.write_text(results_markdown(sections, args.speed))
     log.info("wrote %s", args.results)
 
