@@ -31,6 +31,7 @@ from shared.messages import (
     ErrorCode,
     ErrorInfo,
     RequestEvent,
+    RequestStage,
     SubmitReply,
     SubmitRequest,
     decode,
@@ -212,7 +213,10 @@ class CoordinatorService:
         key = keys.request_events(robot, request_id)
 
         def publish(event: RequestEvent) -> None:
-            level = logging.DEBUG if event.progress is not None else logging.INFO
+            # A line per request at its start and end; the stages between cost ~0.1 ms a line
+            # on the request's path (the events themselves are in the request's record).
+            quiet = event.stage is not RequestStage.ACCEPTED and not event.stage.terminal
+            level = logging.DEBUG if quiet else logging.INFO
             log.log(
                 level, "%s %s #%d %s: %s", robot, request_id, event.seq, event.stage, event.message
             )
