@@ -67,9 +67,13 @@ test: lint typecheck browser compose-check
 eval: setup
 	$(VENV)/bin/python -m evaluator.suite
 
-# Every benchmark script prints its figures (they are not asserted by the tests).
+# Every benchmark script prints its figures (they are not asserted by the tests); the whole
+# output, with the machine it ran on, also goes to docs/benchmarks.txt.
 bench: setup
-	@set -e; for b in bench/[!_]*.py; do echo "== $$b"; $(VENV)/bin/python $$b; done
+	@set -eo pipefail; { echo "make bench: $$(date -u '+%F %H:%M UTC'), $$(nproc) CPUs," \
+	  "load average $$(cut -d' ' -f1-3 /proc/loadavg)"; \
+	  for b in bench/[!_]*.py; do echo "== $$b"; $(VENV)/bin/python $$b 2>&1; done; } \
+	  | tee docs/benchmarks.txt
 
 clean:
 	rm -rf $(VENV) $(TOOLS) .mypy_cache .pytest_cache .ruff_cache

@@ -234,6 +234,9 @@ class GoalEstimate(Model):
     method: GroundingMethod
     snapped_m: float | None = None
     """How far the goal was moved to a free, reachable map cell; None: no map was used."""
+    reached: bool = False
+    """The target is within the standoff already: the goal is where the robot stands, facing
+    the target (``robust``; ``paper`` refuses such a target)."""
 
 
 # ---------------------------------------------------------------- navigation

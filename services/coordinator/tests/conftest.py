@@ -238,6 +238,7 @@ class FakeGrounding:
     def __init__(self, bus: Bus) -> None:
         self.codec = RosCodec()
         self.error: ErrorInfo | None = None
+        self.reached = False
         self.calls: list[tuple[bytes, GoalQuery]] = []
         self._handle = bus.serve(keys.grounding_goal(), self._on_goal)
 
@@ -264,6 +265,7 @@ class FakeGrounding:
                 pixel=(u, v),
                 standoff_m=0.0,
                 method=goal_query.method or GroundingMethod.ROBUST,
+                reached=self.reached,
             ),
         )
 

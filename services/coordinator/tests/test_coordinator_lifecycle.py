@@ -331,3 +331,15 @@ def test_estimate_only_request_ends_with_the_goal_and_never_moves(world) -> None
     assert final.goal is not None and final.goal.goal.position.x == pytest.approx(3.0)
     assert "staying here" in final.message and final.result is None
     assert world.navigator.commands == []
+
+
+def test_a_target_within_the_standoff_is_announced_as_reached(world) -> None:
+    world.start()
+    world.ready()
+    world.grounding.reached = True
+    world.submit(TEXT, "r1")
+    world.navigator.wait_command()  # the robot still turns to face it
+    [navigating] = [e for e in world.events.wait_stage("r1", S.NAVIGATING) if e.goal]
+    assert navigating.message.startswith("The mailbox is right here")
+    world.navigator.finish("r1", NavOutcome.SUCCEEDED)
+    assert world.events.wait_terminal("r1")[-1].stage is S.SUCCEEDED

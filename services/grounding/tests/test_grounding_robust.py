@@ -138,15 +138,27 @@ def test_standoff_table_and_override() -> None:
     assert floor_distance(own.goal.position, own.target) == pytest.approx(1.2)
 
 
-def test_target_within_the_standoff_is_an_error() -> None:
+def test_target_within_the_standoff_is_reached_already() -> None:
     # Camera looking straight down the map z axis (identity): the target's floor position is
     # its optical (X, Y) = (0.199·z, -0.001·z), 0.199 m from the robot at z = 1.
     identity = FORWARD.model_copy(
         update={"rotation": Quaternion(), "translation": Point3(x=0.0, y=0.0, z=0.0)}
     )
-    error = failure(depth_of(1.0), query(transform=identity))
-    assert error.code is ErrorCode.GROUNDING_FAILED
-    assert "closer than the standoff" in error.message and "0.20 m" in error.message
+    estimate = robust_goal(depth_of(1.0), query(transform=identity), PARAMS)
+    assert estimate.reached and estimate.standoff_m == 0.3  # a person
+    # The goal is where the robot stands, turned to the target.
+    g = estimate.goal
+    assert (g.position.x, g.position.y) == (0.0, 0.0)
+    t = estimate.target
+    assert g.yaw == pytest.approx(math.atan2(t.y, t.x))
+    assert not robust_goal(depth_of(5.0), query(), PARAMS).reached
+    # Right below the camera the goal keeps the camera's heading (here +x: identity's z is up).
+    below = query(transform=identity, bbox=BBox(x_min=318.0, y_min=238.0, x_max=322.0, y_max=242.0))
+    straight = robust_goal(depth_of(1.0), below, PARAMS)
+    assert straight.reached and straight.goal.yaw is not None and math.isfinite(straight.goal.yaw)
+    # The paper's method refuses such a target.
+    with pytest.raises(GroundingError, match="closer than the standoff"):
+        paper_goal(depth_of(0.2), query(transform=identity), PARAMS)
 
 
 # ---------------------------------------------------------------- which pixels

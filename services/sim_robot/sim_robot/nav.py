@@ -28,6 +28,14 @@ empty frame id counts as map) or with non-finite values are accepted and aborted
 NavigateToPose's TF_ERROR / UNKNOWN and a message saying why; Nav2 too accepts every goal and
 fails it in the behaviour tree.
 
+Planning is inline by default: a plan is computed within the control step that needs it.
+With ``defer_plans`` it runs elsewhere, as Nav2's planner server runs apart from its controller:
+the step that needs a path makes a :class:`PlanRequest` (:attr:`NavCore.awaited_plan`) and the
+robot holds still, its goal EXECUTING, until :meth:`NavCore.finish_plan` brings the path or
+the :class:`PlanError`; a plan for a goal that was meanwhile canceled, preempted or ended is
+discarded. Time spent waiting for a path does not count towards the progress checker's
+timeout (Nav2's progress checker runs only while the controller follows a path).
+
 Time only advances through :meth:`NavCore.step`, so the whole thing is unit-testable.
 """
 
@@ -138,6 +146,24 @@ class _Behaviour:
     """Radians, seconds or metres still to go."""
 
 
+@dataclass(frozen=True)
+class PlanRequest:
+    """A path the server waits for: from the robot to a goal, around the other robots."""
+
+    seq: int
+    """Unique per NavCore: a result is matched to the request it answers by it."""
+    goal_id: bytes
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    obstacles: tuple[Circle, ...]
+    asked_at: float
+    """The NavCore's clock when it was made."""
+
+
+PlanOutcome = Path | PlanError
+"""What planning gives: a path, or the planner's error."""
+
+
 @dataclass
 class Goal:
     """One goal the server knows about."""
@@ -158,6 +184,8 @@ class Goal:
     path_index: int = 0
     needs_plan: bool = True
     planned_at: float = -math.inf
+    pending_plan: PlanRequest | None = None
+    """The plan asked for and not yet received (deferred planning only)."""
     behaviour: _Behaviour | None = None
     progress_at: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """(x, y, time) where the progress checker last saw the robot make progress."""
@@ -208,10 +236,14 @@ class NavCore:
         params: NavParams | None = None,
         *,
         map_frame: str = "map",
+        defer_plans: bool = False,
+        planner: Planner | None = None,
     ) -> None:
         self.params = params or NavParams()
         self.map_frame = map_frame
-        self.planner = Planner(grid, self.params.cost_params())
+        self.defer_plans = defer_plans
+        self.planner = planner or Planner(grid, self.params.cost_params())
+        """The global planner (default: one on ``grid`` with the parameters' costs)."""
         self.x, self.y, self.yaw = start.x, start.y, start.yaw
         self.clock = 0.0
         self.obstacles: list[Circle] = []
@@ -220,6 +252,7 @@ class NavCore:
         """Bumped on every status change, so adapters know when to publish the status list."""
         self._goals: dict[bytes, Goal] = {}
         self._active: Goal | None = None
+        self._plan_seq = 0
 
     # ------------------------------------------------------------ queries
 
@@ -240,6 +273,14 @@ class NavCore:
     def active(self) -> Goal | None:
         """The goal the robot is working on."""
         return self._active
+
+    @property
+    def awaited_plan(self) -> PlanRequest | None:
+        """The plan the robot waits for, while its goal still wants it (deferred planning)."""
+        goal = self._active
+        if goal is None or goal.status != GoalStatus.EXECUTING:
+            return None
+        return goal.pending_plan
 
     # ------------------------------------------------------------ commands
 
@@ -317,6 +358,26 @@ class NavCore:
         self.x, self.y, self.yaw = pose.x, pose.y, _wrap(pose.yaw)
         return None
 
+    def finish_plan(self, request: PlanRequest, outcome: PlanOutcome) -> bool:
+        """Deliver the path (or error) planned for ``request``; False if it was discarded."""
+        goal = self._active
+        if goal is None or goal.pending_plan is not request:
+            return False  # its goal ended or was preempted (or placed), or it was never asked
+        if goal.status != GoalStatus.EXECUTING:
+            return False  # canceling: the next step ends the goal
+        goal.pending_plan = None
+        # Waiting for the planner is not a failure to make progress.
+        x0, y0, t0 = goal.progress_at
+        goal.progress_at = (x0, y0, t0 + self.clock - request.asked_at)
+        if isinstance(outcome, PlanError):
+            # Nav2 gives up at once on an occupied goal; one that another robot crossed while
+            # this one was on its way is worth waiting for (the recoveries include a wait).
+            transient = outcome.by_robot and goal.path is not None
+            self._fail(goal, outcome.code, outcome.message, recoverable=transient or None)
+        else:
+            goal.path, goal.path_index, goal.needs_plan = outcome, 0, False
+        return True
+
     def step(self, dt: float) -> None:
         """Advance time by ``dt`` s in ``control_period`` steps."""
         if not dt >= 0.0 or math.isinf(dt):
@@ -375,9 +436,12 @@ class NavCore:
         if goal.behaviour is not None:
             self._behave(goal, goal.behaviour, h)
             return
-        if goal.needs_plan or self._blocked(goal):
-            if not self._plan(goal):
-                return
+        if goal.pending_plan is None and (goal.needs_plan or self._blocked(goal)):
+            self._plan(goal)
+            if goal is not self._active or goal.behaviour is not None:
+                return  # the plan failed: the goal ended, or a recovery starts next step
+        if goal.pending_plan is not None:
+            return  # holding still until the planner has a path
         p = self.params
         # Like Nav2's goal checker: arrival is judged at the path's end (a NavFn tolerance may
         # have moved it off an occupied goal).
@@ -400,21 +464,27 @@ class NavCore:
             goal.path, goal.path_index, self.obstacles, self.params.robot_radius
         )
 
-    def _plan(self, goal: Goal) -> bool:
-        """Plan for ``goal``; on failure abort or recover, and return False."""
+    def _plan(self, goal: Goal) -> None:
+        """Ask for a path for ``goal``: computed now, or later by whoever takes the request."""
         goal.planned_at = self.clock
+        self._plan_seq += 1
+        request = PlanRequest(
+            seq=self._plan_seq,
+            goal_id=goal.goal_id,
+            start=(self.x, self.y),
+            goal=(goal.request.x, goal.request.y),
+            obstacles=tuple(self.obstacles),
+            asked_at=self.clock,
+        )
+        goal.pending_plan = request
+        if self.defer_plans:
+            return
+        outcome: PlanOutcome
         try:
-            path = self.planner.plan(
-                (self.x, self.y), (goal.request.x, goal.request.y), self.obstacles
-            )
+            outcome = self.planner.plan(request.start, request.goal, request.obstacles)
         except PlanError as exc:
-            # Nav2 gives up at once on an occupied goal; one that another robot crossed while
-            # this one was on its way is worth waiting for (the recoveries include a wait).
-            transient = exc.by_robot and goal.path is not None
-            self._fail(goal, exc.code, exc.message, recoverable=transient or None)
-            return False
-        goal.path, goal.path_index, goal.needs_plan = path, 0, False
-        return True
+            outcome = exc
+        self.finish_plan(request, outcome)
 
     def _fail(
         self, goal: Goal, code: Nav2Error, message: str, *, recoverable: bool | None = None
@@ -532,6 +602,7 @@ class NavCore:
         goal.status, goal.error_code, goal.error_msg = status, code, message
         goal.ended_at = self.clock
         goal.behaviour = None
+        goal.pending_plan = None
         if self._active is goal:
             self._active = None
         self._changed()

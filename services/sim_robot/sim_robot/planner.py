@@ -15,13 +15,17 @@ the grid (START_OUTSIDE_MAP / GOAL_OUTSIDE_MAP), the start inside an obstacle
 (GOAL_OCCUPIED, Smac 2D's check), no path (NO_VALID_PATH). A start merely within the robot
 radius of an obstacle is allowed, as NavFn does by clearing the robot's cell: the search may
 leave it through inscribed cells whose clearance only grows.
+
+A plan may be given a cancel checker (Nav2's ``cancel_checker`` of ``createPlan``): the search
+asks it every :data:`CANCEL_CHECK_EVERY` expansions and stops with :class:`PlanCanceled` once it
+says the path is no longer wanted.
 """
 
 from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +37,8 @@ LETHAL = 254
 INSCRIBED = 253
 MAX_INFLATED = 252
 SQRT2 = math.sqrt(2.0)
+CANCEL_CHECK_EVERY = 1024
+"""Expansions between two calls of a plan's cancel checker (~1 ms of search)."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +74,10 @@ class PlanError(Exception):
         self.code = code
         self.message = message
         self.by_robot = by_robot
+
+
+class PlanCanceled(Exception):
+    """The plan's cancel checker said the path is no longer wanted (Nav2's PlannerCancelled)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,8 +204,14 @@ class Planner:
         start: tuple[float, float],
         goal: tuple[float, float],
         obstacles: Sequence[Circle] = (),
+        *,
+        canceled: Callable[[], bool] | None = None,
     ) -> Path:
-        """Plan from ``start`` to ``goal``; raise :class:`PlanError` with Nav2's code if not."""
+        """Plan from ``start`` to ``goal``; raise :class:`PlanError` with Nav2's code if not.
+
+        ``canceled`` is polled during the search; once it returns True the plan stops with
+        :class:`PlanCanceled`.
+        """
         g, p = self.grid, self.params
         where = f"failed to plan from {_point(*start)} to {_point(*goal)}"
         start_cell, goal_cell = g.cell(*start), g.cell(*goal)
@@ -234,7 +250,7 @@ class Planner:
         if start_cell == goal_cell:
             points = np.array([start, goal], dtype=float)
             return Path(points, _arc(points))
-        cells, expansions = self._search(flat, clearance, start_cell, goal_cell)
+        cells, expansions = self._search(flat, clearance, start_cell, goal_cell, canceled)
         if cells is None:
             raise PlanError(
                 Nav2Error.NO_VALID_PATH,
@@ -275,6 +291,7 @@ class Planner:
         clearance: np.ndarray,
         start: tuple[int, int],
         goal: tuple[int, int],
+        canceled: Callable[[], bool] | None = None,
     ) -> tuple[list[tuple[int, int]] | None, int]:
         """A* on 8-connected cells; returns the cell path (or None) and the expansion count."""
         width = self._width
@@ -317,6 +334,8 @@ class Planner:
                 return self._cells(parent, t, width), expansions
             closed[i] = 1
             expansions += 1
+            if canceled is not None and expansions % CANCEL_CHECK_EVERY == 0 and canceled():
+                raise PlanCanceled(f"canceled after {expansions} cells searched")
             gi = g_cost[i]
             escaping = costs[i] >= INSCRIBED
             for offset, length in moves:

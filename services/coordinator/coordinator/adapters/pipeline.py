@@ -139,11 +139,13 @@ class RequestPipeline:
                 goal=estimate,
             )
             return
-        if not run.advance(
-            RequestStage.NAVIGATING,
-            f"Going to the {detection.label} at ({position.x:.2f}, {position.y:.2f})",
-            goal=estimate,
-        ):
+        message = (
+            f"The {detection.label} is right here, within {estimate.standoff_m:.2f} m; turning "
+            "to face it"
+            if estimate.reached
+            else f"Going to the {detection.label} at ({position.x:.2f}, {position.y:.2f})"
+        )
+        if not run.advance(RequestStage.NAVIGATING, message, goal=estimate):
             return
         self._navigate(link, run, estimate)
 

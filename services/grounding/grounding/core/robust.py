@@ -27,7 +27,8 @@
    unreachable space moves to the nearest free cell reachable from the robot, and turns to face
    the target again from there; ``snapped_m`` reports how far it moved.
 
-A target within δ of the robot (on the floor plane) is an error, as in ``paper``.
+A target within δ of the robot (on the floor plane) is reached already: the goal is where the
+robot stands, facing the target (``reached``), so the robot only turns. ``paper`` refuses it.
 """
 
 from __future__ import annotations
@@ -60,6 +61,10 @@ from shared.messages import (
 )
 
 FloatArray = npt.NDArray[np.float64]
+
+MIN_FACING_M = 1e-3
+"""Closer than this on the floor, the direction to the target is noise: the goal keeps the
+camera's heading instead."""
 
 
 @dataclass(frozen=True)
@@ -214,19 +219,21 @@ def robust_goal(
     distance = math.hypot(dx, dy)
     require_finite("target", *target, distance)
     standoff = query_standoff(query, params)
-    if distance <= standoff:
-        raise GroundingError(
-            ErrorCode.GROUNDING_FAILED,
-            f"target is closer than the standoff: {query.label!r} at {distance:.2f} m on the "
-            f"floor, standoff {standoff:.2f} m",
-        )
-    goal_x = float(target[0]) - standoff * dx / distance
-    goal_y = float(target[1]) - standoff * dy / distance
+    reached = distance <= standoff
+    if reached:
+        goal_x, goal_y = robot
+    else:
+        goal_x = float(target[0]) - standoff * dx / distance
+        goal_y = float(target[1]) - standoff * dy / distance
     snapped: float | None = None
     if free_space is not None:
         snap = free_space.snap((goal_x, goal_y), robot, params.max_snap_m)
         goal_x, goal_y, snapped = snap.x, snap.y, snap.moved_m
-    yaw = math.atan2(float(target[1]) - goal_y, float(target[0]) - goal_x)
+    to_target = (float(target[0]) - goal_x, float(target[1]) - goal_y)
+    if math.hypot(*to_target) < MIN_FACING_M:
+        # Right below the camera: keep the heading the camera looks along.
+        to_target = (float(rotation[0, 2]), float(rotation[1, 2]))
+    yaw = math.atan2(to_target[1], to_target[0])
     pixel = (k.cx + k.fx * a, k.cy + k.fy * b)
     require_finite("goal", goal_x, goal_y, yaw, *pixel)
     return GoalEstimate(
@@ -237,4 +244,5 @@ def robust_goal(
         standoff_m=standoff,
         method=GroundingMethod.ROBUST,
         snapped_m=snapped,
+        reached=reached,
     )

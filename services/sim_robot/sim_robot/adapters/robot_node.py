@@ -7,9 +7,10 @@ NavigateToPose's send_goal / get_result / cancel_goal services, its feedback (10
 status (latched). Rates are in wall-clock time, every stamp is simulated time
 (:class:`SimClock`). On the bus, whatever the link: publishes its pose as
 :class:`SimRobotState` and treats every other robot's (from this process or another) as an
-obstacle and draws it in its images; serves ``keys.sim_pose`` to place the robot. Two threads:
-motion (steps the NavCore, publishes TF, feedback, status, state) and camera (renders and
-publishes frames).
+obstacle and draws it in its images; serves ``keys.sim_pose`` to place the robot. Three
+threads: motion (steps the NavCore, publishes TF, feedback, status, state), planner (computes
+the paths the NavCore asks for, :class:`PlanWorker`: a long plan never holds the motion up) and
+camera (renders and publishes frames).
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from shared.ros import (
     tf_message,
 )
 from shared.settings import RobotConfig
+from sim_robot.adapters.plan_worker import PlanWorker
 from sim_robot.adapters.ros_link import RosLink, ZenohRosLink
 from sim_robot.camera import (
     OPTICAL_FRAME,
@@ -62,8 +64,8 @@ from sim_robot.camera import (
 from sim_robot.clock import SimClock
 from sim_robot.ground_truth import FrameHistory
 from sim_robot.mapping import OccupancyMap, occupancy_grid_values
-from sim_robot.nav import Goal, GoalRequest, NavCore, NavParams
-from sim_robot.planner import Circle
+from sim_robot.nav import Goal, GoalRequest, NavCore, NavParams, PlanOutcome, PlanRequest
+from sim_robot.planner import Circle, Planner
 from sim_robot.render import Renderer
 from sim_robot.world import World
 
@@ -83,6 +85,7 @@ class RobotNode:
     """A simulated robot: renders, publishes sensors, TF and map, and serves NavigateToPose.
 
     ``link`` carries its ROS side (default: the bridge's keys on ``bus``); the node owns it.
+    ``planner``: the global planner on ``grid`` (default: one with ``nav``'s costs).
     """
 
     def __init__(
@@ -102,6 +105,7 @@ class RobotNode:
         depth_encoding: str = "16UC1",
         result_timeout_s: float = 3600.0,
         noise_seed: int | None = None,
+        planner: Planner | None = None,
     ) -> None:
         self.robot = robot
         self.history = history
@@ -116,9 +120,14 @@ class RobotNode:
         self._tf_period = 1.0 / tf_rate
         self._depth_encoding = depth_encoding
         self._result_timeout = result_timeout_s
-        self.nav = NavCore(start, grid, nav, map_frame=robot.map_frame)
+        self.nav = NavCore(
+            start, grid, nav, map_frame=robot.map_frame, defer_plans=True, planner=planner
+        )
         # Guards `nav`; notified whenever a goal may have ended.
         self._cond = threading.Condition()
+        self._planner = PlanWorker(
+            self.nav.planner, self._on_plan, name=f"sim-{robot.name}-planner"
+        )
         # The pose and stamp of the last /tf, replaced whole (no lock): the camera renders from
         # it without waiting for a motion tick that is busy planning.
         self._view: tuple[Pose2D, float] = (self.nav.pose, clock.now())
@@ -183,6 +192,7 @@ class RobotNode:
             self._bus.subscribe(keys.sim_robot_state(), self._on_state),
         ]
         self._publish_status()
+        self._planner.start()
         for name, target in (("motion", self._motion_loop), ("camera", self._camera_loop)):
             thread = threading.Thread(
                 target=target, name=f"sim-{self.robot.name}-{name}", daemon=True
@@ -205,6 +215,7 @@ class RobotNode:
             self._cond.notify_all()
         self._stop.set()
         deadline = time.monotonic() + timeout
+        self._planner.close(timeout)
         for thread in self._threads:
             thread.join(max(0.0, deadline - time.monotonic()))
             if thread.is_alive():
@@ -271,6 +282,8 @@ class RobotNode:
                 now = self.clock.now()
                 self.nav.obstacles = obstacles
                 self.nav.step(now - last)
+                # Under the lock, so the worker never starts a plan the core no longer awaits.
+                self._planner.want(self.nav.awaited_plan)
                 pose = self.nav.pose
                 feedback = None
                 active = self.nav.active
@@ -324,6 +337,13 @@ class RobotNode:
                 self._publish_latched()
 
         self._run_every(self._tf_period, tick)
+
+    def _on_plan(self, request: PlanRequest, outcome: PlanOutcome) -> None:
+        with self._cond:
+            used = self.nav.finish_plan(request, outcome)
+            self._cond.notify_all()
+        if not used:
+            log.debug("robot %s: stale plan %d discarded", self.robot.name, request.seq)
 
     def _camera_loop(self) -> None:
         mount = self._world.camera.mount
