@@ -55,23 +55,12 @@ BRIDGE_ACTION_SERVERS = "@/*/@ros2_lv/AS/**"
 """Liveliness tokens of the action servers a bridge routes."""
 
 
-def _bridge_binary() -> str:
-    value = os.environ.get("LANGNAV_BRIDGE", "")
-    if not value or not Path(value).is_file():
-        pytest.skip(
-            f"zenoh-bridge-ros2dds not built (LANGNAV_BRIDGE={value!r}): `make bridge` builds "
-            "deploy/bridge (~10 min, needs libclang-dev)"
-        )
-    return value
-
-
 # ------------------------------------------------------------------------------------ fixtures
 
 
 @pytest.fixture(scope="module")
-def loopback() -> Iterator[None]:
+def loopback(bridge_binary: str) -> Iterator[None]:
     """DDS discovery over loopback only, for our nodes and the bridge (skip without a bridge)."""
-    _bridge_binary()
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("CYCLONEDDS_URI", LOOPBACK_CONFIG)
         yield
@@ -92,12 +81,14 @@ def robot(loopback: None, domain: int) -> Iterator[RosNode]:
 
 
 @pytest.fixture(scope="module")
-def bridge(router: str, domain: int, loopback: None, bus: ZenohBus) -> Iterator[None]:
+def bridge(
+    router: str, domain: int, loopback: None, bus: ZenohBus, bridge_binary: str
+) -> Iterator[None]:
     """Run our zenoh-bridge-ros2dds with the compose config, as a client of ``router``."""
     env = {**os.environ, "ROS_DISTRO": "jazzy", "RUST_LOG": "warn"}
     proc = subprocess.Popen(
         [
-            _bridge_binary(),
+            bridge_binary,
             "-c", str(BRIDGE_CONFIG),
             "--namespace", f"/{NAMESPACE}",
             "--domain", str(domain),

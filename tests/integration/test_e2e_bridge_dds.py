@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import time
 from pathlib import Path
@@ -46,16 +45,6 @@ ROUTES = {
 """What the bridge must route from DDS to Zenoh (its liveliness tokens, `/` written `§`)."""
 
 
-def _bridge_binary() -> str:
-    value = os.environ.get("LANGNAV_BRIDGE", "")
-    if not value or not Path(value).is_file():
-        pytest.skip(
-            f"zenoh-bridge-ros2dds not built (LANGNAV_BRIDGE={value!r}): `make bridge` builds "
-            "deploy/bridge (~10 min, needs libclang-dev)"
-        )
-    return value
-
-
 def _routes(bus: ZenohBus) -> set[str]:
     """Return the bridge's routes as ``<kind>/<key>`` (from ``@/<zid>/@ros2_lv/<kind>/<key>/…``)."""
     tokens = bus.alive("@/*/@ros2_lv/**", timeout=2.0)
@@ -76,8 +65,8 @@ def _request_over_http(base_url: str, text: str, timeout: float) -> list[Request
     raise AssertionError(f"request did not end within {timeout} s: {record}")
 
 
-def test_a_chat_request_runs_over_dds_and_the_bridge(tmp_path: Path) -> None:
-    bridge = _bridge_binary()
+def test_a_chat_request_runs_over_dds_and_the_bridge(tmp_path: Path, bridge_binary: str) -> None:
+    bridge = bridge_binary
     domain = random.randrange(100, 200)
     router_port = free_port()
     router = f"tcp/127.0.0.1:{router_port}"
