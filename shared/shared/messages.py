@@ -220,6 +220,9 @@ class GoalQuery(Model):
     window_radius: int | None = Field(default=None, ge=0)
     robot: str | None = None
     """The robot the image is from: grounding checks the goal against that robot's map."""
+    robot_position: Point3 | None = None
+    """Where the robot's base is (``camera_to_map``'s parent frame) at the image stamp: robust
+    measures the standoff from it. None: from the camera's floor point."""
     depth_offset: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] = (0, 0)
 
 

@@ -165,6 +165,11 @@ def test_capture_looks_up_the_camera_at_the_image_stamp() -> None:
     assert view.camera_to_map.parent_frame == "map"
     assert view.camera_to_map.child_frame == OPTICAL
     assert view.camera_to_map.translation.x == pytest.approx(2.0)  # halfway 0.9 -> 1.1
+    assert view.base_in_map is None  # not asked for
+    # A base frame TF does not link to the map: no base position, the capture still works.
+    store = fresh_store(clock)
+    view = capture(store, tf_buffer(), map_frame="map", max_age_s=2.0, wait_s=0.0, base_frame="b")
+    assert view.base_in_map is None and view.camera_to_map.child_frame == OPTICAL
 
 
 def capture_error(store: FrameStore, tf: TfBuffer | None = None) -> CaptureError:

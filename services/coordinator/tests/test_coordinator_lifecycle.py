@@ -104,6 +104,9 @@ def test_success_end_to_end(world) -> None:
     )
     t = goal_query.camera_to_map
     assert (t.parent_frame, t.child_frame) == ("map", "camera_color_optical_frame")
+    # The base at the image stamp (map -> odom adds 1 m in x), for robust's standoff.
+    base = goal_query.robot_position
+    assert base is not None and (base.x, base.y) == pytest.approx((3.0, 1.0))
     # At the image stamp the base is halfway between its two /tf samples (x 1.9 and 2.1).
     assert (t.translation.x, t.translation.y, t.translation.z) == pytest.approx((3.0, 1.1, 0.3))
     # Facing +y with z forward: a -90 deg turn about x.

@@ -138,6 +138,23 @@ def test_standoff_table_and_override() -> None:
     assert floor_distance(own.goal.position, own.target) == pytest.approx(1.2)
 
 
+def test_the_standoff_is_measured_from_the_base_when_the_query_gives_it() -> None:
+    # The camera at (1, 2) looks along +x; the target is 5 m ahead at about (6, 1.6).
+    camera = robust_goal(depth_of(5.0), query(), PARAMS)
+    base = Point3(x=0.7, y=2.0, z=0.0)  # the base 0.3 m behind the camera
+    from_base = robust_goal(depth_of(5.0), query(robot_position=base), PARAMS)
+    assert from_base.target == camera.target
+    t, g = from_base.target, from_base.goal.position
+    assert math.hypot(t.x - g.x, t.y - g.y) == pytest.approx(0.3)  # a person's δ
+    # On the line from the base, not from the camera.
+    cross = (t.x - base.x) * (g.y - base.y) - (t.y - base.y) * (g.x - base.x)
+    assert cross == pytest.approx(0.0, abs=1e-9)
+    # Reached is judged from the base too: 0.8 m behind a target 0.5 m ahead of the camera.
+    near = query(robot_position=Point3(x=0.2, y=2.0, z=0.0), standoff_m=0.6)
+    assert not robust_goal(depth_of(0.5), near, PARAMS).reached
+    assert robust_goal(depth_of(0.5), query(standoff_m=0.6), PARAMS).reached
+
+
 def test_target_within_the_standoff_is_reached_already() -> None:
     # Camera looking straight down the map z axis (identity): the target's floor position is
     # its optical (X, Y) = (0.199·z, -0.001·z), 0.199 m from the robot at z = 1.
@@ -152,10 +169,11 @@ def test_target_within_the_standoff_is_reached_already() -> None:
     t = estimate.target
     assert g.yaw == pytest.approx(math.atan2(t.y, t.x))
     assert not robust_goal(depth_of(5.0), query(), PARAMS).reached
-    # Right below the camera the goal keeps the camera's heading (here +x: identity's z is up).
-    below = query(transform=identity, bbox=BBox(x_min=318.0, y_min=238.0, x_max=322.0, y_max=242.0))
-    straight = robust_goal(depth_of(1.0), below, PARAMS)
-    assert straight.reached and straight.goal.yaw is not None and math.isfinite(straight.goal.yaw)
+    # With the target right above the base, the goal keeps the camera's heading (+90°: LEFT).
+    t = robust_goal(depth_of(1.0), query(transform=LEFT), PARAMS).target
+    above = query(transform=LEFT, robot_position=Point3(x=t.x, y=t.y, z=0.0))
+    straight = robust_goal(depth_of(1.0), above, PARAMS)
+    assert straight.reached and straight.goal.yaw == pytest.approx(math.pi / 2)
     # The paper's method refuses such a target.
     with pytest.raises(GroundingError, match="closer than the standoff"):
         paper_goal(depth_of(0.2), query(transform=identity), PARAMS)

@@ -65,6 +65,7 @@ class RequestPipeline:
                 map_frame=link.config.map_frame,
                 max_age_s=settings.frame_max_age_s,
                 wait_s=settings.frame_wait_s,
+                base_frame=link.config.base_frame,
             )
         except CaptureError as exc:
             run.fail(exc.error)
@@ -122,6 +123,7 @@ class RequestPipeline:
                         camera_to_map=view.camera_to_map,
                         method=settings.grounding_method,
                         robot=link.name,
+                        robot_position=view.base_in_map,
                         depth_offset=offset,
                     )
                 ),

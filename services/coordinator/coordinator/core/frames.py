@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from coordinator.core.tf import TfBuffer, TfError
 from shared.geometry import box_region
-from shared.messages import BBox, CameraIntrinsics, ErrorCode, ErrorInfo, Transform
+from shared.messages import BBox, CameraIntrinsics, ErrorCode, ErrorInfo, Point3, Transform
 from shared.ros import IMAGE, RosCodec, crop_image, stamp_to_seconds
 
 COLOR_ENCODINGS = frozenset({"rgb8", "bgr8", "rgba8", "bgra8", "mono8"})
@@ -205,6 +205,8 @@ class Capture:
     pair: FramePair
     intrinsics: CameraIntrinsics
     camera_to_map: Transform
+    base_in_map: Point3 | None = None
+    """Where the robot's base was at the image stamp, if TF links it to the map."""
 
 
 def capture(
@@ -214,8 +216,9 @@ def capture(
     map_frame: str,
     max_age_s: float,
     wait_s: float,
+    base_frame: str | None = None,
 ) -> Capture:
-    """Take the newest fresh pair and look up ``map <- camera`` at its stamp.
+    """Take the newest fresh pair and look up ``map <- camera`` (and the base) at its stamp.
 
     Raises :class:`CaptureError` (``no_frame`` or ``tf_unavailable``) when that is not possible.
     """
@@ -270,4 +273,13 @@ def capture(
                 message=f"Cannot place the camera in {map_frame!r} at the image time: {exc}",
             )
         ) from None
-    return Capture(pair=pair, intrinsics=intrinsics, camera_to_map=camera_to_map)
+    base_in_map: Point3 | None = None
+    if base_frame is not None:
+        try:
+            x, y, z = tf.lookup(map_frame, base_frame, color.stamp).translation
+            base_in_map = Point3(x=x, y=y, z=z)
+        except TfError:
+            pass  # grounding then measures from the camera's floor point
+    return Capture(
+        pair=pair, intrinsics=intrinsics, camera_to_map=camera_to_map, base_in_map=base_in_map
+    )

@@ -20,8 +20,9 @@
 4. Target: the median depth z of the cluster's samples, on the ray through the median of their
    normalised image coordinates ((u − cx)/fx, (v − cy)/fy) — the cluster's back-projected
    centre, robust to the cluster's own outliers — mapped into the map by T_map←camera.
-5. Goal: on the floor-plane line from the robot (the camera origin projected on the floor) to
-   the target, δ short of the target: a metric standoff wherever the target is in the image.
+5. Goal: on the floor-plane line from the robot (its base, ``robot_position``, or else the
+   camera origin projected on the floor) to the target, δ short of the target: a metric
+   standoff wherever the target is in the image.
    The goal faces the target (yaw along that line).
 6. With a map (:class:`~grounding.core.freespace.FreeSpace`), a goal in occupied, inflated or
    unreachable space moves to the nearest free cell reachable from the robot, and turns to face
@@ -62,9 +63,9 @@ from shared.messages import (
 
 FloatArray = npt.NDArray[np.float64]
 
-MIN_FACING_M = 1e-3
-"""Closer than this on the floor, the direction to the target is noise: the goal keeps the
-camera's heading instead."""
+MIN_FACING_M = 1e-9
+"""Closer than this on the floor (the target right below the robot), there is no direction to
+the target: the goal keeps the camera's heading instead."""
 
 
 @dataclass(frozen=True)
@@ -213,8 +214,8 @@ def robust_goal(
     a = float(np.median((fg.cols - k.cx) / k.fx))
     b = float(np.median((fg.rows - k.cy) / k.fy))
     target = to_map(query, rotation, np.array([a * z, b * z, z], dtype=np.float64))
-    t = query.camera_to_map.translation
-    robot = (t.x, t.y)
+    base = query.robot_position or query.camera_to_map.translation
+    robot = (base.x, base.y)
     dx, dy = float(target[0]) - robot[0], float(target[1]) - robot[1]
     distance = math.hypot(dx, dy)
     require_finite("target", *target, distance)
