@@ -632,6 +632,30 @@ class LangnavClient:
         self.close()
 
 
+# ---------------------------------------------------------------- CPU
+
+
+def cpu_seconds(pid: int) -> float:
+    """Return the CPU time (user + system) process ``pid`` has used, in seconds."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def stack_cpu(stack: Stack) -> dict[str, float]:
+    """Return the CPU seconds used so far by each process of ``stack``."""
+    return {name: cpu_seconds(proc.pid) for name, proc in stack.processes.items()}
+
+
+def print_cpu_per_request(
+    busy: Mapping[str, float], idle: Mapping[str, float], requests: int, indent: str = ""
+) -> None:
+    """Print each process's CPU per request: its CPU while busy less the same time at rest."""
+    print(f"{indent}CPU per request (whole request incl. its cancel, less the same time at rest):")
+    for name in busy:
+        per = 1000.0 * (busy[name] - idle.get(name, 0.0)) / requests
+        print(f"{indent}  {name:<12} {per:6.2f} ms")
+
+
 # ---------------------------------------------------------------- memory
 
 

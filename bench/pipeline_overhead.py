@@ -14,6 +14,7 @@ Run: ``.venv/bin/python bench/pipeline_overhead.py [--requests 100] [--warmup 5]
 from __future__ import annotations
 
 import argparse
+import time
 
 from _common import (
     STILL_ROBOTS,
@@ -23,11 +24,13 @@ from _common import (
     free_port,
     header,
     instant_vlm,
+    print_cpu_per_request,
     print_drift,
     print_overhead,
     robot_side_priority,
     run_main,
     running_stack,
+    stack_cpu,
 )
 
 TARGET_P95_MS = 50.0
@@ -57,10 +60,19 @@ def main() -> None:
                     raise SystemExit(f"warm-up request failed: {failed[0].error}")
                 print(f"   VLM answer (recorded once from the simulated server): {vlm.describe()}")
                 before = {"bot1": client.pose("bot1")}
+                start_cpu, started = stack_cpu(stack), time.monotonic()
                 timings = [client.run_request("bot1") for _ in range(args.requests)]
+                busy_cpu, elapsed = stack_cpu(stack), time.monotonic() - started
                 after = {"bot1": client.pose("bot1")}
+                time.sleep(elapsed)  # the same time at rest, to take the idle load out
+                rest_cpu = stack_cpu(stack)
     print_drift(before, after)
     print_overhead(timings, target_ms=TARGET_P95_MS)
+    print_cpu_per_request(
+        {name: busy_cpu[name] - start_cpu[name] for name in busy_cpu},
+        {name: rest_cpu[name] - busy_cpu[name] for name in busy_cpu},
+        len(timings),
+    )
 
 
 if __name__ == "__main__":
