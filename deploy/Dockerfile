@@ -38,6 +38,8 @@ LABEL org.opencontainers.image.title="langnav-${SERVICE}"
 RUN useradd --system --uid 10001 --user-group --no-create-home --shell /usr/sbin/nologin langnav
 # Root-owned and read-only for the service: it writes nothing but its logs (stdout).
 COPY --from=build /app/.venv /app/.venv
-ENV PATH=/app/.venv/bin:$PATH PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1
+# Two malloc arenas: with one per thread (glibc's default, up to 8 per core) the per-request
+# threads grew the coordinator from 107 to 149 MiB under load in bench/memory.py; 134 with two.
+ENV PATH=/app/.venv/bin:$PATH PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 MALLOC_ARENA_MAX=2
 USER 10001:10001
 CMD ["langnav-service"]
