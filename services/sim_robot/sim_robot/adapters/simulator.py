@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import re
+import threading
 
 from shared import keys
 from shared.bus import Bus, Closeable
@@ -16,9 +17,10 @@ from sim_robot.adapters.robot_node import RobotNode
 from sim_robot.adapters.ros_link import RosLink, ZenohRosLink
 from sim_robot.clock import SimClock
 from sim_robot.config import SimSettings
+from sim_robot.embedder import get_embedder
 from sim_robot.ground_truth import FrameHistory
 from sim_robot.mapping import build_map
-from sim_robot.vlm_server import VlmServerSettings, create_app
+from sim_robot.vlm_server import TargetChooser, VlmServerSettings, create_app
 from sim_robot.world import Pose, World
 
 log = logging.getLogger(__name__)
@@ -116,8 +118,12 @@ class Simulator:
                 raise ValueError(f"start pose of robot {robot.name}: {problem}")
         histories = [node.history for node in self.nodes]
         self.http: UvicornThread | None = None
+        self._chooser: TargetChooser | None = None
+        self._labels = sorted({o.label for o in world.objects})
         if settings.vlm_enabled:
-            app = create_app(lambda: histories, vlm_settings_for(world, settings.vlm))
+            vlm_settings = vlm_settings_for(world, settings.vlm)
+            self._chooser = TargetChooser(get_embedder, vlm_settings)
+            app = create_app(lambda: histories, vlm_settings, self._chooser)
             self.http = UvicornThread(
                 app, settings.vlm_host, settings.vlm_port, log_level=settings.log_level
             )
@@ -127,6 +133,15 @@ class Simulator:
         """Bring up the VLM server first (it may fail on a busy port), then the robots."""
         if self.http is not None:
             self.http.start()
+        if self._chooser is not None:
+            # Load the language model and embed the world's labels now, not on the first
+            # request (1-2 s), which the user would wait for.
+            threading.Thread(
+                target=self._chooser.class_embeddings,
+                args=(self._labels,),
+                name="sim-vlm-warm-up",
+                daemon=True,
+            ).start()
         for node in self.nodes:
             node.start()
             self._tokens.append(self._bus.declare_token(keys.alive("sim_robot", node.robot.name)))
