@@ -366,6 +366,7 @@ class NavCore:
         if goal.status != GoalStatus.EXECUTING:
             return False  # canceling: the next step ends the goal
         goal.pending_plan = None
+        goal.planned_at = self.clock  # re-plans are at most every replan_period from here
         # Waiting for the planner is not a failure to make progress.
         x0, y0, t0 = goal.progress_at
         goal.progress_at = (x0, y0, t0 + self.clock - request.asked_at)
@@ -466,7 +467,6 @@ class NavCore:
 
     def _plan(self, goal: Goal) -> None:
         """Ask for a path for ``goal``: computed now, or later by whoever takes the request."""
-        goal.planned_at = self.clock
         self._plan_seq += 1
         request = PlanRequest(
             seq=self._plan_seq,

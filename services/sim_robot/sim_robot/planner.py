@@ -38,7 +38,7 @@ INSCRIBED = 253
 MAX_INFLATED = 252
 SQRT2 = math.sqrt(2.0)
 CANCEL_CHECK_EVERY = 1024
-"""Expansions between two calls of a plan's cancel checker (~1 ms of search)."""
+"""Expansions between two calls of a plan's cancel checker (~3 ms of search)."""
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
-"""NavigateToPose state machine: planning, path following, recoveries, timing, feedback, cancel,
-preemption, bad goals — on small worlds, in simulated time only."""
+"""NavigateToPose state machine: planning (inline and deferred), path following, recoveries,
+timing, feedback, cancel, preemption, bad goals — on small worlds, in simulated time only."""
 
 from __future__ import annotations
 
@@ -12,8 +12,16 @@ import pytest
 from shared.messages import Pose2D
 from shared.ros import CancelReturn, GoalStatus, Nav2Error
 from sim_robot.mapping import MapParams, build_map
-from sim_robot.nav import ZERO_UUID, Feedback, GoalRequest, NavCore, NavParams
-from sim_robot.planner import Circle
+from sim_robot.nav import (
+    ZERO_UUID,
+    Feedback,
+    GoalRequest,
+    NavCore,
+    NavParams,
+    PlanOutcome,
+    PlanRequest,
+)
+from sim_robot.planner import Circle, PlanError
 from sim_robot.world import World, parse_world
 
 V, W, TOL, RADIUS = 0.26, 1.82, 0.25, 0.22
@@ -44,11 +52,38 @@ def _id() -> bytes:
 
 
 def _core(
-    x: float = 0.0, y: float = 0.0, yaw: float = 0.0, world: World = ROOM, **params: float
+    x: float = 0.0,
+    y: float = 0.0,
+    yaw: float = 0.0,
+    world: World = ROOM,
+    *,
+    defer_plans: bool = False,
+    **params: float,
 ) -> NavCore:
     nav = NavParams(**params)
     grid = build_map(world, MapParams(), reach=nav.inflation_radius + 0.05, include=[(x, y)])
-    return NavCore(Pose2D(x=x, y=y, yaw=yaw), grid, nav)
+    return NavCore(Pose2D(x=x, y=y, yaw=yaw), grid, nav, defer_plans=defer_plans)
+
+
+def _solve(core: NavCore, request: PlanRequest) -> PlanOutcome:
+    """Plan ``request`` as the adapter's planner worker does."""
+    try:
+        return core.planner.plan(request.start, request.goal, request.obstacles)
+    except PlanError as exc:
+        return exc
+
+
+def _run_deferred(core: NavCore, goal_id: bytes, dt: float = 0.1, limit: float = 300.0) -> int:
+    """Run a goal to its end, planning each awaited request after one step; return the plans."""
+    plans = 0
+    while not core.goal(goal_id).status.terminal:
+        assert core.clock < limit, "goal did not finish"
+        core.step(dt)
+        request = core.awaited_plan
+        if request is not None:
+            assert core.finish_plan(request, _solve(core, request))
+            plans += 1
+    return plans
 
 
 def _run(core: NavCore, goal_id: bytes, dt: float = 0.1, limit: float = 300.0) -> list[Feedback]:
@@ -404,3 +439,138 @@ def test_ended_goals_expire_and_shutdown_aborts() -> None:
     assert core.goal(running).error_msg == "shutting down"
     with pytest.raises(ValueError):
         core.step(-1.0)
+
+
+# ------------------------------------------------------------ deferred planning
+
+
+def test_a_deferred_plan_holds_the_robot_still_while_the_goal_keeps_executing() -> None:
+    core = _core(y=2.0, defer_plans=True)
+    gid = _id()
+    core.send_goal(gid, GoalRequest("map", 5.0, 2.0), stamp=1.0)
+    assert core.awaited_plan is None  # asked for by the first control step
+    core.step(0.05)
+    request = core.awaited_plan
+    assert request is not None
+    assert (request.goal_id, request.start, request.goal) == (gid, (0.0, 2.0), (5.0, 2.0))
+    # The planner takes 30 simulated seconds, three times the progress timeout.
+    for _ in range(600):
+        core.step(0.05)
+        assert core.awaited_plan is request  # asked for once
+        assert (core.x, core.y, core.yaw) == (0.0, 2.0, 0.0)
+        fb = core.feedback()
+        assert fb is not None and fb.distance_remaining == pytest.approx(5.0)
+    goal = core.goal(gid)
+    assert goal.status == GoalStatus.EXECUTING and goal.path is None
+    assert fb.navigation_time == pytest.approx(30.05)
+    assert core.finish_plan(request, _solve(core, request))
+    assert core.awaited_plan is None and goal.path is not None
+    assert not core.finish_plan(request, _solve(core, request))  # delivered once
+    started = core.clock
+    _run_deferred(core, gid, dt=0.05)
+    # Waiting for the path is not a failure to make progress.
+    assert goal.status == GoalStatus.SUCCEEDED and goal.recoveries == 0
+    assert core.clock - started == pytest.approx((5.0 - TOL) / V, abs=0.15)
+
+
+def test_a_plan_for_a_canceled_goal_is_discarded() -> None:
+    core = _core(y=2.0, defer_plans=True)
+    gid = _id()
+    core.send_goal(gid, GoalRequest("map", 5.0, 2.0), stamp=1.0)
+    core.step(0.05)
+    request = core.awaited_plan
+    assert request is not None
+    core.cancel(gid, 0.0)
+    assert core.awaited_plan is None  # no longer wanted: the worker may abandon it
+    assert not core.finish_plan(request, _solve(core, request))
+    core.step(0.05)
+    assert core.goal(gid).status == GoalStatus.CANCELED
+    assert core.goal(gid).path is None
+    assert not core.finish_plan(request, _solve(core, request))
+    core.step(1.0)
+    assert (core.x, core.y) == (0.0, 2.0)
+
+
+def test_a_plan_for_a_preempted_goal_is_discarded_and_the_new_goal_gets_its_own() -> None:
+    core = _core(defer_plans=True)
+    old, new = _id(), _id()
+    core.send_goal(old, GoalRequest("map", 5.0, 2.0), stamp=1.0)
+    core.step(0.05)
+    stale = core.awaited_plan
+    assert stale is not None
+    core.send_goal(new, GoalRequest("map", -2.0, -2.0), stamp=2.0)
+    assert core.goal(old).status == GoalStatus.ABORTED
+    assert not core.finish_plan(stale, _solve(core, stale))
+    assert core.goal(new).path is None
+    core.step(0.05)
+    fresh = core.awaited_plan
+    assert fresh is not None and fresh.goal_id == new and fresh.seq > stale.seq
+    assert core.finish_plan(fresh, _solve(core, fresh))
+    _run_deferred(core, new)
+    assert core.goal(new).status == GoalStatus.SUCCEEDED
+    assert math.hypot(-2.0 - core.x, -2.0 - core.y) <= TOL
+
+    # Placing the robot ends its goal: the plan under way is stale too.
+    gid = _id()
+    core.send_goal(gid, GoalRequest("map", 5.0, 2.0), stamp=3.0)
+    core.step(0.05)
+    request = core.awaited_plan
+    assert request is not None
+    assert core.place(Pose2D(x=0.0, y=0.0)) is None
+    assert not core.finish_plan(request, _solve(core, request))
+
+
+def test_deferred_plan_failures_end_goals_with_the_same_codes_and_messages() -> None:
+    for goal in ((3.0, 0.1), (3.65, 0.0), (30.0, 0.0)):
+        ended = []
+        for defer in (False, True):
+            core = _core(defer_plans=defer)
+            gid = _id()
+            core.send_goal(gid, GoalRequest("map", *goal), stamp=1.0)
+            plans = _run_deferred(core, gid)
+            assert plans == (1 if defer else 0)
+            g = core.goal(gid)
+            ended.append((g.status, g.error_code, g.error_msg, core.clock))
+        assert ended[0] == ended[1]
+        assert ended[0][1] in (Nav2Error.GOAL_OCCUPIED, Nav2Error.GOAL_OUTSIDE_MAP)
+
+    # No way in: every recovery's re-plan is a deferred request of its own.
+    core = _core(defer_plans=True)
+    gid = _id()
+    core.send_goal(gid, GoalRequest("map", -3.0, 3.0), stamp=1.0)
+    assert _run_deferred(core, gid) == 7  # the first plan and one after each recovery
+    goal = core.goal(gid)
+    assert (goal.status, goal.error_code, goal.recoveries) == (
+        GoalStatus.ABORTED,
+        Nav2Error.NO_VALID_PATH,
+        6,
+    )
+    assert "no valid path" in goal.error_msg
+
+
+def test_a_blocked_path_is_replanned_through_a_deferred_request() -> None:
+    core = _core(y=2.0, defer_plans=True)
+    gid = _id()
+    core.send_goal(gid, GoalRequest("map", 5.0, 2.0), stamp=1.0)
+    core.step(0.05)
+    first = core.awaited_plan
+    assert first is not None and core.finish_plan(first, _solve(core, first))
+    core.step(1.5)  # past the replan period
+    assert core.goal(gid).status == GoalStatus.EXECUTING and core.x > 0.2
+    other = Circle("robot bot2", 2.5, 2.0, RADIUS)
+    core.obstacles = [other]
+    core.step(0.05)
+    request = core.awaited_plan
+    assert request is not None and request.obstacles == (other,)
+    held = (core.x, core.y, core.yaw)
+    core.step(0.5)
+    assert (core.x, core.y, core.yaw) == held
+    assert core.finish_plan(request, _solve(core, request))
+    closest = math.inf
+    while not core.goal(gid).status.terminal:
+        assert core.clock < 120
+        core.step(0.05)
+        assert core.awaited_plan is None  # the new path goes round it
+        closest = min(closest, math.hypot(core.x - 2.5, core.y - 2.0))
+    assert core.goal(gid).status == GoalStatus.SUCCEEDED
+    assert closest > 2 * RADIUS

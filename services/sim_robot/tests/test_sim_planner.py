@@ -9,7 +9,17 @@ import pytest
 
 from shared.ros import OCCUPANCY_GRID, Nav2Error, RosCodec
 from sim_robot.mapping import MapParams, build_map, occupancy_grid_values
-from sim_robot.planner import INSCRIBED, LETHAL, Circle, CostParams, PlanError, Planner, inflate
+from sim_robot.planner import (
+    CANCEL_CHECK_EVERY,
+    INSCRIBED,
+    LETHAL,
+    Circle,
+    CostParams,
+    PlanCanceled,
+    PlanError,
+    Planner,
+    inflate,
+)
 from sim_robot.world import load_world, parse_world
 
 WORLD = parse_world(
@@ -195,3 +205,18 @@ def test_shipped_worlds_plan_between_their_start_and_far_corners() -> None:
         planner.plan((0.0, 0.0), (5.0, -1.0))
     assert caught.value.code == Nav2Error.GOAL_OCCUPIED
     assert "inside the mailbox" in caught.value.message
+
+
+def test_a_plan_stops_soon_after_its_cancel_checker_says_so(planner: Planner) -> None:
+    asked: list[int] = []
+
+    def canceled() -> bool:
+        asked.append(1)
+        return len(asked) == 3
+
+    # Round the partition: thousands of cells expanded.
+    full = planner.plan((1.0, 1.0), (5.0, 0.8), canceled=lambda: False)
+    assert full.expansions > 3 * CANCEL_CHECK_EVERY
+    with pytest.raises(PlanCanceled, match=f"after {3 * CANCEL_CHECK_EVERY} cells"):
+        planner.plan((1.0, 1.0), (5.0, 0.8), canceled=canceled)
+    assert len(asked) == 3

@@ -11,7 +11,8 @@ through the planner's cancel checker, or never started if it was still queued.
 One worker per robot, as each Nav2 robot has its own planner server: a long plan of one robot
 never queues another robot's short one. A thread, not a process: the planner reads the
 robot's cost grid in place (a process would need its own copy of a 1.3 M-cell grid and of the
-obstacles per plan), and a search yields the GIL to the motion threads every few ms.
+obstacles per plan), and a search yields the GIL to the motion threads at the interpreter's
+switch interval (5 ms): /tf stays within tens of ms of its beat.
 """
 
 from __future__ import annotations

@@ -129,7 +129,7 @@ class RobotNode:
             self.nav.planner, self._on_plan, name=f"sim-{robot.name}-planner"
         )
         # The pose and stamp of the last /tf, replaced whole (no lock): the camera renders from
-        # it without waiting for a motion tick that is busy planning.
+        # it without waiting for a motion tick.
         self._view: tuple[Pose2D, float] = (self.nav.pose, clock.now())
         self._status_lock = threading.Lock()
         self._published_status = -1
