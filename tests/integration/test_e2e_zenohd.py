@@ -12,7 +12,6 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-import os
 import subprocess
 import threading
 import time
@@ -37,28 +36,17 @@ PROMPT = "I need to send a letter. Can you give me a way to send it?"
 START = (-1.93, 1.95)  # the paper's initial pose of this case
 
 
-def zenohd() -> str:
-    """Return the zenohd binary, or skip saying how to build it."""
-    value = os.environ.get("LANGNAV_ZENOHD", "")
-    if not value or not Path(value).is_file():
-        pytest.skip(
-            f"zenohd not built (LANGNAV_ZENOHD={value!r}): `make zenohd` builds it from crates.io "
-            "(~6 min); `make test` then runs these tests"
-        )
-    return value
-
-
-def zenohd_command(port: int) -> list[str]:
+def zenohd_command(zenohd: str, port: int) -> list[str]:
     """Return the command line of zenohd with compose's config, on loopback ``port``."""
-    return [zenohd(), "-c", str(ROUTER_CONFIG), "-l", f"tcp/127.0.0.1:{port}"]
+    return [zenohd, "-c", str(ROUTER_CONFIG), "-l", f"tcp/127.0.0.1:{port}"]
 
 
 @pytest.fixture(scope="module")
-def zenohd_router() -> Iterator[str]:
+def zenohd_router(zenohd_binary: str) -> Iterator[str]:
     """Yield the endpoint of a running zenohd."""
     port = free_port()
     proc = subprocess.Popen(
-        zenohd_command(port), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        zenohd_command(zenohd_binary, port), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     try:
 
@@ -132,7 +120,7 @@ async def _chat(url: str, text: str, timeout: float) -> list[RequestEvent]:
 
 @pytest.mark.e2e
 @pytest.mark.timeout(240)
-def test_letter_request_through_zenohd(tmp_path: Path) -> None:
+def test_letter_request_through_zenohd(tmp_path: Path, zenohd_binary: str) -> None:
     router_port = free_port()
     start = {"bot1": {"x": START[0], "y": START[1], "yaw": 0.0}}
     stack = Stack(
@@ -141,7 +129,7 @@ def test_letter_request_through_zenohd(tmp_path: Path) -> None:
             gateway_port=free_port(),
             vlm_server_port=free_port(),
             log_dir=tmp_path,
-            router_command=zenohd_command(router_port),
+            router_command=zenohd_command(zenohd_binary, router_port),
             env={"LANGNAV_SIM_START_POSES": json.dumps(start), "LANGNAV_SIM_SPEED": "4"},
         )
     )

@@ -351,11 +351,12 @@ class RosNode:
                 log.exception("service %s failed", name)
 
         def on_data(reader: Any) -> None:
-            samples = _take(reader)
+            # Under the lock: close() deletes the reader once it has set _closed, and a
+            # listener call may arrive on DDS's thread at any moment of that.
             with self._lock:
                 if self._closed:
                     return
-                for sample in samples:
+                for sample in _take(reader):
                     future = self._pool.submit(run, sample)
                     self._pending.add(future)
                     future.add_done_callback(self._pending.discard)
