@@ -204,9 +204,8 @@ class GroundingMethod(StrEnum):
 class GoalQuery(Model):
     """Turn a box into a map goal (payload: the aligned depth ``sensor_msgs/Image`` CDR).
 
-    The payload may be a crop of the depth image: ``depth_offset`` is the (column, row) of its
-    first pixel in the image that ``intrinsics`` and ``bbox`` describe. The coordinator sends
-    the box's region only (``shared.geometry.box_region``), a few kB instead of 600 kB.
+    The payload may be a crop of the depth image (``depth_offset``): the coordinator sends the
+    box's region only (``shared.geometry.box_region``), a few kB instead of 600 kB.
     """
 
     request_id: str
@@ -221,9 +220,11 @@ class GoalQuery(Model):
     robot: str | None = None
     """The robot the image is from: grounding checks the goal against that robot's map."""
     robot_position: Point3 | None = None
-    """Where the robot's base is (``camera_to_map``'s parent frame) at the image stamp: robust
-    measures the standoff from it. None: from the camera's floor point."""
-    depth_offset: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] = (0, 0)
+    """Where the robot's base is at the image stamp, in ``camera_to_map``'s parent frame:
+    robust measures the standoff from it. None: from the camera's floor point."""
+    depth_offset: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] | None = None
+    """The payload is a crop of the depth image: the (column, row) of its first pixel in the
+    image ``intrinsics`` and ``bbox`` describe. None: the payload is that whole image."""
 
 
 class GoalEstimate(Model):

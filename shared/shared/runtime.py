@@ -34,10 +34,18 @@ def interrupt_on_signals() -> None:
     """
 
     def on_sigint(signum: int, frame: FrameType | None) -> None:
+        _unwinding()
         raise KeyboardInterrupt
 
     def on_sigterm(signum: int, frame: FrameType | None) -> None:
+        _unwinding()
         raise SystemExit(128 + signum)
+
+    def _unwinding() -> None:
+        # Once: a second Ctrl-C must not break off the cleanup the first one started (the
+        # stack's own stop is bounded, and ends its children with SIGKILL if need be).
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
     signal.signal(signal.SIGINT, on_sigint)
     signal.signal(signal.SIGTERM, on_sigterm)

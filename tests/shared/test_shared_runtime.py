@@ -8,10 +8,10 @@ import sys
 
 import pytest
 
-# Waits in asyncio.run, as the evaluator does on a websocket; says "ready" once it waits and
-# "unwound" from its finally.
+# Waits in asyncio.run, as the evaluator does on a websocket; says "ready" once it waits,
+# "unwinding" when its finally starts (a cleanup that takes a while) and "unwound" at its end.
 TOOL = """
-import asyncio, sys
+import asyncio, sys, time
 from shared.runtime import interrupt_on_signals
 
 interrupt_on_signals()
@@ -25,6 +25,8 @@ try:
 except KeyboardInterrupt:
     sys.exit(130)
 finally:
+    print("unwinding", flush=True)
+    time.sleep(0.5)
     print("unwound", flush=True)
 """
 
@@ -38,6 +40,8 @@ def test_a_signal_unwinds_a_tool_waiting_in_asyncio(signum: int, code: int) -> N
         assert tool.stdout is not None
         assert tool.stdout.readline().strip() == "ready"
         tool.send_signal(signum)
+        assert tool.stdout.readline().strip() == "unwinding"
+        tool.send_signal(signum)  # a second one does not break off the cleanup
         out, _ = tool.communicate(timeout=10)
     finally:
         tool.kill()

@@ -14,11 +14,12 @@ from coordinator.core.frames import (
     FrameStore,
     RawImage,
     capture,
+    depth_for_box,
     read_image,
 )
 from coordinator.core.tf import TfBuffer
-from shared.messages import CameraIntrinsics, ErrorCode, Point3, Quaternion, Transform
-from shared.ros import RosCodec, depth_image, rgb_image, seconds_to_stamp
+from shared.messages import BBox, CameraIntrinsics, ErrorCode, Point3, Quaternion, Transform
+from shared.ros import IMAGE, RosCodec, depth_image, rgb_image, seconds_to_stamp
 
 CODEC = RosCodec()
 OPTICAL = "camera_color_optical_frame"
@@ -239,3 +240,29 @@ def test_capture_without_tf_at_the_stamp() -> None:
         static=False,
     )
     assert capture_error(fresh_store(clock), stale).error.code is ErrorCode.TF_UNAVAILABLE
+
+
+def test_depth_for_box_crops_sends_whole_images_and_refuses_short_data() -> None:
+    image = depth(1.0, width=40, height=30)
+    inside = BBox(x_min=10.0, y_min=5.0, x_max=20.0, y_max=15.0)
+    cdr, offset = depth_for_box(CODEC, image, inside, margin=2)
+    crop = CODEC.decode(cdr, IMAGE)
+    assert offset == (8, 3) and (crop.width, crop.height) == (15, 15)
+    # A box that misses the image: the whole image, no offset, for grounding to judge.
+    outside = BBox(x_min=-9.0, y_min=5.0, x_max=-5.0, y_max=15.0)
+    assert depth_for_box(CODEC, image, outside, margin=2) == (image.cdr, None)
+    # Data shorter than the header says: a clear error, not a crop of garbage.
+    short = CODEC.build(
+        IMAGE,
+        {
+            "header": {"frame_id": OPTICAL},
+            "height": 30,
+            "width": 40,
+            "encoding": "16UC1",
+            "step": 80,
+            "data": [0] * 100,
+        },
+    )
+    bad = read_image(CODEC, CODEC.encode(short), 1.0, DEPTH_ENCODINGS)
+    with pytest.raises(ValueError, match="does not fit"):
+        depth_for_box(CODEC, bad, inside, margin=2)

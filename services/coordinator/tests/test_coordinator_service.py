@@ -263,10 +263,14 @@ def test_nav_mailbox_hands_messages_to_the_request_that_waits(caplog) -> None:
         mailbox.on_result(Sample(key=keys.nav_result(ROBOT, "r2"), payload=encode(result)))
         mailbox.on_progress(Sample(key=keys.nav_progress(ROBOT, "r1"), payload=b"{}"))
         mailbox.on_result(Sample(key=keys.navigate(ROBOT), payload=encode(result)))
+        # r2's result published on r1's key.
+        other = NavResult(request_id="r2", outcome=NavOutcome.SUCCEEDED)
+        mailbox.on_result(Sample(key=keys.nav_result(ROBOT, "r1"), payload=encode(other)))
         assert inbox.get_nowait() == result
         assert inbox.empty()
     assert "unreadable NavProgress" in caplog.text
     assert "not a navigation key" in caplog.text
+    assert "it is for request 'r2'" in caplog.text
     # Closed: later messages of r1 are for nobody.
     mailbox.on_result(Sample(key=keys.nav_result(ROBOT, "r1"), payload=encode(result)))
     assert inbox.empty()

@@ -152,7 +152,8 @@ def test_the_standoff_is_measured_from_the_base_when_the_query_gives_it() -> Non
     # Reached is judged from the base too: 0.8 m behind a target 0.5 m ahead of the camera.
     near = query(robot_position=Point3(x=0.2, y=2.0, z=0.0), standoff_m=0.6)
     assert not robust_goal(depth_of(0.5), near, PARAMS).reached
-    assert robust_goal(depth_of(0.5), query(standoff_m=0.6), PARAMS).reached
+    at_camera = query(robot_position=Point3(x=1.0, y=2.0, z=0.0), standoff_m=0.6)
+    assert robust_goal(depth_of(0.5), at_camera, PARAMS).reached
 
 
 def test_target_within_the_standoff_is_reached_already() -> None:
@@ -161,7 +162,8 @@ def test_target_within_the_standoff_is_reached_already() -> None:
     identity = FORWARD.model_copy(
         update={"rotation": Quaternion(), "translation": Point3(x=0.0, y=0.0, z=0.0)}
     )
-    estimate = robust_goal(depth_of(1.0), query(transform=identity), PARAMS)
+    here = Point3(x=0.0, y=0.0, z=0.0)
+    estimate = robust_goal(depth_of(1.0), query(transform=identity, robot_position=here), PARAMS)
     assert estimate.reached and estimate.standoff_m == 0.3  # a person
     # The goal is where the robot stands, turned to the target.
     g = estimate.goal
@@ -174,7 +176,21 @@ def test_target_within_the_standoff_is_reached_already() -> None:
     above = query(transform=LEFT, robot_position=Point3(x=t.x, y=t.y, z=0.0))
     straight = robust_goal(depth_of(1.0), above, PARAMS)
     assert straight.reached and straight.goal.yaw == pytest.approx(math.pi / 2)
-    # The paper's method refuses such a target.
+    # On a map the goal stays where the robot stands (nothing to snap).
+    grid = FreeSpace(
+        frame_id="map",
+        resolution=0.1,
+        origin=(-5.0, -5.0, 0.0),
+        cells=np.zeros((100, 100), dtype=np.int8),
+        inflation_radius_m=0.5,
+    )
+    on_map = robust_goal(
+        depth_of(1.0), query(transform=identity, robot_position=here), PARAMS, grid
+    )
+    assert on_map.reached and on_map.snapped_m == 0.0 and on_map.goal.position == g.position
+    # Without the robot's position, and with the paper's method, such a target is an error.
+    with pytest.raises(GroundingError, match="no robot position to stay at"):
+        robust_goal(depth_of(1.0), query(transform=identity), PARAMS)
     with pytest.raises(GroundingError, match="closer than the standoff"):
         paper_goal(depth_of(0.2), query(transform=identity), PARAMS)
 

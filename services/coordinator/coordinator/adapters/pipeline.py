@@ -105,9 +105,25 @@ class RequestPipeline:
         ):
             return
 
-        depth, offset = depth_for_box(
-            link.codec, view.pair.depth, detection.bbox, settings.depth_margin_px
-        )
+        try:
+            depth, offset = depth_for_box(
+                link.codec, view.pair.depth, detection.bbox, settings.depth_margin_px
+            )
+        except ValueError as exc:
+            run.fail(
+                ErrorInfo(
+                    code=ErrorCode.INVALID_DEPTH,
+                    message=f"The robot's depth image is unusable: {exc}",
+                )
+            )
+            return
+        if view.base_in_map is None:
+            log.warning(
+                "%s: no %s in %s at the image stamp; grounding measures from the camera",
+                link.name,
+                link.config.base_frame,
+                link.config.map_frame,
+            )
         try:
             estimate = query_model(
                 self._bus,

@@ -78,6 +78,8 @@ class NavMailbox:
         try:
             request_id = keys.nav_request_id(sample.key)
             message = decode(model, sample.payload)
+            if message.request_id != request_id:
+                raise ValueError(f"it is for request {message.request_id!r}")
         except (ValueError, ValidationError) as exc:
             log.warning("%s: unreadable %s on %s: %s", self.robot, model.__name__, sample.key, exc)
             return

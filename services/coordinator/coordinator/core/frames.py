@@ -72,17 +72,18 @@ def read_image(codec: RosCodec, cdr: bytes, received: float, encodings: frozense
 
 def depth_for_box(
     codec: RosCodec, depth: RawImage, bbox: BBox, margin: int
-) -> tuple[bytes, tuple[int, int]]:
+) -> tuple[bytes, tuple[int, int] | None]:
     """Return the depth Image CDR of the box's region widened by ``margin``, and its offset.
 
-    Grounding reads only those pixels; a region that misses the image sends the whole image,
-    for grounding to say what is wrong with the box.
+    Grounding reads only those pixels. A region that misses the image sends the whole image
+    (offset None), for grounding to say what is wrong with the box. Raises ``ValueError`` if
+    the image's data does not fit its header.
     """
     width, height = depth.header.width, depth.header.height
     region = box_region(bbox, width, height, margin)
     col0, row0, col1, row1 = region
-    if col0 >= col1 or row0 >= row1 or region == (0, 0, width, height):
-        return depth.cdr, (0, 0)
+    if col0 >= col1 or row0 >= row1:
+        return depth.cdr, None
     return codec.encode(crop_image(codec, codec.decode(depth.cdr, IMAGE), region)), (col0, row0)
 
 

@@ -62,7 +62,7 @@ def estimate_goal(
         estimate = paper_goal(depth, local, params)
     else:
         estimate = robust_goal(depth, local, params, free_space)
-    if local is query:
+    if query.depth_offset is None:
         return estimate
     x0, y0 = query.depth_offset
     u, v = estimate.pixel
@@ -70,19 +70,17 @@ def estimate_goal(
 
 
 def crop_query(depth: DepthImage, query: GoalQuery, params: GroundingParameters) -> GoalQuery:
-    """Return ``query`` in the pixel coordinates of its depth crop (itself if there is none).
+    """Return ``query`` in the pixel coordinates of its depth crop (itself for a whole image).
 
     A crop at ``depth_offset`` is a pinhole camera of its own: the same focal lengths, the
     principal point and the box shifted by the offset. GroundingError if the crop leaves the
     intrinsics' image or lacks pixels the method reads (the box, and the paper's window).
     """
     k = query.intrinsics
+    if query.depth_offset is None or depth.ndim != 2:
+        return query  # the whole image, or check_inputs says what is wrong with the depth
     x0, y0 = query.depth_offset
-    if depth.ndim != 2:
-        return query  # check_inputs says what is wrong with it
     rows, cols = depth.shape
-    if (x0, y0) == (0, 0) and (rows, cols) == (k.height, k.width):
-        return query
     if x0 + cols > k.width or y0 + rows > k.height:
         raise GroundingError(
             ErrorCode.INVALID_DEPTH,

@@ -29,7 +29,8 @@
    the target again from there; ``snapped_m`` reports how far it moved.
 
 A target within δ of the robot (on the floor plane) is reached already: the goal is where the
-robot stands, facing the target (``reached``), so the robot only turns. ``paper`` refuses it.
+robot stands, facing the target (``reached``), so the robot only turns. That needs the query's
+``robot_position``; without it, and always for ``paper``, such a target is an error.
 """
 
 from __future__ import annotations
@@ -221,15 +222,25 @@ def robust_goal(
     require_finite("target", *target, distance)
     standoff = query_standoff(query, params)
     reached = distance <= standoff
+    snapped: float | None = None
     if reached:
+        if query.robot_position is None:
+            # Without the base, "where the robot stands" is unknown: the camera's floor point
+            # is ahead of the base, towards the target.
+            raise GroundingError(
+                ErrorCode.GROUNDING_FAILED,
+                f"target is closer than the standoff: {query.label!r} at {distance:.2f} m on "
+                f"the floor, standoff {standoff:.2f} m (and no robot position to stay at)",
+            )
         goal_x, goal_y = robot
+        # The robot stands there: the map has nothing to correct.
+        snapped = None if free_space is None else 0.0
     else:
         goal_x = float(target[0]) - standoff * dx / distance
         goal_y = float(target[1]) - standoff * dy / distance
-    snapped: float | None = None
-    if free_space is not None:
-        snap = free_space.snap((goal_x, goal_y), robot, params.max_snap_m)
-        goal_x, goal_y, snapped = snap.x, snap.y, snap.moved_m
+        if free_space is not None:
+            snap = free_space.snap((goal_x, goal_y), robot, params.max_snap_m)
+            goal_x, goal_y, snapped = snap.x, snap.y, snap.moved_m
     to_target = (float(target[0]) - goal_x, float(target[1]) - goal_y)
     if math.hypot(*to_target) < MIN_FACING_M:
         # Right below the camera: keep the heading the camera looks along.
