@@ -93,6 +93,10 @@ class NavParams(BaseModel):
     rotate_to_heading_min_angle: float = Field(default=0.785, gt=0.0)
     replan_period: float = Field(default=1.0, gt=0.0)
     """Least time between re-plans of a path another robot blocks (s)."""
+    plan_timeout: float = Field(default=60.0, gt=0.0)
+    """Longest wait for a deferred plan (s): then planning fails with PLANNER_TIMEOUT, like a
+    ComputePathToPose that runs out of time, and whatever keeps the path from coming back
+    cannot hold the goal forever."""
     progress_radius: float = Field(default=0.5, gt=0.0)
     progress_timeout: float = Field(default=10.0, gt=0.0)
     max_recoveries: int = Field(default=6, ge=0)
@@ -442,6 +446,14 @@ class NavCore:
             if goal is not self._active or goal.behaviour is not None:
                 return  # the plan failed: the goal ended, or a recovery starts next step
         if goal.pending_plan is not None:
+            waited = self.clock - goal.pending_plan.asked_at
+            if waited > self.params.plan_timeout:
+                goal.pending_plan = None
+                self._fail(
+                    goal,
+                    Nav2Error.PLANNER_TIMEOUT,
+                    f"the planner did not return a path within {self.params.plan_timeout:g} s",
+                )
             return  # holding still until the planner has a path
         p = self.params
         # Like Nav2's goal checker: arrival is judged at the path's end (a NavFn tolerance may

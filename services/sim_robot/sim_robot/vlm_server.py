@@ -442,12 +442,21 @@ class TargetChooser:
         label = max(scores, key=lambda lb: scores[lb])
         return label, scores[label]
 
+    def warm_up(self, visible: Sequence[str]) -> None:
+        """Load the model and embed the known labels and ``visible`` ones (logged if it fails)."""
+        try:
+            self.class_embeddings(self._labels([lb for lb in visible if lb.strip()]))
+        except Exception:
+            log.exception("warming up the target chooser failed; requests will try again")
+
+    def _labels(self, visible: Sequence[str]) -> list[str]:
+        """Return the labels a request is matched against: the known ones, then ``visible``."""
+        return list(dict.fromkeys([*self._builtin, *self._settings.descriptions, *visible]))
+
     def choose(self, text: str, visible: Sequence[VisibleObject]) -> Choice:
         """Pick the target class for ``text`` among the known and visible labels."""
         visible_labels = list(dict.fromkeys(o.label for o in visible if o.label.strip()))
-        labels = list(
-            dict.fromkeys([*self._builtin, *self._settings.descriptions, *visible_labels])
-        )
+        labels = self._labels(visible_labels)
         named, landmarks, residual = _mentions(text, labels)
         threshold = self._settings.match_threshold
         best_label: str | None = None

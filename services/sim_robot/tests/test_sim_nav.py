@@ -473,6 +473,25 @@ def test_a_deferred_plan_holds_the_robot_still_while_the_goal_keeps_executing() 
     assert core.clock - started == pytest.approx((5.0 - TOL) / V, abs=0.15)
 
 
+def test_a_plan_that_never_comes_fails_the_goal_after_the_plan_timeout() -> None:
+    core = _core(y=2.0, defer_plans=True, plan_timeout=2.0, max_recoveries=0)
+    gid = _id()
+    core.send_goal(gid, GoalRequest("map", 5.0, 2.0), stamp=1.0)
+    core.step(0.05)
+    request = core.awaited_plan
+    assert request is not None
+    for _ in range(39):  # 1.95 s more: still waiting
+        core.step(0.05)
+    assert core.goal(gid).status == GoalStatus.EXECUTING
+    for _ in range(3):
+        core.step(0.05)
+    goal = core.goal(gid)
+    assert goal.status == GoalStatus.ABORTED and core.awaited_plan is None
+    assert goal.error_code == Nav2Error.PLANNER_TIMEOUT
+    assert "did not return a path within 2 s" in goal.error_msg
+    assert not core.finish_plan(request, _solve(core, request))  # too late: discarded
+
+
 def test_a_plan_for_a_canceled_goal_is_discarded() -> None:
     core = _core(y=2.0, defer_plans=True)
     gid = _id()

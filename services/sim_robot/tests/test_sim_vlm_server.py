@@ -359,6 +359,29 @@ def test_label_embeddings_are_cached() -> None:
     assert first["mailbox"].shape == (3, 384)
 
 
+def test_warm_up_embeds_every_label_a_request_is_matched_against(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    encoded: list[list[str]] = []
+
+    class Counting:
+        def encode(self, texts: list[str]) -> np.ndarray:
+            encoded.append(list(texts))
+            return get_embedder().encode(texts)
+
+    chooser = TargetChooser(lambda: Counting(), VlmServerSettings())
+    chooser.warm_up(["mailbox", "bus stop", " "])
+    warmed = len(encoded)
+    assert warmed == 1  # one batch: the built-in labels and the world's
+    chooser.choose("Go to the bus stop", [])
+    # The request's own text is all that is left to embed.
+    assert encoded[warmed:] == [["Go to the bus stop"]]
+    # A failing model is logged, not raised: requests try again.
+    broken = TargetChooser(lambda: 1 / 0, VlmServerSettings())
+    broken.warm_up(["mailbox"])
+    assert "warming up the target chooser failed" in caplog.text
+
+
 @pytest.mark.parametrize(
     ("request_text", "target", "reply"),
     [

@@ -282,7 +282,8 @@ class RobotNode:
                 now = self.clock.now()
                 self.nav.obstacles = obstacles
                 self.nav.step(now - last)
-                # Under the lock, so the worker never starts a plan the core no longer awaits.
+                # Each tick: a goal canceled, preempted or placed between ticks stops its plan
+                # within one tick, and finish_plan discards a result the core no longer awaits.
                 self._planner.want(self.nav.awaited_plan)
                 pose = self.nav.pose
                 feedback = None

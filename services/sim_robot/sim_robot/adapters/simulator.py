@@ -80,6 +80,7 @@ class Simulator:
         self.settings = settings
         self.clock = clock or SimClock(settings.speed, settings.epoch)
         self._bus = bus
+        self._world = world
         starts = {
             r.name: settings.start_poses.get(r.name, world.robot.start) for r in settings.robots
         }
@@ -91,35 +92,15 @@ class Simulator:
             include=[(p.x, p.y) for p in starts.values()],
         )
         self.nodes: list[RobotNode] = []
-        for index, robot in enumerate(settings.robots):
-            start = starts[robot.name]
-            pose = Pose2D(frame_id=robot.map_frame, x=start.x, y=start.y, yaw=start.yaw)
-            node = RobotNode(
-                bus,
-                robot,
-                world,
-                pose,
-                FrameHistory(),
-                link=ros_link_for(bus, settings, index),
-                grid=self.grid,
-                clock=self.clock,
-                nav=settings.nav,
-                frame_rate=settings.frame_rate,
-                tf_rate=settings.tf_rate,
-                depth_encoding=settings.depth_encoding,
-                result_timeout_s=settings.result_timeout_s,
-                noise_seed=_noise_seed(world, index),
-            )
-            self.nodes.append(node)
-            problem = node.nav.place(pose)
-            if problem is not None:
-                for made in self.nodes:  # each holds its ROS side (a DDS participant, queryables)
-                    made.close()
-                raise ValueError(f"start pose of robot {robot.name}: {problem}")
+        try:
+            self._make_nodes(bus, world, settings, starts)
+        except BaseException:
+            for made in self.nodes:  # each holds its ROS side (a DDS participant, queryables)
+                made.close()
+            raise
         histories = [node.history for node in self.nodes]
         self.http: UvicornThread | None = None
         self._chooser: TargetChooser | None = None
-        self._labels = sorted({o.label for o in world.objects})
         if settings.vlm_enabled:
             vlm_settings = vlm_settings_for(world, settings.vlm)
             self._chooser = TargetChooser(get_embedder, vlm_settings)
@@ -129,6 +110,39 @@ class Simulator:
             )
         self._tokens: list[Closeable] = []
 
+    def _make_nodes(
+        self, bus: Bus, world: World, settings: SimSettings, starts: dict[str, Pose]
+    ) -> None:
+        """Make every robot's node (``self.nodes``), each at its start pose."""
+        for index, robot in enumerate(settings.robots):
+            start = starts[robot.name]
+            pose = Pose2D(frame_id=robot.map_frame, x=start.x, y=start.y, yaw=start.yaw)
+            link = ros_link_for(bus, settings, index)
+            try:
+                node = RobotNode(
+                    bus,
+                    robot,
+                    world,
+                    pose,
+                    FrameHistory(),
+                    link=link,
+                    grid=self.grid,
+                    clock=self.clock,
+                    nav=settings.nav,
+                    frame_rate=settings.frame_rate,
+                    tf_rate=settings.tf_rate,
+                    depth_encoding=settings.depth_encoding,
+                    result_timeout_s=settings.result_timeout_s,
+                    noise_seed=_noise_seed(world, index),
+                )
+            except BaseException:
+                link.close()  # no node owns it yet
+                raise
+            self.nodes.append(node)
+            problem = node.nav.place(pose)
+            if problem is not None:
+                raise ValueError(f"start pose of robot {robot.name}: {problem}")
+
     def start(self) -> None:
         """Bring up the VLM server first (it may fail on a busy port), then the robots."""
         if self.http is not None:
@@ -137,8 +151,8 @@ class Simulator:
             # Load the language model and embed the world's labels now, not on the first
             # request (1-2 s), which the user would wait for.
             threading.Thread(
-                target=self._chooser.class_embeddings,
-                args=(self._labels,),
+                target=self._chooser.warm_up,
+                args=(sorted({o.label for o in self._world.objects}),),
                 name="sim-vlm-warm-up",
                 daemon=True,
             ).start()
