@@ -78,10 +78,12 @@ def transform_from_matrix(matrix: FloatArray, parent_frame: str, child_frame: st
 def box_region(bbox: BBox, width: int, height: int, margin: int) -> tuple[int, int, int, int]:
     """Return the pixels ``[col0, col1) x [row0, row1)`` a box covers, widened, in the image.
 
-    Pixel ``c`` spans ``[c, c + 1)``. ``margin`` pixels are added on every side, one more on
-    the far sides, so the region holds every pixel within ``margin`` of the pixel nearest the
-    box centre (the paper's depth window of radius ``margin``). The region is clipped to a
-    ``width`` x ``height`` image and may be empty (``col0 >= col1`` or ``row0 >= row1``).
+    With box edges in pixel-edge coordinates (pixel ``c`` spans ``[c, c + 1)``, as the VLM's
+    boxes), the box covers columns ``floor(x_min)`` to ``ceil(x_max) - 1``. ``margin`` pixels
+    are added on every side and one more on the far sides, so the region also holds the paper's
+    window of radius ``margin`` around ``round(centre)`` (``grounding``'s ``pixel_index``).
+    The region is clipped to a ``width`` x ``height`` image and may be empty (``col0 >= col1``
+    or ``row0 >= row1``).
     """
     col0 = max(math.floor(bbox.x_min) - margin, 0)
     row0 = max(math.floor(bbox.y_min) - margin, 0)

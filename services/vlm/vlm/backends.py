@@ -62,6 +62,8 @@ class ChatRequest:
     system: str
     text: str
     image_b64: str
+    """The image's base64; ``core.prepare_call`` passes a random token, replaced after
+    serializing."""
     image_mime: str
     max_tokens: int
     schema: dict[str, Any] | None

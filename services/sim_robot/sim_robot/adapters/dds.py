@@ -297,7 +297,8 @@ class RosNode:
             info = self._participant_info(
                 gid=self._gid_of(self.participant), node_entities_info_seq=[node]
             )
-        self._discovery.write(info)
+            # Written under the lock too: two announcements must not land oldest last.
+            self._discovery.write(info)
 
     def _topic(self, name: str, cls: Any) -> Any:
         made = topic.Topic(self.participant, name, cls)
