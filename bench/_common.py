@@ -25,6 +25,7 @@ import json
 import math
 import os
 import queue
+import select
 import signal
 import subprocess
 import sys
@@ -298,7 +299,9 @@ def instant_vlm(upstream_port: int) -> Iterator[InstantVlm]:
     )
     try:
         assert child.stdout is not None
-        line = child.stdout.readline().strip()  # the child's first line: its API root
+        ready, _, _ = select.select([child.stdout], [], [], 30.0)
+        # The child's first line: its API root.
+        line = child.stdout.readline().strip() if ready else "(nothing within 30 s)"
         if not line.startswith("http://"):
             raise RuntimeError(f"the instant VLM server did not start (said {line!r})")
         yield InstantVlm(base_url=line)
