@@ -52,7 +52,10 @@ def interrupt_on_signals() -> None:
 
 
 class Service(Protocol):
-    """A service object wired on a bus: ``start`` declares, ``close`` undeclares and drains."""
+    """A service object wired on a bus: ``start`` declares, ``close`` undeclares and drains.
+
+    ``close`` must also undo a ``start`` that failed part of the way.
+    """
 
     def start(self) -> None: ...
     def close(self) -> None: ...
@@ -66,8 +69,8 @@ def run_service(zenoh: ZenohSettings, build: Callable[[Bus], Service]) -> None:
         bus = ZenohBus(session)
         try:
             service = build(bus)
-            service.start()
             try:
+                service.start()  # a start that fails half-way is closed as well
                 wait_for_stop()
             finally:
                 service.close()
