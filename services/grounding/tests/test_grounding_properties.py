@@ -188,14 +188,10 @@ def goal_or_grounding_error(
     return estimate
 
 
-@pytest.mark.parametrize("method", METHODS)
-@EXAMPLES
-@given(scene=scenes(hostile=False), free_space=maps())
-def test_messy_depth_and_boxes_give_a_goal_or_a_grounding_error(
-    method: GroundingMethod,
-    scene: tuple[np.ndarray, GoalQuery],
-    free_space: FreeSpace | None,
+def check_goal_or_error(
+    method: GroundingMethod, scene: tuple[np.ndarray, GoalQuery], free_space: FreeSpace | None
 ) -> None:
+    """A goal of the asked method, checked on the map when robust has one, or a GroundingError."""
     depth, query = scene
     estimate = goal_or_grounding_error(
         depth, query.model_copy(update={"method": method}), free_space
@@ -205,6 +201,17 @@ def test_messy_depth_and_boxes_give_a_goal_or_a_grounding_error(
         assert (estimate.snapped_m is not None) == (
             method is GroundingMethod.ROBUST and free_space is not None
         )
+
+
+@pytest.mark.parametrize("method", METHODS)
+@EXAMPLES
+@given(scene=scenes(hostile=False), free_space=maps())
+def test_messy_depth_and_boxes_give_a_goal_or_a_grounding_error(
+    method: GroundingMethod,
+    scene: tuple[np.ndarray, GoalQuery],
+    free_space: FreeSpace | None,
+) -> None:
+    check_goal_or_error(method, scene, free_space)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -215,15 +222,7 @@ def test_any_input_gives_a_goal_or_a_grounding_error(
     scene: tuple[np.ndarray, GoalQuery],
     free_space: FreeSpace | None,
 ) -> None:
-    depth, query = scene
-    estimate = goal_or_grounding_error(
-        depth, query.model_copy(update={"method": method}), free_space
-    )
-    if estimate is not None:
-        assert estimate.method is method
-        assert (estimate.snapped_m is not None) == (
-            method is GroundingMethod.ROBUST and free_space is not None
-        )
+    check_goal_or_error(method, scene, free_space)
 
 
 @pytest.mark.parametrize("method", METHODS)
