@@ -178,11 +178,6 @@ def _print_log_tails(logs: Path, lines: int = 15) -> None:
             print(f"    {line}")
 
 
-def sim_vlm_url(stack: Stack) -> str:
-    """Return the base URL of the simulated VLM server inside ``stack``."""
-    return f"http://127.0.0.1:{stack.config.vlm_server_port}/v1"
-
-
 ROBOT_SIDE_NICE = 10
 """Nice value of the simulator (the robots' side); langnav's services run at 0."""
 
