@@ -17,11 +17,18 @@ import time
 from types import TracebackType
 from typing import Any, Self
 
-import httpx
 import numpy as np
 import numpy.typing as npt
 
 from shared.messages import ErrorCode, LocateResult
+from vlm.adapters.http_pool import (
+    ConnectFailed,
+    Disconnected,
+    HttpError,
+    HttpPool,
+    HttpResponse,
+    ReadTimeout,
+)
 from vlm.config import VlmSettings
 from vlm.core import finish_call, prepare_call
 from vlm.errors import VlmError
@@ -29,7 +36,7 @@ from vlm.errors import VlmError
 log = logging.getLogger(__name__)
 
 BODY_QUOTE_CHARS = 200
-_RETRYABLE_ERRORS = (httpx.ConnectError, httpx.ConnectTimeout, httpx.RemoteProtocolError)
+_RETRYABLE_ERRORS = (ConnectFailed, Disconnected)
 
 
 class VlmClient:
@@ -38,14 +45,15 @@ class VlmClient:
     def __init__(self, settings: VlmSettings) -> None:
         self._settings = settings
         self._config = settings.call_config()
-        self._url = settings.chat_url
         headers = {"Accept": "application/json", "Content-Type": "application/json"}
         if settings.api_key is not None:
             headers["Authorization"] = f"Bearer {settings.api_key.get_secret_value()}"
-        self._http = httpx.Client(
+        self._http = HttpPool(
+            settings.chat_url,
             headers=headers,
-            timeout=httpx.Timeout(settings.timeout_s, connect=settings.connect_timeout_s),
-            limits=httpx.Limits(max_connections=settings.max_in_flight),
+            timeout_s=settings.timeout_s,
+            connect_timeout_s=settings.connect_timeout_s,
+            max_idle=settings.max_in_flight,
         )
         self._slots = threading.BoundedSemaphore(settings.max_in_flight)
         self._closed = threading.Event()
@@ -92,25 +100,23 @@ class VlmClient:
         for attempt in range(1, attempts + 1):
             retry_after: float | None = None
             try:
-                response = self._http.post(self._url, content=body)
+                response = self._http.post(body)
             except _RETRYABLE_ERRORS as exc:
                 error = self._unreachable(exc)
-            except httpx.TimeoutException as exc:
+            except ReadTimeout as exc:
                 raise VlmError(
                     ErrorCode.VLM_UNAVAILABLE,
                     f"VLM server at {self._settings.base_url} did not answer within "
-                    f"{self._settings.timeout_s:g} s ({type(exc).__name__})",
+                    f"{self._settings.timeout_s:g} s",
                 ) from exc
-            except httpx.HTTPError as exc:
-                raise self._unreachable(exc) from exc
             else:
                 if response.is_success:
                     return self._json(response)
                 error = VlmError(
                     ErrorCode.VLM_UNAVAILABLE,
-                    f"VLM server answered HTTP {response.status_code}: {_detail(response)}",
+                    f"VLM server answered HTTP {response.status}: {_detail(response)}",
                 )
-                if not _retryable_status(response.status_code):
+                if not _retryable_status(response.status):
                     raise error
                 retry_after = _retry_after(response)
             delay = self._delay(attempt, retry_after)
@@ -138,7 +144,7 @@ class VlmClient:
             delay = max(delay, min(retry_after, settings.retry_backoff_max_s))
         return delay
 
-    def _unreachable(self, exc: httpx.HTTPError) -> VlmError:
+    def _unreachable(self, exc: HttpError) -> VlmError:
         return VlmError(
             ErrorCode.VLM_UNAVAILABLE,
             f"VLM server at {self._settings.base_url} unreachable: "
@@ -146,7 +152,7 @@ class VlmClient:
         )
 
     @staticmethod
-    def _json(response: httpx.Response) -> Any:
+    def _json(response: HttpResponse) -> Any:
         try:
             return response.json()
         except ValueError:
@@ -161,13 +167,13 @@ def _retryable_status(status: int) -> bool:
     return status == 429 or (status >= 500 and status != 501)
 
 
-def _retry_after(response: httpx.Response) -> float | None:
+def _retry_after(response: HttpResponse) -> float | None:
     value = response.headers.get("retry-after", "").strip()
     # Only the delay-seconds form; an HTTP date is rare from model servers.
     return float(value) if value.isdigit() else None
 
 
-def _detail(response: httpx.Response) -> str:
+def _detail(response: HttpResponse) -> str:
     """Return the server's error message (OpenAI, vLLM or Ollama shape), else the body's start."""
     text = response.text
     try:
@@ -180,4 +186,4 @@ def _detail(response: httpx.Response) -> str:
             error = error.get("message")
         if isinstance(error, str) and error.strip():
             text = error
-    return text[:BODY_QUOTE_CHARS].strip() or response.reason_phrase
+    return text[:BODY_QUOTE_CHARS].strip() or response.reason

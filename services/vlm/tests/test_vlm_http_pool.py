@@ -1,0 +1,322 @@
+"""HttpPool against scripted TCP servers on 127.0.0.1: reuse, stale connections, errors, proxies."""
+
+from __future__ import annotations
+
+import socket
+import threading
+from collections.abc import Callable, Iterator
+
+import pytest
+
+from vlm.adapters.http_pool import ConnectFailed, Disconnected, HttpPool, ReadTimeout
+
+OK = b'HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: 11\r\n\r\n{"ok": 1}\r\n'
+WAIT_S = 5.0
+
+Script = Callable[[socket.socket, int], None]
+"""Serves one accepted connection; gets its index (0 for the first connection)."""
+
+
+class ScriptedServer:
+    """A loopback TCP server running ``script`` on each connection in a thread of its own."""
+
+    def __init__(self, script: Script) -> None:
+        self._script = script
+        self._listener = socket.create_server(("127.0.0.1", 0))
+        self._listener.settimeout(WAIT_S)
+        self.port = self._listener.getsockname()[1]
+        self.connections = 0
+        self.requests: list[bytes] = []
+        self.release = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._stop = threading.Event()
+        self._acceptor = threading.Thread(target=self._accept, daemon=True)
+        self._acceptor.start()
+
+    def _accept(self) -> None:
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._listener.accept()
+            except OSError:
+                continue
+            if self._stop.is_set():
+                conn.close()
+                return
+            index = self.connections
+            self.connections += 1
+            thread = threading.Thread(target=self._serve, args=(conn, index), daemon=True)
+            self._threads.append(thread)
+            thread.start()
+
+    def _serve(self, conn: socket.socket, index: int) -> None:
+        conn.settimeout(WAIT_S)
+        with conn:
+            try:
+                self._script(conn, index)
+            except OSError:
+                pass
+
+    def read_request(self, conn: socket.socket) -> bytes | None:
+        """Read one request (headers and Content-Length body); None if the client closed."""
+        data = b""
+        while b"\r\n\r\n" not in data:
+            chunk = conn.recv(65536)
+            if not chunk:
+                return None
+            data += chunk
+        head, _, body = data.partition(b"\r\n\r\n")
+        length = 0
+        for line in head.split(b"\r\n")[1:]:
+            name, _, value = line.partition(b":")
+            if name.strip().lower() == b"content-length":
+                length = int(value)
+        while len(body) < length:
+            body += conn.recv(65536)
+        self.requests.append(head)
+        return head
+
+    def close(self) -> None:
+        self._stop.set()
+        self.release.set()
+        with socket.create_connection(("127.0.0.1", self.port), timeout=WAIT_S):
+            pass  # wakes the acceptor, which then sees the stop
+        self._acceptor.join(WAIT_S)
+        self._listener.close()
+        for thread in self._threads:
+            thread.join(WAIT_S)
+
+
+@pytest.fixture
+def serve() -> Iterator[Callable[[Script], ScriptedServer]]:
+    servers: list[ScriptedServer] = []
+
+    def start(script: Script) -> ScriptedServer:
+        server = ScriptedServer(script)
+        servers.append(server)
+        return server
+
+    yield start
+    for server in servers:
+        server.close()
+
+
+def pool_for(port: int, *, timeout_s: float = WAIT_S, **kwargs: object) -> HttpPool:
+    return HttpPool(
+        f"http://127.0.0.1:{port}/v1/chat/completions",
+        headers={"Content-Type": "application/json"},
+        timeout_s=timeout_s,
+        connect_timeout_s=WAIT_S,
+        max_idle=2,
+        **kwargs,  # type: ignore[arg-type]
+    )
+
+
+def answer_every_request(server_ref: list[ScriptedServer]) -> Script:
+    def script(conn: socket.socket, index: int) -> None:
+        while server_ref[0].read_request(conn) is not None:
+            conn.sendall(OK)
+
+    return script
+
+
+def test_sequential_posts_share_one_connection(serve: Callable[[Script], ScriptedServer]) -> None:
+    ref: list[ScriptedServer] = []
+    ref.append(serve(answer_every_request(ref)))
+    pool = pool_for(ref[0].port, proxies={})
+    try:
+        for _ in range(3):
+            response = pool.post(b'{"q": 1}')
+            assert response.status == 200 and response.json() == {"ok": 1}
+    finally:
+        pool.close()
+    assert ref[0].connections == 1
+    assert ref[0].requests[0].startswith(b"POST /v1/chat/completions HTTP/1.1\r\n")
+
+
+def test_a_connection_the_server_closed_while_idle_is_replaced(
+    serve: Callable[[Script], ScriptedServer],
+) -> None:
+    ref: list[ScriptedServer] = []
+
+    def script(conn: socket.socket, index: int) -> None:
+        if ref[0].read_request(conn) is not None:
+            conn.sendall(OK)  # keep-alive by HTTP/1.1 default, then closed (an idle timeout)
+
+    ref.append(serve(script))
+    pool = pool_for(ref[0].port, proxies={})
+    try:
+        assert pool.post(b"{}").status == 200
+        assert pool.post(b"{}").status == 200
+    finally:
+        pool.close()
+    assert ref[0].connections == 2
+
+
+def test_a_reused_connection_dropped_on_the_request_is_retried_once_fresh(
+    serve: Callable[[Script], ScriptedServer],
+) -> None:
+    ref: list[ScriptedServer] = []
+
+    def script(conn: socket.socket, index: int) -> None:
+        if ref[0].read_request(conn) is None:
+            return
+        if index == 0:
+            conn.sendall(OK)
+            ref[0].read_request(conn)  # the second request: dropped without an answer
+            return
+        conn.sendall(OK)
+
+    ref.append(serve(script))
+    pool = pool_for(ref[0].port, proxies={})
+    try:
+        assert pool.post(b"{}").status == 200
+        assert pool.post(b"{}").status == 200
+    finally:
+        pool.close()
+    assert ref[0].connections == 2 and len(ref[0].requests) == 3
+
+
+def test_a_fresh_connection_dropped_without_an_answer_is_disconnected(
+    serve: Callable[[Script], ScriptedServer],
+) -> None:
+    ref: list[ScriptedServer] = []
+    ref.append(serve(lambda conn, index: ref[0].read_request(conn) and None))
+    pool = pool_for(ref[0].port, proxies={})
+    with pytest.raises(Disconnected):
+        pool.post(b"{}")
+    pool.close()
+    assert ref[0].connections == 1
+
+
+def test_connection_close_responses_are_not_reused(
+    serve: Callable[[Script], ScriptedServer],
+) -> None:
+    ref: list[ScriptedServer] = []
+    closing = b"HTTP/1.1 503 Busy\r\nConnection: close\r\nContent-Length: 4\r\n\r\nbusy"
+
+    def script(conn: socket.socket, index: int) -> None:
+        if ref[0].read_request(conn) is not None:
+            conn.sendall(closing)
+            ref[0].release.wait(WAIT_S)  # keep the socket open: only the header says close
+
+    ref.append(serve(script))
+    pool = pool_for(ref[0].port, proxies={})
+    try:
+        first = pool.post(b"{}")
+        assert (first.status, first.reason, first.text) == (503, "Busy", "busy")
+        assert not first.is_success
+        pool.post(b"{}")
+    finally:
+        pool.close()
+    assert ref[0].connections == 2
+
+
+def test_refused_connect_is_connect_failed() -> None:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    pool = pool_for(port, proxies={})
+    with pytest.raises(ConnectFailed):
+        pool.post(b"{}")
+
+
+def test_a_slow_answer_is_a_read_timeout(serve: Callable[[Script], ScriptedServer]) -> None:
+    ref: list[ScriptedServer] = []
+
+    def script(conn: socket.socket, index: int) -> None:
+        ref[0].read_request(conn)
+        ref[0].release.wait(WAIT_S)
+
+    ref.append(serve(script))
+    pool = pool_for(ref[0].port, timeout_s=0.2, proxies={})
+    with pytest.raises(ReadTimeout, match=r"no answer within 0\.2 s"):
+        pool.post(b"{}")
+    pool.close()
+
+
+def test_a_malformed_status_line_is_disconnected(serve: Callable[[Script], ScriptedServer]) -> None:
+    ref: list[ScriptedServer] = []
+
+    def script(conn: socket.socket, index: int) -> None:
+        if ref[0].read_request(conn) is not None:
+            conn.sendall(b"SPDY/9 what\r\n\r\n")
+
+    ref.append(serve(script))
+    pool = pool_for(ref[0].port, proxies={})
+    with pytest.raises(Disconnected):
+        pool.post(b"{}")
+    pool.close()
+
+
+def test_plain_http_goes_through_the_proxy_with_its_credentials(
+    serve: Callable[[Script], ScriptedServer],
+) -> None:
+    ref: list[ScriptedServer] = []
+    ref.append(serve(answer_every_request(ref)))
+    proxy = f"http://user:p%40ss@127.0.0.1:{ref[0].port}"
+    pool = HttpPool(
+        "http://vlm.example:8001/v1/chat/completions",
+        headers={},
+        timeout_s=WAIT_S,
+        connect_timeout_s=WAIT_S,
+        max_idle=1,
+        proxies={"http": proxy},
+    )
+    try:
+        assert pool.post(b"{}").status == 200
+    finally:
+        pool.close()
+    head = ref[0].requests[0]
+    assert head.startswith(b"POST http://vlm.example:8001/v1/chat/completions HTTP/1.1\r\n")
+    assert b"Proxy-Authorization: Basic dXNlcjpwQHNz" in head  # user:p@ss
+
+
+def test_https_goes_through_a_connect_tunnel(serve: Callable[[Script], ScriptedServer]) -> None:
+    ref: list[ScriptedServer] = []
+
+    def script(conn: socket.socket, index: int) -> None:
+        if ref[0].read_request(conn) is not None:
+            conn.sendall(b"HTTP/1.1 403 Forbidden\r\nContent-Length: 0\r\n\r\n")
+
+    ref.append(serve(script))
+    pool = HttpPool(
+        "https://api.example/v1/chat/completions",
+        headers={},
+        timeout_s=WAIT_S,
+        connect_timeout_s=WAIT_S,
+        max_idle=1,
+        proxies={"https": f"http://u:pw@127.0.0.1:{ref[0].port}"},
+    )
+    with pytest.raises(ConnectFailed, match="403"):
+        pool.post(b"{}")
+    head = ref[0].requests[0]
+    assert head.startswith(b"CONNECT api.example:443 HTTP/1.")
+    assert b"Proxy-Authorization: Basic dTpwdw==" in head  # u:pw
+
+
+def test_no_proxy_from_the_environment_is_honoured(
+    serve: Callable[[Script], ScriptedServer], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ref: list[ScriptedServer] = []
+    ref.append(serve(answer_every_request(ref)))
+    monkeypatch.setenv("HTTP_PROXY", "http://127.0.0.1:9")  # discard port: must not be used
+    monkeypatch.setenv("NO_PROXY", "127.0.0.1")
+    pool = pool_for(ref[0].port)
+    try:
+        assert pool.post(b"{}").status == 200
+    finally:
+        pool.close()
+    assert ref[0].requests[0].startswith(b"POST /v1/chat/completions ")
+
+
+@pytest.mark.parametrize(
+    ("url", "proxies", "message"),
+    [
+        ("ftp://host/x", {}, "not an http"),
+        ("http:///x", {}, "not an http"),
+        ("http://host/x", {"http": "socks5://127.0.0.1:1080"}, "only http:// proxies"),
+    ],
+)
+def test_unusable_urls_are_refused(url: str, proxies: dict[str, str], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        HttpPool(url, headers={}, timeout_s=1, connect_timeout_s=1, max_idle=1, proxies=proxies)
