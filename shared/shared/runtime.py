@@ -11,6 +11,9 @@ from typing import Protocol
 from shared.bus import Bus
 from shared.settings import ZenohSettings
 
+SIGNAL_POLL_S = 0.25
+"""How often the main thread wakes to run a signal handler another thread received."""
+
 
 def wait_for_stop(stop: threading.Event | None = None) -> None:
     """Block until SIGINT or SIGTERM (or ``stop`` is set by someone else)."""
@@ -21,7 +24,11 @@ def wait_for_stop(stop: threading.Event | None = None) -> None:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    stop.wait()
+    # Not one unbounded wait: the kernel may hand the signal to one of Zenoh's threads, and
+    # then nothing wakes the main thread from a lock wait to run the handler (a stack stop
+    # found services still waiting here, their SIGINT unhandled). Waking now and then lets it.
+    while not stop.wait(timeout=SIGNAL_POLL_S):
+        pass
 
 
 def interrupt_on_signals() -> None:

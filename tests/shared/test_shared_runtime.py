@@ -1,4 +1,5 @@
-"""interrupt_on_signals: a tool unwinds (every ``finally`` runs) on SIGINT and SIGTERM."""
+"""interrupt_on_signals: a tool unwinds (every ``finally`` runs) on SIGINT and SIGTERM; and
+wait_for_stop sees a signal whichever thread it reached."""
 
 from __future__ import annotations
 
@@ -47,3 +48,33 @@ def test_a_signal_unwinds_a_tool_waiting_in_asyncio(signum: int, code: int) -> N
         tool.kill()
     assert tool.returncode == code
     assert out.strip() == "unwound"
+
+
+# A service's main thread in wait_for_stop, with the signal blocked there so the kernel must
+# hand it to the other thread, as it may hand it to one of Zenoh's: the main thread still stops.
+SERVICE = """
+import signal, threading
+from shared.runtime import wait_for_stop
+
+threading.Thread(target=threading.Event().wait, daemon=True).start()
+signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+print("ready", flush=True)
+wait_for_stop()
+print("stopped", flush=True)
+"""
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_wait_for_stop_sees_a_signal_another_thread_received(signum: int) -> None:
+    service = subprocess.Popen(
+        [sys.executable, "-c", SERVICE], stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL
+    )
+    try:
+        assert service.stdout is not None
+        assert service.stdout.readline().strip() == "ready"
+        service.send_signal(signum)
+        out, _ = service.communicate(timeout=10)
+    finally:
+        service.kill()
+    assert out.strip() == "stopped"
+    assert service.returncode == 0
