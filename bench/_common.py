@@ -274,6 +274,7 @@ class InstantVlm:
 
     base_url: str
     """The API root to give the vlm service (``LANGNAV_VLM_BASE_URL``)."""
+    pid: int
 
     def describe(self) -> str:
         """Say in one line what the recorded answer is (asked of the child)."""
@@ -299,7 +300,7 @@ def instant_vlm(upstream_port: int) -> Iterator[InstantVlm]:
         line = child.stdout.readline().strip() if ready else "(nothing within 30 s)"
         if not line.startswith("http://"):
             raise RuntimeError(f"the instant VLM server did not start (said {line!r})")
-        yield InstantVlm(base_url=line)
+        yield InstantVlm(base_url=line, pid=child.pid)
     finally:
         child.terminate()
         try:
@@ -515,9 +516,20 @@ class LangnavClient:
                 self._goals[robot].put(stamp_to_seconds(status.goal_info.stamp))
 
     def run_request(
-        self, robot: str, text: str = TEXT, *, cancel: bool = True, timeout: float = 30.0
+        self,
+        robot: str,
+        text: str = TEXT,
+        *,
+        cancel: bool = True,
+        timeout: float = 30.0,
+        round_barrier: threading.Barrier | None = None,
     ) -> RequestTiming:
-        """Submit one request and follow it to its end, canceling it once it is navigating."""
+        """Submit one request and follow it to its end, canceling it once it is navigating.
+
+        With ``round_barrier``, the cancel waits until every request of the round (the
+        barrier's parties) is navigating, so no cancel runs while others are still on their way
+        to the goal; a request that ends before navigating breaks the barrier.
+        """
         timing = RequestTiming(robot=robot, request_id=uuid.uuid4().hex)
         inbox: queue.SimpleQueue[RequestEvent | None] = queue.SimpleQueue()
         with self._lock:
@@ -526,12 +538,14 @@ class LangnavClient:
                 return timing
             self._inboxes[timing.request_id] = inbox
         try:
-            self._follow(timing, inbox, text, cancel=cancel, timeout=timeout)
+            self._follow(timing, inbox, text, cancel=cancel, timeout=timeout, barrier=round_barrier)
         except BusError as exc:
             timing.error = f"{exc.error.code}: {exc.error.message}"
         finally:
             with self._lock:
                 del self._inboxes[timing.request_id]
+            if round_barrier is not None and RequestStage.NAVIGATING not in timing.stamps:
+                round_barrier.abort()  # the others need not wait for this one
         return timing
 
     def _follow(
@@ -542,6 +556,7 @@ class LangnavClient:
         *,
         cancel: bool,
         timeout: float,
+        barrier: threading.Barrier | None,
     ) -> None:
         robot, request_id = timing.robot, timing.request_id
         reply = query_model(
@@ -577,6 +592,11 @@ class LangnavClient:
                 if event.error is not None:
                     timing.error = f"{event.error.code}: {event.error.message}"
             elif cancel and first and event.stage is RequestStage.NAVIGATING:
+                if barrier is not None:
+                    try:
+                        barrier.wait(timeout=max(0.0, deadline - time.monotonic()))
+                    except threading.BrokenBarrierError:
+                        pass  # another request ended early or timed out: cancel this one now
                 query_model(
                     self.bus,
                     keys.request_cancel(robot, request_id),
@@ -637,6 +657,14 @@ def cpu_seconds(pid: int) -> float:
     """Return the CPU time (user + system) process ``pid`` has used, in seconds."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def machine_cpu() -> tuple[float, float]:
+    """Return the machine's (busy, total) CPU seconds so far, over all its CPUs."""
+    values = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    tick = os.sysconf("SC_CLK_TCK")
+    idle = values[3] + values[4]  # idle and iowait
+    return (sum(values) - idle) / tick, sum(values) / tick
 
 
 def stack_cpu(stack: Stack) -> dict[str, float]:

@@ -6,8 +6,10 @@ process renders every robot's camera) and the zero-latency VLM server of
 than langnav's services (``_common.robot_side_priority``). The robots stand on an arc around
 the mailbox, each facing it, so all of them see it at the same place in their image and the
 one recorded answer fits every robot.
-Each round sends one request to every robot at once over Zenoh and waits until all have ended
-(each is canceled once navigating); then the next round starts.
+Each round sends one request to every robot at once over Zenoh and waits until all have ended;
+then the next round starts. The requests are canceled once all of the round's are navigating: a
+cancel is the benchmark's own work (a real goal runs for seconds), and canceling the first ones
+while the last are still on their way would add its cost to theirs.
 
 Run: ``.venv/bin/python bench/scale.py [--robots 1 5 10] [--rounds 20]``.
 """
@@ -17,19 +19,25 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 
 from _common import (
     MAILBOX,
     STILL_ROBOTS,
     TEXT,
     WORLD,
+    InstantVlm,
     LangnavClient,
     RequestTiming,
+    cpu_seconds,
     free_port,
     header,
     instant_vlm,
+    machine_cpu,
     print_drift,
     print_overhead,
     robot_side_priority,
@@ -73,16 +81,68 @@ def run_config(count: int, rounds: int) -> None:
     rate = frame_rate_for(count)
     sim_vlm_port = free_port()
     with instant_vlm(sim_vlm_port) as vlm:
-        run_robots(robots, rounds, rate, vlm.base_url, sim_vlm_port)
+        run_robots(robots, rounds, rate, vlm, sim_vlm_port)
+
+
+class BurstCpu:
+    """CPU used inside each round's burst: from the first submit until all are navigating.
+
+    Per process (the stack's, the VLM double's and this client's) and for the whole machine,
+    which shows whether the burst is bound by the CPUs and whose work fills them.
+    """
+
+    def __init__(self, pids: dict[str, int]) -> None:
+        self._pids = pids
+        self._start: tuple[float, tuple[float, float], dict[str, float]] | None = None
+        self.rounds = 0
+        self.wall = 0.0
+        self.busy = 0.0
+        self.total = 0.0
+        self.used = dict.fromkeys(pids, 0.0)
+
+    def _snapshot(self) -> tuple[float, tuple[float, float], dict[str, float]]:
+        cpu = {name: cpu_seconds(pid) for name, pid in self._pids.items()}
+        return time.monotonic(), machine_cpu(), cpu
+
+    def start(self) -> None:
+        """Mark the start of a round's burst."""
+        self._start = self._snapshot()
+
+    def all_navigating(self) -> None:
+        """Mark its end (the round barrier's action: every request is navigating)."""
+        if self._start is None:
+            return
+        (t0, (busy0, total0), cpu0), (t1, (busy1, total1), cpu1) = self._start, self._snapshot()
+        self._start = None
+        self.rounds += 1
+        self.wall += t1 - t0
+        self.busy += busy1 - busy0
+        self.total += total1 - total0
+        for name in self.used:
+            self.used[name] += cpu1[name] - cpu0[name]
+
+    def print(self, indent: str) -> None:
+        """Print the means per round."""
+        if not self.rounds or self.total <= 0:
+            print(f"{indent}CPU inside the burst: no complete round")
+            return
+        cpus = self.total / self.wall
+        print(
+            f"{indent}inside the burst (first submit -> all navigating): "
+            f"{1000 * self.wall / self.rounds:.1f} ms per round, the {cpus:.0f} CPUs "
+            f"{100 * self.busy / self.total:.0f}% busy; CPU per round (ms):"
+        )
+        used = sorted(self.used.items(), key=lambda item: -item[1])
+        print(indent + "  " + ", ".join(f"{name} {1000 * v / self.rounds:.1f}" for name, v in used))
 
 
 def run_robots(
-    robots: list[str], rounds: int, rate: float, vlm_url: str, sim_vlm_port: int
+    robots: list[str], rounds: int, rate: float, vlm: InstantVlm, sim_vlm_port: int
 ) -> None:
     """Time ``rounds`` rounds of one request per robot, on a stack with these robots."""
     count = len(robots)
     env = {
-        "LANGNAV_VLM_BASE_URL": vlm_url,
+        "LANGNAV_VLM_BASE_URL": vlm.base_url,
         "LANGNAV_SIM_FRAME_RATE": f"{rate:g}",
         "LANGNAV_SIM_START_POSES": json.dumps(start_poses(robots)),
         **STILL_ROBOTS,
@@ -109,14 +169,19 @@ def run_robots(
                 print(f"   warm-up: {len(failed)} of {count} failed, e.g. {failed[0].error}")
             before = {robot: client.pose(robot) for robot in robots}
             timings: list[RequestTiming] = []
+            pids = {name: proc.pid for name, proc in stack.processes.items()}
+            burst = BurstCpu({**pids, "vlm double": vlm.pid, "bench client": os.getpid()})
             started = time.monotonic()
             for _ in range(rounds):
-                timings.extend(pool.map(client.run_request, robots))
+                barrier = threading.Barrier(count, action=burst.all_navigating)
+                burst.start()
+                timings.extend(pool.map(partial(client.run_request, round_barrier=barrier), robots))
             elapsed = time.monotonic() - started
             after = {robot: client.pose(robot) for robot in robots}
     print(f"   {rounds} rounds, {len(timings)} requests in {elapsed:.1f} s")
     print_drift(before, after)
     print_overhead(timings, target_ms=TARGET_P95_MS, indent="   ")
+    burst.print(indent="   ")
 
 
 def main() -> None:
