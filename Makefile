@@ -47,6 +47,7 @@ lint: setup
 
 typecheck: setup
 	$(VENV)/bin/mypy -p shared $(foreach s,$(wildcard services/*),-p $(notdir $(s)))
+	$(VENV)/bin/mypy bench
 
 unit: setup
 	$(VENV)/bin/pytest -m "not e2e"

@@ -108,7 +108,9 @@ def transform_of(matrix: np.ndarray) -> Transform:
     return transform_from_matrix(matrix, "map", OPTICAL_FRAME)
 
 
-def surface_centre(frame: Frame, target: VisibleObject, world: World, t_map_cam: np.ndarray):
+def surface_centre(
+    frame: Frame, target: VisibleObject, world: World, t_map_cam: np.ndarray
+) -> np.ndarray:
     """Return the floor (x, y) of the mean of the target's exact 3-D surface points."""
     fx, fy, cx, cy = world.camera.intrinsics
     rows, cols = np.nonzero((frame.instances == target.instance_id) & (frame.true_depth > 0))

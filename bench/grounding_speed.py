@@ -27,6 +27,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -88,6 +89,13 @@ class OneMap:
 
     def get(self, robot: str) -> FreeSpace | None:
         return self.free_space
+
+
+def answer_once(
+    payload: bytes, attachment: bytes, params: GroundingParameters, codec: RosCodec, maps: OneMap
+) -> None:
+    """Answer one goal query through the adapter, as the queryable would."""
+    handle_goal(FakeQuery(payload, attachment), params=params, codec=codec, maps=maps)
 
 
 def transform_of(matrix: np.ndarray) -> Transform:
@@ -181,15 +189,13 @@ def main() -> None:
                 query = query_for(name, box, method)
                 if layer == "core":
                     wall, cpu = timed(
-                        lambda q=query, s=space: estimate_goal(depth, q, params, s), iterations
+                        partial(estimate_goal, depth, query, params, space), iterations
                     )
                 else:
                     attachment = encode(query)
                     maps = OneMap(space)
                     wall, cpu = timed(
-                        lambda a=attachment, m=maps: handle_goal(
-                            FakeQuery(payload, a), params=params, codec=codec, maps=m
-                        ),
+                        partial(answer_once, payload, attachment, params, codec, maps),
                         iterations,
                     )
                 print(
@@ -210,12 +216,13 @@ def main() -> None:
                     query = query_for("person", boxes["person"], method)
                     attachment = encode(query)
                     wall, _ = timed(
-                        lambda a=attachment: query_model(
+                        partial(
+                            query_model,
                             client,
                             keys.grounding_goal(),
                             GoalEstimate,
                             payload,
-                            attachment=a,
+                            attachment=attachment,
                             timeout=5.0,
                             service="grounding",
                         ),

@@ -58,13 +58,14 @@ def camera_like_frame(seed: int = 0) -> np.ndarray:
 
 def answer_for(convention: BoxConvention) -> str:
     """Return a typical answer (two boxes) in the convention's key and numbers."""
-    box = {
+    boxes: dict[BoxConvention, list[list[float]]] = {
         BoxConvention.QWEN25: [[101, 149, 181, 417], [423, 251, 507, 397]],
         BoxConvention.QWEN3: [[158, 312, 283, 869], [656, 521, 786, 833]],
         BoxConvention.GEMINI: [[312, 158, 869, 283], [521, 656, 833, 786]],
         BoxConvention.NORMALIZED: [[0.158, 0.312, 0.283, 0.869], [0.656, 0.521, 0.786, 0.833]],
         BoxConvention.PIXELS: [[101, 150, 181, 417], [420, 250, 503, 400]],
-    }[convention]
+    }
+    box = boxes[convention]
     return json.dumps(
         {
             "target": "person",
