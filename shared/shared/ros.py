@@ -9,6 +9,7 @@ rosbags' own store for the distro.
 from __future__ import annotations
 
 import math
+import struct
 import time
 from enum import IntEnum
 from functools import cache
@@ -339,39 +340,68 @@ def image_to_array(image: Any) -> np.ndarray:
     return np.ascontiguousarray(pixels[:, :, :3])
 
 
-def crop_image(codec: RosCodec, image: Any, region: tuple[int, int, int, int]) -> Any:
-    """Return the pixels ``[col0, col1) x [row0, row1)`` of an Image as an Image, bytes as is.
+def crop_image(cdr: bytes | memoryview, region: tuple[int, int, int, int]) -> bytes:
+    """Return the pixels ``[col0, col1) x [row0, row1)`` of an Image (CDR in, CDR out).
 
-    Same header, encoding and byte order; ``step`` becomes the crop's row size. Raises
-    ``ValueError`` on an encoding we do not read, data shorter than its size, or a region
+    Same header, encoding and byte order; ``step`` becomes the crop's row size. The message is
+    read and written directly (no message objects: the coordinator crops every request's depth
+    image, and rosbags' decode and build took most of that time). Raises ``ValueError`` on bytes
+    that are not an Image, an encoding we do not read, data shorter than its size, or a region
     that is empty or not inside the image.
     """
+    view = memoryview(cdr).cast("B")
+    if len(view) < 4 or bytes(view[:2]) not in (b"\x00\x00", b"\x00\x01"):
+        raise ValueError("cannot decode sensor_msgs/msg/Image: not CDR")
+    endian = "<" if view[1] else ">"
+    body = view[4:]  # CDR aligns relative to the end of the encapsulation header
+    try:
+        frame_end = _cdr_string_end(body, 8, endian)  # after stamp (sec, nanosec)
+        size_at = _align4(frame_end)
+        height, width = struct.unpack_from(endian + "II", body, size_at)
+        encoding_end = _cdr_string_end(body, size_at + 8, endian)
+        encoding = bytes(body[size_at + 12 : encoding_end]).rstrip(b"\0").decode()
+        is_bigendian = body[encoding_end]
+        step_at = _align4(encoding_end + 1)
+        step, size = struct.unpack_from(endian + "II", body, step_at)
+    except (struct.error, IndexError, UnicodeDecodeError) as exc:
+        raise ValueError(f"cannot decode sensor_msgs/msg/Image: {exc}") from exc
+    data = body[step_at + 8 : step_at + 8 + size]
+    if len(data) < size:
+        raise ValueError(f"cannot decode sensor_msgs/msg/Image: {size} data bytes announced")
     col0, row0, col1, row1 = region
-    encoding = str(image.encoding)
     if encoding not in _CHANNELS:
         raise ValueError(f"unsupported image encoding {encoding!r}")
-    height, width, step = int(image.height), int(image.width), int(image.step)
     if not (0 <= col0 < col1 <= width and 0 <= row0 < row1 <= height):
         raise ValueError(f"region {region} is empty or not inside the {width}x{height} image")
     pixel = _CHANNELS[encoding] * _DTYPES.get(encoding, np.dtype(np.uint8)).itemsize
-    data = np.asarray(image.data, dtype=np.uint8)
-    if step < width * pixel or data.size < step * height:
+    if step < width * pixel or size < step * height:
         raise ValueError(
-            f"image data of {data.size} bytes does not fit {width}x{height} {encoding} step {step}"
+            f"image data of {size} bytes does not fit {width}x{height} {encoding} step {step}"
         )
-    rows = data[: step * height].reshape(height, step)[row0:row1, col0 * pixel : col1 * pixel]
-    return codec.build(
-        IMAGE,
-        {
-            "header": codec.to_plain(image.header),
-            "height": row1 - row0,
-            "width": col1 - col0,
-            "encoding": encoding,
-            "is_bigendian": int(image.is_bigendian),
-            "step": (col1 - col0) * pixel,
-            "data": np.ascontiguousarray(rows).reshape(-1),
-        },
-    )
+    rows = np.frombuffer(data, dtype=np.uint8, count=step * height).reshape(height, step)
+    crop = rows[row0:row1, col0 * pixel : col1 * pixel]
+    crop_step = (col1 - col0) * pixel
+    head = bytearray(view[:4]) + body[:frame_end]
+    head += bytes(_align4(len(head) - 4) - (len(head) - 4))
+    head += struct.pack(endian + "II", row1 - row0, col1 - col0)
+    head += body[size_at + 8 : encoding_end]  # the encoding string, as it was
+    head.append(is_bigendian)
+    head += bytes(_align4(len(head) - 4) - (len(head) - 4))
+    head += struct.pack(endian + "II", crop_step, crop.size)
+    return bytes(head) + np.ascontiguousarray(crop).tobytes()
+
+
+def _align4(offset: int) -> int:
+    return (offset + 3) & ~3
+
+
+def _cdr_string_end(body: memoryview, at: int, endian: str) -> int:
+    """Return the offset just past the CDR string at ``at`` (uint32 length, then the bytes)."""
+    length: int = struct.unpack_from(endian + "I", body, at)[0]
+    end = at + 4 + length
+    if end > len(body):
+        raise IndexError(f"a string of {length} bytes runs past the message")
+    return end
 
 
 def rgb_image(codec: RosCodec, pixels: np.ndarray, stamp: dict[str, int], frame_id: str) -> Any:

@@ -2,11 +2,14 @@
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pycdr2 import IdlStruct
 from pycdr2.types import (
     array,
@@ -291,17 +294,97 @@ def test_crops_keep_the_bytes_header_and_encoding(codec: ros.RosCodec) -> None:
             "data": np.pad(pixels[:, :, ::-1].reshape(4, 15), ((0, 0), (0, 1))).reshape(-1),
         },
     )
-    crop = codec.decode(codec.encode(ros.crop_image(codec, padded, (1, 2, 4, 4))), ros.IMAGE)
+    crop = codec.decode(ros.crop_image(codec.encode(padded), (1, 2, 4, 4)), ros.IMAGE)
     assert (crop.width, crop.height, crop.step, crop.encoding) == (3, 2, 9, "bgr8")
     assert (crop.header.stamp.sec, crop.header.stamp.nanosec, crop.header.frame_id) == (3, 4, "cam")
     assert np.array_equal(ros.image_to_array(crop), pixels[2:4, 1:4])
     depth = np.array([[0.0, 1.234, 2.0], [5.5, 0.0, 7.0]], dtype=np.float32)
-    msg = ros.depth_image(codec, depth, ros.seconds_to_stamp(2.0), "cam", "16UC1")
-    crop = ros.crop_image(codec, msg, (1, 0, 3, 2))
+    cdr = codec.encode(ros.depth_image(codec, depth, ros.seconds_to_stamp(2.0), "cam", "16UC1"))
+    crop = codec.decode(ros.crop_image(cdr, (1, 0, 3, 2)), ros.IMAGE)
     assert ros.image_to_array(crop) == pytest.approx(depth[:, 1:], abs=1e-3)
     for region in ((0, 0, 0, 1), (2, 0, 1, 2), (0, 0, 4, 2), (-1, 0, 2, 2)):
         with pytest.raises(ValueError, match="not inside the 3x2 image"):
-            ros.crop_image(codec, msg, region)
+            ros.crop_image(cdr, region)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    encoding=st.sampled_from(["rgb8", "bgr8", "rgba8", "mono8", "16UC1", "32FC1"]),
+    frame_id=st.text(alphabet="abc_/0", max_size=9),  # every length mod 4: every alignment
+    size=st.tuples(st.integers(1, 6), st.integers(1, 6)),
+    padding=st.integers(0, 5),
+    corners=st.tuples(*[st.floats(0, 1)] * 4),
+    little_endian=st.booleans(),
+    seed=st.integers(0, 2**16),
+)
+def test_a_crop_is_the_message_rosbags_would_build(
+    encoding: str,
+    frame_id: str,
+    size: tuple[int, int],
+    padding: int,
+    corners: tuple[float, float, float, float],
+    little_endian: bool,
+    seed: int,
+) -> None:
+    codec = ros.RosCodec()
+    width, height = size
+    pixel = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "mono8": 1, "16UC1": 2, "32FC1": 4}[encoding]
+    step = width * pixel + padding
+    data = np.random.default_rng(seed).integers(0, 255, step * height, dtype=np.uint8)
+    image = codec.build(
+        ros.IMAGE,
+        {
+            "header": {"stamp": {"sec": 7, "nanosec": 9}, "frame_id": frame_id},
+            "height": height,
+            "width": width,
+            "encoding": encoding,
+            "is_bigendian": int(not little_endian),
+            "step": step,
+            "data": data,
+        },
+    )
+    cdr = bytes(codec.store.serialize_cdr(image, ros.IMAGE, little_endian=little_endian))
+    a, b, c, d = corners
+    col0, col1 = sorted((int(a * width), int(b * width)))
+    row0, row1 = sorted((int(c * height), int(d * height)))
+    col1, row1 = max(col1, col0 + 1), max(row1, row0 + 1)
+    if col1 > width or row1 > height:
+        with pytest.raises(ValueError, match="not inside"):
+            ros.crop_image(cdr, (col0, row0, col1, row1))
+        return
+    rows = data.reshape(height, step)[row0:row1, col0 * pixel : col1 * pixel]
+    expected = codec.build(
+        ros.IMAGE,
+        {
+            "header": {"stamp": {"sec": 7, "nanosec": 9}, "frame_id": frame_id},
+            "height": row1 - row0,
+            "width": col1 - col0,
+            "encoding": encoding,
+            "is_bigendian": int(not little_endian),
+            "step": (col1 - col0) * pixel,
+            "data": np.ascontiguousarray(rows).reshape(-1),
+        },
+    )
+    wanted = bytes(codec.store.serialize_cdr(expected, ros.IMAGE, little_endian=little_endian))
+    assert ros.crop_image(cdr, (col0, row0, col1, row1)) == wanted
+
+
+@pytest.mark.parametrize(
+    ("mangle", "message"),
+    [
+        (lambda cdr: b"\x00\x07" + cdr[2:], "not CDR"),
+        (lambda cdr: cdr[:3], "not CDR"),
+        (lambda cdr: cdr[:20], "cannot decode"),
+        (lambda cdr: cdr[:-1], "data bytes announced"),
+    ],
+)
+def test_crop_refuses_what_is_not_an_image(
+    codec: ros.RosCodec, mangle: Callable[[bytes], bytes], message: str
+) -> None:
+    depth = np.ones((2, 3), dtype=np.float32)
+    cdr = codec.encode(ros.depth_image(codec, depth, ros.seconds_to_stamp(2.0), "cam", "16UC1"))
+    with pytest.raises(ValueError, match=message):
+        ros.crop_image(mangle(cdr), (0, 0, 1, 1))
 
 
 def test_short_image_data_is_a_clear_error(codec: ros.RosCodec) -> None:

@@ -245,12 +245,12 @@ def test_capture_without_tf_at_the_stamp() -> None:
 def test_depth_for_box_crops_sends_whole_images_and_refuses_short_data() -> None:
     image = depth(1.0, width=40, height=30)
     inside = BBox(x_min=10.0, y_min=5.0, x_max=20.0, y_max=15.0)
-    cdr, offset = depth_for_box(CODEC, image, inside, margin=2)
+    cdr, offset = depth_for_box(image, inside, margin=2)
     crop = CODEC.decode(cdr, IMAGE)
     assert offset == (8, 3) and (crop.width, crop.height) == (15, 15)
     # A box that misses the image: the whole image, no offset, for grounding to judge.
     outside = BBox(x_min=-9.0, y_min=5.0, x_max=-5.0, y_max=15.0)
-    assert depth_for_box(CODEC, image, outside, margin=2) == (image.cdr, None)
+    assert depth_for_box(image, outside, margin=2) == (image.cdr, None)
     # Data shorter than the header says: a clear error, not a crop of garbage.
     short = CODEC.build(
         IMAGE,
@@ -265,4 +265,4 @@ def test_depth_for_box_crops_sends_whole_images_and_refuses_short_data() -> None
     )
     bad = read_image(CODEC, CODEC.encode(short), 1.0, DEPTH_ENCODINGS)
     with pytest.raises(ValueError, match="does not fit"):
-        depth_for_box(CODEC, bad, inside, margin=2)
+        depth_for_box(bad, inside, margin=2)

@@ -106,9 +106,7 @@ class RequestPipeline:
             return
 
         try:
-            depth, offset = depth_for_box(
-                link.codec, view.pair.depth, detection.bbox, settings.depth_margin_px
-            )
+            depth, offset = depth_for_box(view.pair.depth, detection.bbox, settings.depth_margin_px)
         except ValueError as exc:
             run.fail(
                 ErrorInfo(

@@ -70,9 +70,7 @@ def read_image(codec: RosCodec, cdr: bytes, received: float, encodings: frozense
     return RawImage(cdr=cdr, header=header, received=received)
 
 
-def depth_for_box(
-    codec: RosCodec, depth: RawImage, bbox: BBox, margin: int
-) -> tuple[bytes, tuple[int, int] | None]:
+def depth_for_box(depth: RawImage, bbox: BBox, margin: int) -> tuple[bytes, tuple[int, int] | None]:
     """Return the depth Image CDR of the box's region widened by ``margin``, and its offset.
 
     Grounding reads only those pixels. A region that misses the image sends the whole image
@@ -84,7 +82,7 @@ def depth_for_box(
     col0, row0, col1, row1 = region
     if col0 >= col1 or row0 >= row1:
         return depth.cdr, None
-    return codec.encode(crop_image(codec, codec.decode(depth.cdr, IMAGE), region)), (col0, row0)
+    return crop_image(depth.cdr, region), (col0, row0)
 
 
 @dataclass(frozen=True)
