@@ -50,6 +50,7 @@ from shared.ros import (
 from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.robot_node import RobotNode
+from sim_robot.adapters.ros_link import BadRequest, ZenohRosLink
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.world import load_world
@@ -363,3 +364,27 @@ def test_a_second_simulator_process_shares_the_world(
         if proc.stderr is not None:
             proc.stderr.close()
     assert proc.returncode == 0
+
+
+def test_a_handler_failure_is_internal_not_the_requests_fault(router: str) -> None:
+    def broken(cdr: bytes) -> bytes:
+        raise ValueError("the simulator's own mistake")
+
+    def picky(cdr: bytes) -> bytes:
+        raise BadRequest("cannot read it")
+
+    with open_session(ZenohSettings(connect=[router])) as session:
+        bus = ZenohBus(session)
+        link = ZenohRosLink(bus, "robot")
+        try:
+            link.serve("/broken", "std_msgs/msg/String", "std_msgs/msg/String", broken)
+            link.serve("/picky", "std_msgs/msg/String", "std_msgs/msg/String", picky)
+            (failed,) = bus.query(link.key("/broken"), b"\x00\x01\x00\x00", timeout=WAIT)
+            (refused,) = bus.query(link.key("/picky"), b"\x00\x01\x00\x00", timeout=WAIT)
+        finally:
+            link.close()
+            bus.close()
+    assert not failed.ok and decode(ServiceError, failed.payload).error.code == "internal"
+    assert not refused.ok
+    error = decode(ServiceError, refused.payload).error
+    assert error.code == "invalid_request" and "cannot read it" in error.message

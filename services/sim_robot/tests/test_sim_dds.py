@@ -49,6 +49,7 @@ from sim_robot.adapters.dds import (
     join_header,
     split_header,
 )
+from sim_robot.adapters.ros_link import BadRequest
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.world import load_world
@@ -307,7 +308,9 @@ def test_a_request_the_handler_refuses_gets_no_reply(
     def shout(cdr: bytes) -> bytes:
         text = codec.decode(cdr, STRING).data
         if text == "bad":
-            raise ValueError("refused")
+            raise BadRequest("refused")
+        if text == "bug":
+            raise ValueError("the server's own mistake")
         return codec.encode(codec.build(STRING, {"data": text.upper()}))
 
     server = RosNode(domain, "echo_server")
@@ -315,13 +318,19 @@ def test_a_request_the_handler_refuses_gets_no_reply(
     echo = Client(client, "/echo", STRING, STRING)
     with caplog.at_level(logging.WARNING, logger="sim_robot.adapters.dds"):
         echo.send(1, codec.encode(codec.build(STRING, {"data": "bad"})))
+        echo.send(3, codec.encode(codec.build(STRING, {"data": "bug"})))
         echo.send(2, codec.encode(codec.build(STRING, {"data": "ok"})))
         assert codec.decode(echo.reply(2), STRING).data == "OK"
         wait_until(
-            lambda: any("bad request dropped" in r.message for r in caplog.records),
+            lambda: (
+                any("bad request dropped" in r.message for r in caplog.records)
+                and any("failed" in r.message and r.exc_info for r in caplog.records)
+            ),
             timeout=WAIT,
-            what="the refused request's warning",
+            what="the refused request's warning and the failure's traceback",
         )
+    # The server's own error is not reported as a bad request.
+    assert not any("bad request" in r.message and "mistake" in r.message for r in caplog.records)
     assert [split_header(r)[0].sequence for r in echo.replies.poll()] == [2]
     # Closing leaves the DDS network at once (not at garbage collection).
     server.close()

@@ -44,6 +44,7 @@ from cyclonedds.idl import types as idl_types
 
 from shared.ros import typestore
 from shared.settings import RosDistro
+from sim_robot.adapters.ros_link import BadRequest
 
 log = logging.getLogger(__name__)
 
@@ -328,7 +329,7 @@ class RosNode:
         reply_type: str,
         handler: Callable[[bytes], bytes],
     ) -> None:
-        """Serve a service: ``handler`` maps request CDR to reply CDR (``ValueError``: no reply)."""
+        """Serve a service: ``handler`` maps request CDR to reply CDR (``BadRequest``: no reply)."""
         name = ros_topic_name(ros_name)
         request_topic = self._topic(f"rq{name}Request", self.types.with_header(request_type))
         reply_topic = self._topic(f"rr{name}Reply", self.types.with_header(reply_type))
@@ -337,8 +338,12 @@ class RosNode:
         def answer(sample: bytes) -> None:
             try:
                 request_id, request = split_header(sample)
-                reply = handler(request)
             except ValueError as exc:
+                log.warning("service %s: unreadable sample dropped: %s", name, exc)
+                return
+            try:
+                reply = handler(request)
+            except BadRequest as exc:
                 # A ROS 2 service has no error reply: the client sees a timeout, as with rclcpp.
                 log.warning("service %s: bad request dropped: %s", name, exc)
                 return

@@ -52,7 +52,7 @@ from shared.ros import (
 )
 from shared.settings import RobotConfig
 from sim_robot.adapters.plan_worker import PlanWorker
-from sim_robot.adapters.ros_link import RosLink, ZenohRosLink
+from sim_robot.adapters.ros_link import BadRequest, RosLink, ZenohRosLink
 from sim_robot.camera import (
     OPTICAL_FRAME,
     camera_info_values,
@@ -437,11 +437,17 @@ class RobotNode:
             self._publish_goal_status(self._codec.encode(message))
             self._published_status = version
 
-    # Each handler maps request CDR to reply CDR; a ValueError (undecodable request) is answered
+    # Each handler maps request CDR to reply CDR; a BadRequest (undecodable request) is answered
     # by the link: an invalid_request error on Zenoh, no reply on DDS (as a ROS 2 service).
 
+    def _request(self, payload: bytes, request_type: str) -> Any:
+        try:
+            return self._codec.decode(payload, request_type)
+        except ValueError as exc:
+            raise BadRequest(str(exc)) from exc
+
     def _send_goal(self, payload: bytes) -> bytes:
-        request = self._codec.decode(payload, NTP_SEND_GOAL_REQUEST)
+        request = self._request(payload, NTP_SEND_GOAL_REQUEST)
         goal_id = bytes(request.goal_id.uuid)
         pose = request.goal.pose
         goal = GoalRequest(
@@ -485,7 +491,7 @@ class RobotNode:
         return self._codec.encode(response)
 
     def _get_result(self, payload: bytes) -> bytes:
-        request = self._codec.decode(payload, NTP_GET_RESULT_REQUEST)
+        request = self._request(payload, NTP_GET_RESULT_REQUEST)
         goal_id = bytes(request.goal_id.uuid)
         with self._cond:
             goal = self.nav.goal(goal_id)
@@ -514,7 +520,7 @@ class RobotNode:
         return int(goal.status), {"error_code": int(goal.error_code), "error_msg": goal.error_msg}
 
     def _cancel_goal(self, payload: bytes) -> bytes:
-        request = self._codec.decode(payload, CANCEL_GOAL_REQUEST)
+        request = self._request(payload, CANCEL_GOAL_REQUEST)
         goal_id = bytes(request.goal_info.goal_id.uuid)
         with self._cond:
             outcome = self.nav.cancel(goal_id, stamp_to_seconds(request.goal_info.stamp))

@@ -18,6 +18,14 @@ from shared.bus import Bus, Closeable, Query, reply_error
 from shared.messages import ErrorCode
 
 
+class BadRequest(Exception):
+    """A service request that cannot be read: the link answers it as the client's error.
+
+    Anything else a handler raises is the simulator's own failure, logged with its traceback
+    (an ``internal`` error on Zenoh, no reply on DDS), never blamed on the request.
+    """
+
+
 class RosLink(Protocol):
     """Where a simulated robot's ROS topics and services live; every payload is ROS 2 CDR."""
 
@@ -39,7 +47,7 @@ class RosLink(Protocol):
         reply_type: str,
         handler: Callable[[bytes], bytes],
     ) -> None:
-        """Serve a service: ``handler`` maps request CDR to reply CDR, ``ValueError`` if bad."""
+        """Serve a service: ``handler`` maps request CDR to reply CDR, ``BadRequest`` if bad."""
         ...
 
     def close(self) -> None:
@@ -105,7 +113,7 @@ class ZenohRosLink:
         def on_query(query: Query) -> None:
             try:
                 reply = handler(query.payload)
-            except ValueError as exc:
+            except BadRequest as exc:
                 reply_error(query, ErrorCode.INVALID_REQUEST, f"{query.key}: {exc}")
                 return
             query.reply(reply)
