@@ -59,6 +59,20 @@ def request_events(robot: str, request_id: str = ANY) -> str:
     return f"{request(robot, request_id)}/events"
 
 
+def event_request_id(key: str) -> str:
+    """Return the ``<id>`` of a ``robots/<robot>/requests/<id>/events`` key (ValueError if none)."""
+    parts = key.split("/")
+    root = ROOT.split("/")
+    if (
+        len(parts) != len(root) + 5
+        or parts[: len(root) + 1] != root + ["robots"]
+        or parts[-3] != "requests"
+        or parts[-1] != "events"
+    ):
+        raise ValueError(f"not a request event key: {key!r}")
+    return chunk(parts[-2])
+
+
 def request_cancel(robot: str, request_id: str) -> str:
     """Return the cancel queryable of one request."""
     return f"{request(robot, request_id)}/cancel"

@@ -29,6 +29,10 @@ def test_key_space_is_hierarchical_and_versioned() -> None:
     for other in (keys.request_events("bot1", "r1"), keys.navigate("bot1"), "a/b/c/d/e/f/g"):
         with pytest.raises(ValueError, match="not a navigation key"):
             keys.nav_request_id(other)
+    assert keys.event_request_id(keys.request_events("bot1", "r-3")) == "r-3"
+    for other in (keys.request("bot1", "r1"), keys.nav_progress("bot1", "r1"), "a/b/c/d/e/f/g"):
+        with pytest.raises(ValueError, match="not a request event key"):
+            keys.event_request_id(other)
 
 
 @pytest.mark.parametrize("bad", ["", "a/b", "**", "a*", "$x", "bot 1"])

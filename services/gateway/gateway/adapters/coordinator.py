@@ -3,12 +3,17 @@
 Bus calls block (a Zenoh ``get`` waits for its replies), so they run in worker threads via
 ``asyncio.to_thread``, each bounded by the query timeout. Subscription callbacks arrive on the
 bus's own threads and are handed to the event loop with ``call_soon_threadsafe``.
+
+Request events come through one subscription per robot (:class:`EventHub`), held while any
+request of that robot is followed here: a subscription per request would be declared to, and
+undeclared from, every Zenoh session in the system for each chat message.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import threading
 import time
 from collections.abc import AsyncIterator
 from typing import TypeVar
@@ -17,7 +22,7 @@ from pydantic import BaseModel, ValidationError
 
 from gateway.core import ApiError, EventSequencer
 from shared import keys
-from shared.bus import Bus, Reply, Sample
+from shared.bus import Bus, Closeable, Reply, Sample
 from shared.messages import (
     CancelReply,
     ErrorCode,
@@ -70,6 +75,7 @@ class CoordinatorClient:
     def __init__(self, bus: Bus, *, timeout: float) -> None:
         self._bus = bus
         self.timeout = timeout
+        self._events = EventHub(bus)
 
     async def _query(self, key: str, payload: bytes | None = None) -> tuple[list[Reply], bool]:
         """Return the replies and whether the query ran into its timeout."""
@@ -192,7 +198,7 @@ class CoordinatorClient:
         self, robot: str, request_id: str, loop: asyncio.AbstractEventLoop
     ) -> EventSubscription:
         """Start receiving one request's events (before submitting it, so none is missed)."""
-        return EventSubscription(self._bus, robot, request_id, loop)
+        return EventSubscription(self._events, robot, request_id, loop)
 
     async def follow(
         self, subscription: EventSubscription, *, check_s: float
@@ -235,19 +241,70 @@ def _unknown_request(robot: str, request_id: str) -> ApiError:
     return ApiError(ErrorCode.UNKNOWN_REQUEST, f"robot {robot!r} has no request {request_id!r}")
 
 
+class EventHub:
+    """Each robot's request events from one subscription, handed to the requests followed."""
+
+    def __init__(self, bus: Bus) -> None:
+        self._bus = bus
+        self._lock = threading.Lock()
+        self._followed: dict[tuple[str, str], EventSubscription] = {}
+        self._robots: dict[str, tuple[Closeable, int]] = {}
+        """Per robot: its subscription and how many of its requests are followed."""
+
+    def follow(self, subscription: EventSubscription) -> None:
+        """Deliver ``subscription``'s request's events to it until :meth:`unfollow`."""
+        robot = subscription.robot
+        with self._lock:
+            self._followed[(robot, subscription.request_id)] = subscription
+            handle, count = self._robots.get(robot, (None, 0))
+            if handle is None:
+                handle = self._bus.subscribe(
+                    keys.request_events(robot), lambda sample: self._deliver(robot, sample)
+                )
+            self._robots[robot] = (handle, count + 1)
+
+    def unfollow(self, subscription: EventSubscription) -> None:
+        """Stop delivering; the robot's subscription ends with its last followed request."""
+        robot, closing = subscription.robot, None
+        with self._lock:
+            if self._followed.pop((robot, subscription.request_id), None) is None:
+                return
+            handle, count = self._robots[robot]
+            if count == 1:
+                del self._robots[robot]
+                closing = handle
+            else:
+                self._robots[robot] = (handle, count - 1)
+        if closing is not None:
+            closing.close()
+
+    def _deliver(self, robot: str, sample: Sample) -> None:
+        try:
+            request_id = keys.event_request_id(sample.key)
+        except ValueError:
+            log.warning("dropping an event on an unexpected key %r", sample.key)
+            return
+        with self._lock:
+            subscription = self._followed.get((robot, request_id))
+        if subscription is not None:  # else a request nobody here follows (another app's)
+            subscription.on_sample(sample)
+
+
 class EventSubscription:
     """One request's events, bridged from the bus's threads into an asyncio queue."""
 
     def __init__(
-        self, bus: Bus, robot: str, request_id: str, loop: asyncio.AbstractEventLoop
+        self, hub: EventHub, robot: str, request_id: str, loop: asyncio.AbstractEventLoop
     ) -> None:
         self.robot = robot
         self.request_id = request_id
         self._loop = loop
         self._queue: asyncio.Queue[bytes] = asyncio.Queue(maxsize=_EVENT_QUEUE_MAX)
-        self._handle = bus.subscribe(keys.request_events(robot, request_id), self._on_sample)
+        self._hub = hub
+        hub.follow(self)
 
-    def _on_sample(self, sample: Sample) -> None:
+    def on_sample(self, sample: Sample) -> None:
+        """Take one event sample (called on a bus thread)."""
         # Runs on a bus thread: only the loop may touch the queue.
         try:
             self._loop.call_soon_threadsafe(self._enqueue, sample.payload)
@@ -269,4 +326,4 @@ class EventSubscription:
 
     def close(self) -> None:
         """Stop receiving events."""
-        self._handle.close()
+        self._hub.unfollow(self)
