@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from shared.boxes import BoxConvention
+from shared.stack import wait_until
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
 from vlm.core import finish_call, prepare_call
@@ -192,6 +193,9 @@ def bench_client(settings: VlmSettings, frame: np.ndarray, calls: int) -> tuple[
                 start = time.perf_counter()
                 client.locate(frame, "I need to send a letter")
                 samples.append(time.perf_counter() - start)
+            # The server notes a call's time after writing its answer: the client may have
+            # read it (and returned) before the last note is in.
+            wait_until(lambda: len(server.handler_s) >= calls, timeout=5.0, what="the server")
             handler = server.handler_s[-calls:]
     finally:
         server.close()
