@@ -193,7 +193,7 @@ def main() -> None:
     header(
         "scale: concurrent requests to 1, 5 and 10 robots (zero-latency VLM server)",
         f"per robot count: a fresh stack (world {WORLD}), {args.rounds} rounds of one request",
-        f"per robot at once ({TEXT!r}), each canceled once navigating.",
+        f"per robot at once ({TEXT!r}), canceled once all of the round's are navigating.",
         "Overhead = accepted -> navigating / -> goal at the robot, as in pipeline_overhead.py.",
         f"Target: 10 robots with overhead p95 <= {TARGET_P95_MS:g} ms.",
     )
