@@ -177,10 +177,15 @@ class Detection(Model):
 
 
 class LocateQuery(Model):
-    """Ask the VLM proxy which object ``text`` refers to (payload: ``sensor_msgs/Image`` CDR)."""
+    """Ask the VLM proxy which object ``text`` refers to (payload: ``sensor_msgs/Image`` CDR).
+
+    ``compressed``: the payload is a ``sensor_msgs/CompressedImage`` (JPEG or PNG) instead, as a
+    robot's image_transport publishes on ``…/compressed``.
+    """
 
     request_id: str
     text: str
+    compressed: bool = False
 
 
 class LocateResult(Model):

@@ -24,6 +24,7 @@ from shared.messages import CameraIntrinsics, Point3, Pose2D, Quaternion, Transf
 from shared.settings import RosDistro
 
 IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
@@ -402,6 +403,62 @@ def _cdr_string_end(body: memoryview, at: int, endian: str) -> int:
     if end > len(body):
         raise IndexError(f"a string of {length} bytes runs past the message")
     return end
+
+
+def compressed_image(
+    codec: RosCodec, data: bytes, fmt: str, stamp: dict[str, int], frame_id: str
+) -> Any:
+    """Build a CompressedImage (``fmt`` as image_transport writes it, e.g. ``rgb8; jpeg …``)."""
+    return codec.build(
+        COMPRESSED_IMAGE,
+        {
+            "header": {"stamp": stamp, "frame_id": frame_id},
+            "format": fmt,
+            "data": np.frombuffer(data, dtype=np.uint8),
+        },
+    )
+
+
+_JPEG_FRAME_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+"""SOF0–SOF15: the markers whose segment gives the image size (not DHT, JPG or DAC)."""
+
+
+def encoded_size(data: bytes | memoryview) -> tuple[str, int, int]:
+    """Return ``("jpeg" | "png", width, height)`` of an encoded image, from its header only.
+
+    Raises ``ValueError`` on anything else, or on a header that names no size.
+    """
+    view = memoryview(data).cast("B")
+    if bytes(view[:8]) == b"\x89PNG\r\n\x1a\n":
+        if len(view) < 24 or bytes(view[12:16]) != b"IHDR":
+            raise ValueError("a PNG without its IHDR header")
+        width, height = struct.unpack_from(">II", view, 16)
+        return "png", width, height
+    if bytes(view[:2]) != b"\xff\xd8":
+        raise ValueError(f"neither JPEG nor PNG (starts {bytes(view[:4]).hex()})")
+    at = 2
+    while at + 4 <= len(view):
+        if view[at] != 0xFF:
+            raise ValueError(f"a JPEG with a broken marker at byte {at}")
+        marker = view[at + 1]
+        if marker == 0xFF:  # fill byte
+            at += 1
+            continue
+        if marker in (0x01, *range(0xD0, 0xD8)):  # TEM and RSTn stand alone
+            at += 2
+            continue
+        (length,) = struct.unpack_from(">H", view, at + 2)
+        if marker in _JPEG_FRAME_MARKERS:
+            if at + 9 > len(view):
+                break
+            height, width = struct.unpack_from(">HH", view, at + 5)
+            if width == 0 or height == 0:
+                raise ValueError(f"a JPEG of {width}x{height} pixels")
+            return "jpeg", width, height
+        if marker in (0xD9, 0xDA):  # end of image, or scan data before any frame header
+            break
+        at += 2 + length
+    raise ValueError("a JPEG without a frame header")
 
 
 def rgb_image(codec: RosCodec, pixels: np.ndarray, stamp: dict[str, int], frame_id: str) -> Any:

@@ -60,11 +60,21 @@ class RobotConfig(BaseModel):
     map_frame: str = "map"
     base_frame: str = "base_link"
     ros_distro: RosDistro = RosDistro.JAZZY
+    color_compressed: bool = False
+    """Take colour from image_transport's ``<color_image>/compressed`` (sensor_msgs/
+    CompressedImage, JPEG or PNG) instead of the raw topic: a tenth of the bandwidth over the
+    robot's link, and the VLM gets the robot's own JPEG."""
 
     @property
     def bridge_namespace(self) -> str:
         """The namespace its bridge keys start with."""
         return self.namespace if self.namespace is not None else self.name
+
+    @property
+    def color_topic(self) -> str:
+        """The colour topic langnav reads: the raw one, or its ``/compressed`` sibling."""
+        raw = self.topics.color_image
+        return f"{raw.rstrip('/')}/compressed" if self.color_compressed else raw
 
 
 def default_robots() -> list[RobotConfig]:

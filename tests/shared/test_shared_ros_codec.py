@@ -1,5 +1,6 @@
 """The ROS 2 codecs against bytes we did not produce: CycloneDDS golden vectors and pycdr2."""
 
+import io
 import json
 import math
 from collections.abc import Callable
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from PIL import Image
 from pycdr2 import IdlStruct
 from pycdr2.types import (
     array,
@@ -25,7 +27,7 @@ from pycdr2.types import (
 )
 
 from shared import ros
-from shared.settings import RosDistro
+from shared.settings import RobotConfig, RosDistro
 
 VECTORS = Path(__file__).resolve().parents[3] / "shared" / "vectors" / "ros2-cdr-vectors.json"
 
@@ -427,3 +429,58 @@ def test_tf_message_round_trip(codec: ros.RosCodec) -> None:
     [(stamp, back)] = ros.transforms_from_tf(codec.decode(raw, ros.TF_MESSAGE))
     assert stamp == 5.5
     assert back == t
+
+
+def _encoded(fmt: str, width: int, height: int, **options: object) -> bytes:
+    pixels = np.random.default_rng(width).integers(0, 255, (height, width, 3), dtype=np.uint8)
+    buffer = io.BytesIO()
+    Image.fromarray(pixels).save(buffer, format=fmt, **options)
+    return buffer.getvalue()
+
+
+@pytest.mark.parametrize(
+    ("data", "expected"),
+    [
+        (_encoded("JPEG", 64, 48), ("jpeg", 64, 48)),
+        (_encoded("JPEG", 33, 7, progressive=True), ("jpeg", 33, 7)),  # SOF2
+        (_encoded("JPEG", 20, 10, exif=b"Exif\x00\x00" + b"\x00" * 64), ("jpeg", 20, 10)),
+        (_encoded("PNG", 640, 480), ("png", 640, 480)),
+    ],
+)
+def test_encoded_images_tell_their_size_from_the_header(
+    data: bytes, expected: tuple[str, int, int]
+) -> None:
+    assert ros.encoded_size(data) == expected
+    assert ros.encoded_size(memoryview(data)) == expected
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (b"", "neither JPEG nor PNG"),
+        (b"GIF89a....", "neither JPEG nor PNG"),
+        (b"\xff\xd8\xff\xd9", "without a frame header"),
+        (_encoded("JPEG", 8, 8)[:20], "without a frame header"),
+        (b"\xff\xd8\x00\x00\x00\x00", "broken marker"),
+        (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDX" + b"\x00" * 8, "IHDR"),
+    ],
+)
+def test_what_is_not_an_encoded_image_is_refused(data: bytes, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        ros.encoded_size(data)
+
+
+def test_compressed_images_round_trip(codec: ros.RosCodec) -> None:
+    jpeg = _encoded("JPEG", 16, 8)
+    msg = ros.compressed_image(
+        codec, jpeg, "rgb8; jpeg compressed bgr8", {"sec": 1, "nanosec": 2}, "cam"
+    )
+    back = codec.decode(codec.encode(msg), ros.COMPRESSED_IMAGE)
+    assert back.format == "rgb8; jpeg compressed bgr8" and back.header.frame_id == "cam"
+    assert bytes(back.data) == jpeg
+
+
+def test_the_compressed_colour_topic_is_image_transports_sibling() -> None:
+    assert RobotConfig(name="b").color_topic == "/camera/color/image_raw"
+    compressed = RobotConfig(name="b", color_compressed=True)
+    assert compressed.color_topic == "/camera/color/image_raw/compressed"
