@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from PIL import Image
+from PIL import Image as PilImage
 from pycdr2 import IdlStruct
 from pycdr2.types import (
     array,
@@ -434,7 +434,7 @@ def test_tf_message_round_trip(codec: ros.RosCodec) -> None:
 def _encoded(fmt: str, width: int, height: int, **options: object) -> bytes:
     pixels = np.random.default_rng(width).integers(0, 255, (height, width, 3), dtype=np.uint8)
     buffer = io.BytesIO()
-    Image.fromarray(pixels).save(buffer, format=fmt, **options)
+    PilImage.fromarray(pixels).save(buffer, format=fmt, **options)
     return buffer.getvalue()
 
 
