@@ -105,6 +105,8 @@ class StackConfig:
     gateway_port: int = 8000
     vlm_server_port: int = 8001
     robots: Sequence[str] = ("bot1",)
+    color_compressed: bool = False
+    """Colour from each robot's ``…/compressed`` topic (``RobotConfig.color_compressed``)."""
     log_dir: Path | None = None
     """Write each process's output to ``<log_dir>/<name>.log`` instead of this terminal."""
     env: dict[str, str] = field(default_factory=dict)
@@ -139,7 +141,7 @@ class Stack:
     def environment(self) -> dict[str, str]:
         """Return the environment every process of this stack gets."""
         c = self.config
-        robots = json.dumps([{"name": r} for r in c.robots])
+        robots = json.dumps([{"name": r, "color_compressed": c.color_compressed} for r in c.robots])
         env = dict(os.environ)
         env.update(
             {

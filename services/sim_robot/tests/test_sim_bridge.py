@@ -29,6 +29,7 @@ from shared.ros import (
     CAMERA_INFO,
     CANCEL_GOAL_REQUEST,
     CANCEL_GOAL_RESPONSE,
+    COMPRESSED_IMAGE,
     GOAL_STATUS_ARRAY,
     IMAGE,
     NTP_FEEDBACK_MESSAGE,
@@ -40,6 +41,7 @@ from shared.ros import (
     TF_MESSAGE,
     GoalStatus,
     RosCodec,
+    encoded_size,
     image_to_array,
     intrinsics_from_camera_info,
     now_stamp,
@@ -47,7 +49,7 @@ from shared.ros import (
     stamp_to_seconds,
     transforms_from_tf,
 )
-from shared.settings import ZenohSettings
+from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.robot_node import RobotNode
 from sim_robot.adapters.ros_link import BadRequest, ZenohRosLink
@@ -62,7 +64,11 @@ codec = RosCodec()
 @pytest.fixture(scope="module")
 def sim(router: str) -> Iterator[Simulator]:
     settings = SimSettings(
-        speed=5.0, frame_rate=10.0, vlm_port=0, zenoh=ZenohSettings(connect=[router])
+        speed=5.0,
+        frame_rate=10.0,
+        vlm_port=0,
+        robots=[RobotConfig(name="bot1", color_compressed=True)],
+        zenoh=ZenohSettings(connect=[router]),
     )
     with open_session(settings.zenoh) as session:
         bus = ZenohBus(session)
@@ -138,14 +144,36 @@ def _get_result(client: ZenohBus, node: RobotNode | keys.ActionKeys, gid: bytes)
 
 
 def test_sensors_tf_and_latched_topics(client: ZenohBus, node: RobotNode, sim: Simulator) -> None:
-    keys = [node.color_key, node.depth_key, node.info_key, node.tf_key, node.tf_static_key]
-    got = Collector(client, keys)
+    compressed_key = keys.ros_key(node.robot.bridge_namespace, node.robot.color_topic)
+    streams = [node.color_key, node.depth_key, node.info_key, node.tf_key, node.tf_static_key]
+    got = Collector(client, [*streams, compressed_key])
     try:
-        got.wait(lambda s: all(len(s[k]) >= 1 for k in keys) and len(s[node.color_key]) >= 2)
+        got.wait(
+            lambda s: (
+                all(len(s[k]) >= 1 for k in streams)
+                and len(s[node.color_key]) >= 2
+                and len(s[compressed_key]) >= 2
+            )
+        )
         color = [codec.decode(p, IMAGE) for p in got.samples[node.color_key]]
         depth = [codec.decode(p, IMAGE) for p in got.samples[node.depth_key]]
+        jpegs = [codec.decode(p, COMPRESSED_IMAGE) for p in got.samples[compressed_key]]
     finally:
         got.close()
+    # The compressed sibling: image_transport's format, the raw frame's stamp, its pixels.
+    assert compressed_key.endswith("/camera/color/image_raw/compressed")
+    assert {str(j.format) for j in jpegs} == {"rgb8; jpeg compressed bgr8"}
+    raw_by_stamp = {stamp_to_seconds(c.header.stamp): c for c in color}
+    pairs = [
+        (j, raw_by_stamp[t])
+        for j in jpegs
+        if (t := stamp_to_seconds(j.header.stamp)) in raw_by_stamp
+    ]
+    assert pairs, "compressed frames must carry their raw frame's stamp"
+    jpeg, raw = pairs[0]
+    assert encoded_size(bytes(jpeg.data)) == ("jpeg", 640, 480)
+    decoded = np.asarray(Image.open(io.BytesIO(bytes(jpeg.data))).convert("RGB"), dtype=np.int16)
+    assert np.abs(decoded - image_to_array(raw).astype(np.int16)).mean() < 4.0
     assert {str(c.encoding) for c in color} == {"rgb8"}
     assert {str(d.encoding) for d in depth} == {"16UC1"}
     assert {str(c.header.frame_id) for c in color + depth} == {"camera_color_optical_frame"}

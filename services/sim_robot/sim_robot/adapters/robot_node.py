@@ -22,6 +22,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import simplejpeg
 from pydantic import ValidationError
 
 from shared import keys
@@ -31,6 +32,7 @@ from shared.ros import (
     CAMERA_INFO,
     CANCEL_GOAL_REQUEST,
     CANCEL_GOAL_RESPONSE,
+    COMPRESSED_IMAGE,
     GOAL_STATUS_ARRAY,
     IMAGE,
     NTP,
@@ -43,6 +45,7 @@ from shared.ros import (
     TF_MESSAGE,
     GoalStatus,
     RosCodec,
+    compressed_image,
     depth_image,
     pose_stamped,
     rgb_image,
@@ -75,6 +78,12 @@ LATCHED_PERIOD_S = 1.0
 FEEDBACK_PERIOD_S = 0.1
 OTHERS_TTL_S = 2.0
 """A robot whose state has not been heard of for this long (wall s) is gone."""
+
+
+JPEG_QUALITY = 90
+"""image_transport's default ``jpeg_quality`` is 95; 90 is what the vlm proxy sends itself."""
+COMPRESSED_FORMAT = "rgb8; jpeg compressed bgr8"
+"""The ``format`` image_transport's compressed plugin writes for an rgb8 source."""
 
 
 def _uuid(goal_id: bytes) -> dict[str, Any]:
@@ -166,6 +175,10 @@ class RobotNode:
         self._action_name = action
         publisher = self.link.publisher
         self._publish_color = publisher(topics.color_image, IMAGE)
+        # As a camera driver with image_transport's compressed plugin, when langnav reads it.
+        self._publish_compressed = (
+            publisher(robot.color_topic, COMPRESSED_IMAGE) if robot.color_compressed else None
+        )
         self._publish_depth = publisher(topics.depth_image, IMAGE)
         self._publish_info = publisher(topics.camera_info, CAMERA_INFO, latched=True)
         self._publish_tf = publisher(topics.tf, TF_MESSAGE)
@@ -361,9 +374,17 @@ class RobotNode:
             # Recorded before publishing: the VLM server may be asked about it right away.
             self.history.add(frame.ground_truth(stamp_s))
             self._publish_color(self._codec.encode(color))
+            if self._publish_compressed is not None:
+                self._publish_compressed(self._codec.encode(self._compressed(frame.rgb, stamp)))
             self._publish_depth(self._codec.encode(depth))
 
         self._run_every(self._frame_period, tick)
+
+    def _compressed(self, rgb: np.ndarray, stamp: dict[str, int]) -> Any:
+        jpeg = simplejpeg.encode_jpeg(
+            rgb, quality=JPEG_QUALITY, colorspace="RGB", colorsubsampling="420"
+        )
+        return compressed_image(self._codec, bytes(jpeg), COMPRESSED_FORMAT, stamp, OPTICAL_FRAME)
 
     # ------------------------------------------------------------ latched topics
 
