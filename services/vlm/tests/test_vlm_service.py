@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import base64
+import io
 import json
 from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from shared import keys
 from shared.bus import BusError, InMemoryBus, query_model
 from shared.messages import ErrorCode, LocateQuery, LocateResult, encode
-from shared.ros import RosCodec, depth_image, rgb_image
+from shared.ros import RosCodec, compressed_image, depth_image, rgb_image
 from vlm.adapters.locate_service import serve_locate
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
@@ -147,3 +150,37 @@ def test_unreachable_server_over_the_bus(closed_port: int) -> None:
             served.close()
             memory.close()
     assert code is ErrorCode.VLM_UNAVAILABLE and "unreachable" in message
+
+
+COMPRESSED_QUERY = encode(LocateQuery(request_id="r2", text="Reach the person", compressed=True))
+
+
+def compressed_payload(data: bytes) -> bytes:
+    return CODEC.encode(
+        compressed_image(
+            CODEC, data, "rgb8; jpeg compressed bgr8", STAMP, "camera_color_optical_frame"
+        )
+    )
+
+
+@pytest.mark.parametrize("fmt", ["JPEG", "PNG"])
+def test_a_compressed_frame_goes_to_the_server_as_the_robot_encoded_it(
+    vlm_server: VlmServerState, bus: InMemoryBus, fmt: str
+) -> None:
+    vlm_server.content = PERSON_ANSWER
+    buffer = io.BytesIO()
+    Image.fromarray(FRAME).save(buffer, format=fmt)
+    data = buffer.getvalue()
+    result = locate(bus, compressed_payload(data), COMPRESSED_QUERY)
+    # The boxes are mapped with the size read from the image's header (640x480).
+    assert result.found and result.detections[0].bbox.x_min == pytest.approx(320.0)
+    url = vlm_server.requests[0]["messages"][1]["content"][0]["image_url"]["url"]
+    assert url == f"data:image/{fmt.lower()};base64,{base64.b64encode(data).decode()}"
+
+
+def test_a_compressed_payload_that_is_no_image_is_invalid_request(bus: InMemoryBus) -> None:
+    code, message = error_of(bus, compressed_payload(b"GIF89a..."), COMPRESSED_QUERY)
+    assert code is ErrorCode.INVALID_REQUEST
+    assert "sensor_msgs/CompressedImage" in message and "neither JPEG nor PNG" in message
+    code, message = error_of(bus, rgb_payload(), COMPRESSED_QUERY)  # a raw Image, flagged wrong
+    assert code is ErrorCode.INVALID_REQUEST and "CompressedImage" in message

@@ -69,6 +69,20 @@ class CallConfig:
 
 
 @dataclass(frozen=True)
+class EncodedImage:
+    """A frame the robot already compressed (its image_transport JPEG or PNG) and its size."""
+
+    data: bytes
+    format: ImageFormat
+    width: int
+    height: int
+
+
+Frame = npt.NDArray[np.uint8] | EncodedImage
+"""What a call is about: H×W×3 RGB pixels to encode, or an image already encoded."""
+
+
+@dataclass(frozen=True)
 class PreparedCall:
     """A serialized request body and the box frame its answer will be read in."""
 
@@ -98,15 +112,19 @@ def encode_image(pixels: npt.NDArray[np.uint8], fmt: ImageFormat, jpeg_quality: 
     return buffer.getvalue()
 
 
-def prepare_call(config: CallConfig, pixels: npt.NDArray[np.uint8], text: str) -> PreparedCall:
+def prepare_call(config: CallConfig, frame: Frame, text: str) -> PreparedCall:
     """Encode the frame and build the request body asking which object ``text`` refers to.
 
-    Raise INVALID_REQUEST when the convention cannot describe this image (Qwen2.5-VL refuses
-    aspect ratios above 200).
+    An :class:`EncodedImage` goes to the server as it is, whatever ``image_format`` says:
+    encoding it again would cost time and lose detail. Raise INVALID_REQUEST when the
+    convention cannot describe this image (Qwen2.5-VL refuses aspect ratios above 200).
     """
-    source = ImageSize(width=int(pixels.shape[1]), height=int(pixels.shape[0]))
+    if isinstance(frame, EncodedImage):
+        source = ImageSize(width=frame.width, height=frame.height)
+    else:
+        source = ImageSize(width=int(frame.shape[1]), height=int(frame.shape[0]))
     try:
-        frame = BoxFrame(
+        box_frame = BoxFrame(
             config.convention,
             source.width,
             source.height,
@@ -115,7 +133,11 @@ def prepare_call(config: CallConfig, pixels: npt.NDArray[np.uint8], text: str) -
         )
     except ValueError as exc:
         raise VlmError(ErrorCode.INVALID_REQUEST, str(exc)) from None
-    image = encode_image(pixels, config.image_format, config.jpeg_quality)
+    if isinstance(frame, EncodedImage):
+        image, image_format = frame.data, frame.format
+    else:
+        image = encode_image(frame, config.image_format, config.jpeg_quality)
+        image_format = config.image_format
     schema = (
         answer_schema(config.convention)
         if config.structured_output and config.family.answers_json
@@ -128,7 +150,7 @@ def prepare_call(config: CallConfig, pixels: npt.NDArray[np.uint8], text: str) -
         ),
         text=user_text(text),
         image_b64=(slot := secrets.token_hex(16)),
-        image_mime=f"image/{config.image_format.value}",
+        image_mime=f"image/{image_format.value}",
         max_tokens=config.max_tokens,
         schema=schema,
     )
@@ -136,7 +158,7 @@ def prepare_call(config: CallConfig, pixels: npt.NDArray[np.uint8], text: str) -
     # The image goes in after serializing, in place of a random token: json.dumps would scan
     # its 100+ kB for characters to escape, and base64 has none.
     head, tail = json.dumps(body).encode().split(slot.encode(), 1)
-    return PreparedCall(body=b"".join((head, base64.b64encode(image), tail)), frame=frame)
+    return PreparedCall(body=b"".join((head, base64.b64encode(image), tail)), frame=box_frame)
 
 
 def finish_call(

@@ -1,4 +1,8 @@
-"""The ``keys.vlm_locate()`` queryable: Image CDR + LocateQuery in, LocateResult out."""
+"""The ``keys.vlm_locate()`` queryable: Image CDR + LocateQuery in, LocateResult out.
+
+With ``LocateQuery.compressed`` the payload is a CompressedImage (the robot's own JPEG or PNG),
+which goes to the VLM server as it is.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +12,13 @@ from functools import partial
 from typing import Protocol
 
 import numpy as np
-import numpy.typing as npt
 from pydantic import ValidationError
 
 from shared import keys
 from shared.bus import Bus, Closeable, Query, reply_error, reply_model
 from shared.messages import ErrorCode, LocateQuery, LocateResult, decode
-from shared.ros import IMAGE, RosCodec, image_to_array
+from shared.ros import COMPRESSED_IMAGE, IMAGE, RosCodec, encoded_size, image_to_array
+from vlm.core import EncodedImage, Frame, ImageFormat
 from vlm.errors import VlmError
 
 log = logging.getLogger(__name__)
@@ -23,7 +27,7 @@ log = logging.getLogger(__name__)
 class Locator(Protocol):
     """Anything that can answer a locate request (the VLM backend client)."""
 
-    def locate(self, pixels: npt.NDArray[np.uint8], text: str) -> LocateResult: ...
+    def locate(self, frame: Frame, text: str) -> LocateResult: ...
 
 
 def serve_locate(bus: Bus, locator: Locator, codec: RosCodec) -> Closeable:
@@ -48,21 +52,12 @@ def handle_locate(query: Query, *, locator: Locator, codec: RosCodec) -> None:
         reply_error(query, ErrorCode.INVALID_REQUEST, "the request text is empty")
         return
     try:
-        pixels = image_to_array(codec.decode(query.payload, IMAGE))
+        frame = _frame(query.payload, codec, compressed=request.compressed)
     except ValueError as exc:
-        reply_error(
-            query, ErrorCode.INVALID_REQUEST, f"payload is not a usable sensor_msgs/Image: {exc}"
-        )
-        return
-    if pixels.ndim != 3:
-        reply_error(
-            query,
-            ErrorCode.INVALID_REQUEST,
-            "payload is a depth image; the VLM needs the colour image",
-        )
+        reply_error(query, ErrorCode.INVALID_REQUEST, str(exc))
         return
     try:
-        result = locator.locate(pixels.astype(np.uint8, copy=False), request.text)
+        result = locator.locate(frame, request.text)
     except VlmError as exc:
         log.warning("request %s: %s (%s)", request.request_id, exc.message, exc.code)
         reply_error(query, exc.code, exc.message)
@@ -83,3 +78,24 @@ def _first(exc: ValidationError) -> str:
     error = exc.errors()[0]
     where = ".".join(str(p) for p in error["loc"]) or "attachment"
     return f"{where}: {error['msg']}"
+
+
+def _frame(payload: bytes, codec: RosCodec, *, compressed: bool) -> Frame:
+    """Read the payload's colour frame; raise ``ValueError`` saying what is wrong with it."""
+    if compressed:
+        try:
+            message = codec.decode(payload, COMPRESSED_IMAGE)
+            data = bytes(message.data)
+            kind, width, height = encoded_size(data)
+        except ValueError as exc:
+            raise ValueError(
+                f"payload is not a usable sensor_msgs/CompressedImage: {exc}"
+            ) from None
+        return EncodedImage(data=data, format=ImageFormat(kind), width=width, height=height)
+    try:
+        pixels = image_to_array(codec.decode(payload, IMAGE))
+    except ValueError as exc:
+        raise ValueError(f"payload is not a usable sensor_msgs/Image: {exc}") from None
+    if pixels.ndim != 3:
+        raise ValueError("payload is a depth image; the VLM needs the colour image")
+    return pixels.astype(np.uint8, copy=False)

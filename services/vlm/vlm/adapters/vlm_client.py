@@ -17,9 +17,6 @@ import time
 from types import TracebackType
 from typing import Any, Self
 
-import numpy as np
-import numpy.typing as npt
-
 from shared.messages import ErrorCode, LocateResult
 from vlm.adapters.http_pool import (
     ConnectFailed,
@@ -30,7 +27,7 @@ from vlm.adapters.http_pool import (
     ReadTimeout,
 )
 from vlm.config import VlmSettings
-from vlm.core import finish_call, prepare_call
+from vlm.core import Frame, finish_call, prepare_call
 from vlm.errors import VlmError
 
 log = logging.getLogger(__name__)
@@ -75,10 +72,10 @@ class VlmClient:
         self._closed.set()
         self._http.close()
 
-    def locate(self, pixels: npt.NDArray[np.uint8], text: str) -> LocateResult:
-        """Ask the VLM which object in ``pixels`` (H×W×3 RGB) ``text`` refers to."""
+    def locate(self, frame: Frame, text: str) -> LocateResult:
+        """Ask the VLM which object in ``frame`` (H×W×3 RGB, or encoded) ``text`` refers to."""
         settings = self._settings
-        call = prepare_call(self._config, pixels, text)
+        call = prepare_call(self._config, frame, text)
         if not self._slots.acquire(timeout=settings.queue_timeout_s):
             raise VlmError(
                 ErrorCode.BUSY,
