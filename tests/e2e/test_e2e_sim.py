@@ -50,6 +50,7 @@ class Case:
     method: GroundingMethod
     world: str = "exp2_person_mailbox"
     standoff: float = 0.3  # the paper's δ for the person and the mailbox
+    color_compressed: bool = False
 
 
 CASES = {
@@ -61,6 +62,15 @@ CASES = {
         GroundingMethod.ROBUST,
     ),
     "person": Case("Reach the person", "person", (0.07, -0.05), "http", GroundingMethod.PAPER),
+    # Colour from the robot's image_transport JPEG: the VLM gets the robot's own bytes.
+    "person_compressed": Case(
+        "Reach the person",
+        "person",
+        (0.07, -0.05),
+        "http",
+        GroundingMethod.PAPER,
+        color_compressed=True,
+    ),
     # Experiment 1's world, driven all the way: 18.6 m to the bus stop's paper goal.
     "bus_stop": Case(
         "Can you go to the bus stop, please?",
@@ -132,6 +142,7 @@ def running(
             vlm_server_port=free_port(),
             log_dir=log_dir,
             env=env,
+            color_compressed=case.color_compressed,
         )
     )
     try:

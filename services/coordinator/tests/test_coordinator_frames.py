@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import io
 import threading
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from coordinator.core.frames import (
     COLOR_ENCODINGS,
@@ -15,11 +17,12 @@ from coordinator.core.frames import (
     RawImage,
     capture,
     depth_for_box,
+    read_compressed,
     read_image,
 )
 from coordinator.core.tf import TfBuffer
 from shared.messages import BBox, CameraIntrinsics, ErrorCode, Point3, Quaternion, Transform
-from shared.ros import IMAGE, RosCodec, depth_image, rgb_image, seconds_to_stamp
+from shared.ros import IMAGE, RosCodec, compressed_image, depth_image, rgb_image, seconds_to_stamp
 
 CODEC = RosCodec()
 OPTICAL = "camera_color_optical_frame"
@@ -67,6 +70,31 @@ def test_read_image_refuses_garbage_and_wrong_kind() -> None:
         read_image(CODEC, b"\x00\x01\x00\x00garbage", 0.0, COLOR_ENCODINGS)
     with pytest.raises(ValueError, match="encoding 'rgb8'"):
         read_image(CODEC, color(1.0).cdr, 0.0, DEPTH_ENCODINGS)
+
+
+def test_read_compressed_takes_the_size_from_the_encoded_image() -> None:
+    buffer = io.BytesIO()
+    Image.new("RGB", (5, 3)).save(buffer, format="JPEG")
+    message = compressed_image(
+        CODEC, buffer.getvalue(), "rgb8; jpeg compressed bgr8", seconds_to_stamp(4.25), "/cam"
+    )
+    cdr = CODEC.encode(message)
+    image = read_compressed(CODEC, cdr, 9.0)
+    assert (image.cdr, image.received) == (cdr, 9.0)
+    assert (image.header.stamp, image.header.frame_id) == (4.25, "cam")
+    assert (image.header.width, image.header.height, image.header.encoding) == (5, 3, "jpeg")
+    # Paired and captured like a raw colour image (same size as the depth and intrinsics).
+    store = FrameStore(sync_tolerance_s=0.001)
+    store.add_color(image)
+    assert store.add_depth(depth(4.25, width=5)) is not None
+
+
+def test_read_compressed_refuses_what_is_no_jpeg_or_png() -> None:
+    not_an_image = compressed_image(CODEC, b"GIF89a", "gif", seconds_to_stamp(1.0), "cam")
+    with pytest.raises(ValueError, match="neither JPEG nor PNG"):
+        read_compressed(CODEC, CODEC.encode(not_an_image), 0.0)
+    with pytest.raises(ValueError):
+        read_compressed(CODEC, b"\x00\x01\x00\x00garbage", 0.0)
 
 
 def test_pairs_form_when_stamps_agree() -> None:

@@ -79,7 +79,13 @@ class RequestPipeline:
                 keys.vlm_locate(),
                 LocateResult,
                 view.pair.color.cdr,
-                attachment=encode(LocateQuery(request_id=run.request_id, text=run.text)),
+                attachment=encode(
+                    LocateQuery(
+                        request_id=run.request_id,
+                        text=run.text,
+                        compressed=link.config.color_compressed,
+                    )
+                ),
                 timeout=settings.vlm_timeout_s,
                 service="vlm",
             )

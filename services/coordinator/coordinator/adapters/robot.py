@@ -1,10 +1,11 @@
 """One robot as the coordinator sees it: sensor intake from its bridge keys, and its requests.
 
-Subscribes to the colour and aligned depth images, camera_info, /tf and /tf_static (CDR), and
-queries the latched ones (tf_static, camera_info) once at start, since the robot side serves
-the latest sample on the same key. Also subscribes once to the navigator's progress and result
-of all the robot's navigations, and hands each to the request that waits for it: a subscription
-per request would be declared to, and undeclared from, every Zenoh session in the system.
+Subscribes to the colour (raw, or image_transport's ``/compressed``) and aligned depth images,
+camera_info, /tf and /tf_static (CDR), and queries the latched ones (tf_static, camera_info)
+once at start, since the robot side serves the latest sample on the same key. Also subscribes
+once to the navigator's progress and result of all the robot's navigations, and hands each to
+the request that waits for it: a subscription per request would be declared to, and undeclared
+from, every Zenoh session in the system.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from coordinator.core.frames import (
     COLOR_ENCODINGS,
     DEPTH_ENCODINGS,
     FrameStore,
+    read_compressed,
     read_image,
 )
 from coordinator.core.lifecycle import RequestBook
@@ -120,7 +122,7 @@ class RobotLink:
         """Subscribe to the robot's sensor and navigation keys; fetch the latched topics once."""
         topics = self.config.topics
         inputs: list[tuple[str, Callable[[Sample], None]]] = [
-            (topics.color_image, self._on_color),
+            (self.config.color_topic, self._on_color),
             (topics.depth_image, self._on_depth),
             (topics.camera_info, self._on_camera_info),
             (topics.tf, self._on_tf),
@@ -179,7 +181,10 @@ class RobotLink:
 
     def _on_color(self, sample: Sample) -> None:
         try:
-            image = read_image(self.codec, sample.payload, time.monotonic(), COLOR_ENCODINGS)
+            if self.config.color_compressed:
+                image = read_compressed(self.codec, sample.payload, time.monotonic())
+            else:
+                image = read_image(self.codec, sample.payload, time.monotonic(), COLOR_ENCODINGS)
         except ValueError as exc:
             self._refused("color", sample.key, exc)
             return

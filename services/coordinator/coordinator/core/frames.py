@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from coordinator.core.tf import TfBuffer, TfError
 from shared.geometry import box_region
 from shared.messages import BBox, CameraIntrinsics, ErrorCode, ErrorInfo, Point3, Transform
-from shared.ros import IMAGE, RosCodec, crop_image, stamp_to_seconds
+from shared.ros import COMPRESSED_IMAGE, IMAGE, RosCodec, crop_image, encoded_size, stamp_to_seconds
 
 COLOR_ENCODINGS = frozenset({"rgb8", "bgr8", "rgba8", "bgra8", "mono8"})
 DEPTH_ENCODINGS = frozenset({"16UC1", "32FC1"})
@@ -67,6 +67,23 @@ def read_image(codec: RosCodec, cdr: bytes, received: float, encodings: frozense
         )
     if header.width <= 0 or header.height <= 0 or not header.frame_id:
         raise ValueError(f"image header {header} has no size or no frame_id")
+    return RawImage(cdr=cdr, header=header, received=received)
+
+
+def read_compressed(codec: RosCodec, cdr: bytes, received: float) -> RawImage:
+    """Decode a CompressedImage's header; its size and ``encoding`` (jpeg or png) come from the
+    encoded image's own header. Raise ``ValueError`` if it is unreadable or no JPEG or PNG."""
+    message = codec.decode(cdr, COMPRESSED_IMAGE)
+    kind, width, height = encoded_size(message.data)
+    header = ImageHeader(
+        stamp=stamp_to_seconds(message.header.stamp),
+        frame_id=str(message.header.frame_id).lstrip("/"),
+        width=width,
+        height=height,
+        encoding=kind,
+    )
+    if not header.frame_id:
+        raise ValueError(f"image header {header} has no frame_id")
     return RawImage(cdr=cdr, header=header, received=received)
 
 
