@@ -144,6 +144,7 @@ def running_stack(
     env: Mapping[str, str] | None = None,
     timeout: float = 150.0,
     vlm_server_port: int | None = None,
+    color_compressed: bool = False,
 ) -> Iterator[Stack]:
     """Run the whole system on free loopback ports; yield it once it answers requests.
 
@@ -156,6 +157,7 @@ def running_stack(
                 gateway_port=free_port(),
                 vlm_server_port=vlm_server_port or free_port(),
                 robots=tuple(robots),
+                color_compressed=color_compressed,
                 log_dir=Path(logs),
                 env={"LANGNAV_SIM_WORLD": WORLD, **(env or {})},
             )

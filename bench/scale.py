@@ -6,12 +6,14 @@ process renders every robot's camera) and the zero-latency VLM server of
 than langnav's services (``_common.robot_side_priority``). The robots stand on an arc around
 the mailbox, each facing it, so all of them see it at the same place in their image and the
 one recorded answer fits every robot.
+Each robot count runs with raw colour (``sensor_msgs/Image``) and with the robots' compressed
+colour (``RobotConfig.color_compressed``: JPEG from ``…/compressed``, which vlm forwards as is).
 Each round sends one request to every robot at once over Zenoh and waits until all have ended;
 then the next round starts. The requests are canceled once all of the round's are navigating: a
 cancel is the benchmark's own work (a real goal runs for seconds), and canceling the first ones
 while the last are still on their way would add its cost to theirs.
 
-Run: ``.venv/bin/python bench/scale.py [--robots 1 5 10] [--rounds 20]``.
+Run: ``.venv/bin/python bench/scale.py [--robots 1 5 10] [--rounds 20] [--color raw compressed]``.
 """
 
 from __future__ import annotations
@@ -75,13 +77,13 @@ def frame_rate_for(robots: int) -> float:
     return min(DEFAULT_FRAME_RATE_HZ, RENDER_BUDGET_FRAMES_PER_S / robots)
 
 
-def run_config(count: int, rounds: int) -> None:
+def run_config(count: int, rounds: int, *, compressed: bool) -> None:
     """Run ``rounds`` rounds of concurrent requests on a stack of ``count`` robots."""
     robots = [f"bot{i + 1}" for i in range(count)]
     rate = frame_rate_for(count)
     sim_vlm_port = free_port()
     with instant_vlm(sim_vlm_port) as vlm:
-        run_robots(robots, rounds, rate, vlm, sim_vlm_port)
+        run_robots(robots, rounds, rate, vlm, sim_vlm_port, compressed=compressed)
 
 
 class BurstCpu:
@@ -137,7 +139,13 @@ class BurstCpu:
 
 
 def run_robots(
-    robots: list[str], rounds: int, rate: float, vlm: InstantVlm, sim_vlm_port: int
+    robots: list[str],
+    rounds: int,
+    rate: float,
+    vlm: InstantVlm,
+    sim_vlm_port: int,
+    *,
+    compressed: bool,
 ) -> None:
     """Time ``rounds`` rounds of one request per robot, on a stack with these robots."""
     count = len(robots)
@@ -153,9 +161,12 @@ def run_robots(
         if rate < DEFAULT_FRAME_RATE_HZ
         else ""
     )
-    print(f"-- {count} robot(s): camera {rate:g} Hz{lowered}")
+    colour = "compressed (JPEG on .../compressed)" if compressed else "raw"
+    print(f"-- {count} robot(s), {colour} colour: camera {rate:g} Hz{lowered}")
     started = time.monotonic()
-    with running_stack(robots=robots, env=env, vlm_server_port=sim_vlm_port) as stack:
+    with running_stack(
+        robots=robots, env=env, vlm_server_port=sim_vlm_port, color_compressed=compressed
+    ) as stack:
         robot_side_priority(stack)
         print(f"   stack up in {time.monotonic() - started:.1f} s")
         # The client closes first: on Ctrl-C that wakes the workers the pool then waits for.
@@ -189,6 +200,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, nargs="+", default=[1, 5, 10])
     parser.add_argument("--rounds", type=int, default=20)
+    parser.add_argument(
+        "--color",
+        choices=["raw", "compressed"],
+        nargs="+",
+        default=["raw", "compressed"],
+        help="colour transport(s) to run each robot count with",
+    )
     args = parser.parse_args()
     header(
         "scale: concurrent requests to 1, 5 and 10 robots (zero-latency VLM server)",
@@ -198,7 +216,8 @@ def main() -> None:
         f"Target: 10 robots with overhead p95 <= {TARGET_P95_MS:g} ms.",
     )
     for count in args.robots:
-        run_config(count, args.rounds)
+        for color in args.color:
+            run_config(count, args.rounds, compressed=color == "compressed")
 
 
 if __name__ == "__main__":
