@@ -12,7 +12,7 @@ import yaml
 import zenoh
 
 from navigator.config import NavigatorSettings
-from shared.settings import RobotTopics
+from shared.settings import RobotConfig, RobotTopics
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 
@@ -48,10 +48,18 @@ def test_bridge_routes_exactly_what_langnav_uses() -> None:
     for topics in (RobotTopics(), REALSENSE_4):
         published = [topics.color_image, topics.camera_info, topics.depth_image]
         published += [topics.tf, topics.tf_static, topics.map]
+        # The robot's JPEG colour, for a robot with color_compressed.
+        published.append(RobotConfig(name="r", topics=topics, color_compressed=True).color_topic)
         for name in published:
             assert _matches(allow["publishers"], name), name
         assert _matches(allow["action_servers"], topics.navigate_to_pose)
-    for name in ("/cmd_vel", "/rosout", "/camera/color/image_raw/compressed", "/parameter_events"):
+    for name in (
+        "/cmd_vel",
+        "/rosout",
+        "/camera/color/image_raw/theora",
+        "/camera/aligned_depth_to_color/image_raw/compressedDepth",
+        "/parameter_events",
+    ):
         assert not _matches(allow["publishers"], name), name
 
 
