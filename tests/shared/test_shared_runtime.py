@@ -6,6 +6,8 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import pytest
 
@@ -32,20 +34,29 @@ finally:
 """
 
 
-@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_unwinds_a_tool_waiting_in_asyncio(signum: int, code: int) -> None:
-    tool = subprocess.Popen(
-        [sys.executable, "-c", TOOL], stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL
+@contextmanager
+def running(program: str) -> Iterator[subprocess.Popen[str]]:
+    """Run ``program`` in a Python child until it says "ready"; kill it at the end."""
+    child = subprocess.Popen(
+        [sys.executable, "-c", program], stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL
     )
     try:
+        assert child.stdout is not None
+        assert child.stdout.readline().strip() == "ready"
+        yield child
+    finally:
+        child.kill()
+        child.communicate(timeout=10)
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_unwinds_a_tool_waiting_in_asyncio(signum: int, code: int) -> None:
+    with running(TOOL) as tool:
         assert tool.stdout is not None
-        assert tool.stdout.readline().strip() == "ready"
         tool.send_signal(signum)
         assert tool.stdout.readline().strip() == "unwinding"
         tool.send_signal(signum)  # a second one does not break off the cleanup
         out, _ = tool.communicate(timeout=10)
-    finally:
-        tool.kill()
     assert tool.returncode == code
     assert out.strip() == "unwound"
 
@@ -66,15 +77,8 @@ print("stopped", flush=True)
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_wait_for_stop_sees_a_signal_another_thread_received(signum: int) -> None:
-    service = subprocess.Popen(
-        [sys.executable, "-c", SERVICE], stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL
-    )
-    try:
-        assert service.stdout is not None
-        assert service.stdout.readline().strip() == "ready"
+    with running(SERVICE) as service:
         service.send_signal(signum)
         out, _ = service.communicate(timeout=10)
-    finally:
-        service.kill()
     assert out.strip() == "stopped"
     assert service.returncode == 0

@@ -13,8 +13,8 @@ from vlm.adapters.http_pool import ConnectFailed, Disconnected, HttpPool, ReadTi
 OK = b'HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: 11\r\n\r\n{"ok": 1}\r\n'
 WAIT_S = 5.0
 
-Script = Callable[[socket.socket, int], None]
-"""Serves one accepted connection; gets its index (0 for the first connection)."""
+Script = Callable[["ScriptedServer", socket.socket, int], None]
+"""Serves one accepted connection; gets the server and the connection's index (0 first)."""
 
 
 class ScriptedServer:
@@ -52,7 +52,7 @@ class ScriptedServer:
         conn.settimeout(WAIT_S)
         with conn:
             try:
-                self._script(conn, index)
+                self._script(self, conn, index)
             except OSError:
                 pass
 
@@ -111,96 +111,84 @@ def pool_for(port: int, *, timeout_s: float = WAIT_S, **kwargs: object) -> HttpP
     )
 
 
-def answer_every_request(server_ref: list[ScriptedServer]) -> Script:
-    def script(conn: socket.socket, index: int) -> None:
-        while server_ref[0].read_request(conn) is not None:
-            conn.sendall(OK)
+def answer_every_request(server: ScriptedServer, conn: socket.socket, index: int) -> None:
+    while server.read_request(conn) is not None:
+        conn.sendall(OK)
 
-    return script
+
+def post_twice(server: ScriptedServer) -> None:
+    """Post two requests through a fresh pool; both must be answered 200."""
+    pool = pool_for(server.port, proxies={})
+    try:
+        assert pool.post(b"{}").status == 200
+        assert pool.post(b"{}").status == 200
+    finally:
+        pool.close()
 
 
 def test_sequential_posts_share_one_connection(serve: Callable[[Script], ScriptedServer]) -> None:
-    ref: list[ScriptedServer] = []
-    ref.append(serve(answer_every_request(ref)))
-    pool = pool_for(ref[0].port, proxies={})
+    server = serve(answer_every_request)
+    pool = pool_for(server.port, proxies={})
     try:
         for _ in range(3):
             response = pool.post(b'{"q": 1}')
             assert response.status == 200 and response.json() == {"ok": 1}
     finally:
         pool.close()
-    assert ref[0].connections == 1
-    assert ref[0].requests[0].startswith(b"POST /v1/chat/completions HTTP/1.1\r\n")
+    assert server.connections == 1
+    assert server.requests[0].startswith(b"POST /v1/chat/completions HTTP/1.1\r\n")
 
 
 def test_a_connection_the_server_closed_while_idle_is_replaced(
     serve: Callable[[Script], ScriptedServer],
 ) -> None:
-    ref: list[ScriptedServer] = []
-
-    def script(conn: socket.socket, index: int) -> None:
-        if ref[0].read_request(conn) is not None:
+    def script(server: ScriptedServer, conn: socket.socket, index: int) -> None:
+        if server.read_request(conn) is not None:
             conn.sendall(OK)  # keep-alive by HTTP/1.1 default, then closed (an idle timeout)
 
-    ref.append(serve(script))
-    pool = pool_for(ref[0].port, proxies={})
-    try:
-        assert pool.post(b"{}").status == 200
-        assert pool.post(b"{}").status == 200
-    finally:
-        pool.close()
-    assert ref[0].connections == 2
+    server = serve(script)
+    post_twice(server)
+    assert server.connections == 2
 
 
 def test_a_reused_connection_dropped_on_the_request_is_retried_once_fresh(
     serve: Callable[[Script], ScriptedServer],
 ) -> None:
-    ref: list[ScriptedServer] = []
-
-    def script(conn: socket.socket, index: int) -> None:
-        if ref[0].read_request(conn) is None:
-            return
-        if index == 0:
-            conn.sendall(OK)
-            ref[0].read_request(conn)  # the second request: dropped without an answer
+    def script(server: ScriptedServer, conn: socket.socket, index: int) -> None:
+        if server.read_request(conn) is None:
             return
         conn.sendall(OK)
+        if index == 0:
+            server.read_request(conn)  # the second request: dropped without an answer
 
-    ref.append(serve(script))
-    pool = pool_for(ref[0].port, proxies={})
-    try:
-        assert pool.post(b"{}").status == 200
-        assert pool.post(b"{}").status == 200
-    finally:
-        pool.close()
-    assert ref[0].connections == 2 and len(ref[0].requests) == 3
+    server = serve(script)
+    post_twice(server)
+    assert server.connections == 2 and len(server.requests) == 3
 
 
 def test_a_fresh_connection_dropped_without_an_answer_is_disconnected(
     serve: Callable[[Script], ScriptedServer],
 ) -> None:
-    ref: list[ScriptedServer] = []
-    ref.append(serve(lambda conn, index: ref[0].read_request(conn) and None))
-    pool = pool_for(ref[0].port, proxies={})
+    server = serve(lambda server, conn, index: server.read_request(conn) and None)
+    pool = pool_for(server.port, proxies={})
     with pytest.raises(Disconnected):
         pool.post(b"{}")
     pool.close()
-    assert ref[0].connections == 1
+    assert server.connections == 1
 
 
 def test_connection_close_responses_are_not_reused(
     serve: Callable[[Script], ScriptedServer],
 ) -> None:
-    ref: list[ScriptedServer] = []
     closing = b"HTTP/1.1 503 Busy\r\nConnection: close\r\nContent-Length: 4\r\n\r\nbusy"
 
-    def script(conn: socket.socket, index: int) -> None:
-        if ref[0].read_request(conn) is not None:
+    def script(server: ScriptedServer, conn: socket.socket, index: int) -> None:
+        if server.read_request(conn) is not None:
             conn.sendall(closing)
-            ref[0].release.wait(WAIT_S)  # keep the socket open: only the header says close
+            server.release.wait(WAIT_S)  # keep the socket open: only the header says close
 
-    ref.append(serve(script))
-    pool = pool_for(ref[0].port, proxies={})
+    server = serve(script)
+    pool = pool_for(server.port, proxies={})
     try:
         first = pool.post(b"{}")
         assert (first.status, first.reason, first.text) == (503, "Busy", "busy")
@@ -208,7 +196,7 @@ def test_connection_close_responses_are_not_reused(
         pool.post(b"{}")
     finally:
         pool.close()
-    assert ref[0].connections == 2
+    assert server.connections == 2
 
 
 def test_refused_connect_is_connect_failed() -> None:
@@ -221,28 +209,24 @@ def test_refused_connect_is_connect_failed() -> None:
 
 
 def test_a_slow_answer_is_a_read_timeout(serve: Callable[[Script], ScriptedServer]) -> None:
-    ref: list[ScriptedServer] = []
+    def script(server: ScriptedServer, conn: socket.socket, index: int) -> None:
+        server.read_request(conn)
+        server.release.wait(WAIT_S)
 
-    def script(conn: socket.socket, index: int) -> None:
-        ref[0].read_request(conn)
-        ref[0].release.wait(WAIT_S)
-
-    ref.append(serve(script))
-    pool = pool_for(ref[0].port, timeout_s=0.2, proxies={})
+    server = serve(script)
+    pool = pool_for(server.port, timeout_s=0.2, proxies={})
     with pytest.raises(ReadTimeout, match=r"no answer within 0\.2 s"):
         pool.post(b"{}")
     pool.close()
 
 
 def test_a_malformed_status_line_is_disconnected(serve: Callable[[Script], ScriptedServer]) -> None:
-    ref: list[ScriptedServer] = []
-
-    def script(conn: socket.socket, index: int) -> None:
-        if ref[0].read_request(conn) is not None:
+    def script(server: ScriptedServer, conn: socket.socket, index: int) -> None:
+        if server.read_request(conn) is not None:
             conn.sendall(b"SPDY/9 what\r\n\r\n")
 
-    ref.append(serve(script))
-    pool = pool_for(ref[0].port, proxies={})
+    server = serve(script)
+    pool = pool_for(server.port, proxies={})
     with pytest.raises(Disconnected):
         pool.post(b"{}")
     pool.close()
@@ -251,45 +235,41 @@ def test_a_malformed_status_line_is_disconnected(serve: Callable[[Script], Scrip
 def test_plain_http_goes_through_the_proxy_with_its_credentials(
     serve: Callable[[Script], ScriptedServer],
 ) -> None:
-    ref: list[ScriptedServer] = []
-    ref.append(serve(answer_every_request(ref)))
-    proxy = f"http://user:p%40ss@127.0.0.1:{ref[0].port}"
+    proxy = serve(answer_every_request)
     pool = HttpPool(
         "http://vlm.example:8001/v1/chat/completions",
         headers={},
         timeout_s=WAIT_S,
         connect_timeout_s=WAIT_S,
         max_idle=1,
-        proxies={"http": proxy},
+        proxies={"http": f"http://user:p%40ss@127.0.0.1:{proxy.port}"},
     )
     try:
         assert pool.post(b"{}").status == 200
     finally:
         pool.close()
-    head = ref[0].requests[0]
+    head = proxy.requests[0]
     assert head.startswith(b"POST http://vlm.example:8001/v1/chat/completions HTTP/1.1\r\n")
     assert b"Proxy-Authorization: Basic dXNlcjpwQHNz" in head  # user:p@ss
 
 
 def test_https_goes_through_a_connect_tunnel(serve: Callable[[Script], ScriptedServer]) -> None:
-    ref: list[ScriptedServer] = []
-
-    def script(conn: socket.socket, index: int) -> None:
-        if ref[0].read_request(conn) is not None:
+    def script(server: ScriptedServer, conn: socket.socket, index: int) -> None:
+        if server.read_request(conn) is not None:
             conn.sendall(b"HTTP/1.1 403 Forbidden\r\nContent-Length: 0\r\n\r\n")
 
-    ref.append(serve(script))
+    proxy = serve(script)
     pool = HttpPool(
         "https://api.example/v1/chat/completions",
         headers={},
         timeout_s=WAIT_S,
         connect_timeout_s=WAIT_S,
         max_idle=1,
-        proxies={"https": f"http://u:pw@127.0.0.1:{ref[0].port}"},
+        proxies={"https": f"http://u:pw@127.0.0.1:{proxy.port}"},
     )
     with pytest.raises(ConnectFailed, match="403"):
         pool.post(b"{}")
-    head = ref[0].requests[0]
+    head = proxy.requests[0]
     assert head.startswith(b"CONNECT api.example:443 HTTP/1.")
     assert b"Proxy-Authorization: Basic dTpwdw==" in head  # u:pw
 
@@ -297,16 +277,15 @@ def test_https_goes_through_a_connect_tunnel(serve: Callable[[Script], ScriptedS
 def test_no_proxy_from_the_environment_is_honoured(
     serve: Callable[[Script], ScriptedServer], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    ref: list[ScriptedServer] = []
-    ref.append(serve(answer_every_request(ref)))
+    server = serve(answer_every_request)
     monkeypatch.setenv("HTTP_PROXY", "http://127.0.0.1:9")  # discard port: must not be used
     monkeypatch.setenv("NO_PROXY", "127.0.0.1")
-    pool = pool_for(ref[0].port)
+    pool = pool_for(server.port)
     try:
         assert pool.post(b"{}").status == 200
     finally:
         pool.close()
-    assert ref[0].requests[0].startswith(b"POST /v1/chat/completions ")
+    assert server.requests[0].startswith(b"POST /v1/chat/completions ")
 
 
 @pytest.mark.parametrize(
