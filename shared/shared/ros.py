@@ -204,9 +204,14 @@ class RosCodec:
         return bytes(self.store.serialize_cdr(message, message.__msgtype__))
 
     def decode(self, data: bytes | memoryview, typename: str) -> Any:
-        """Deserialize CDR bytes as ``typename``; raise ``ValueError`` when they do not fit."""
+        """Deserialize CDR bytes as ``typename``; raise ``ValueError`` when they do not fit.
+
+        Arrays in the message are read-only views of ``data``, not copies.
+        """
         try:
-            return self.store.deserialize_cdr(data, typename)
+            # rosbags slices off the encapsulation header: on bytes that copies the whole
+            # message (an image's pixels, at 30 Hz), on a memoryview it is free.
+            return self.store.deserialize_cdr(memoryview(data), typename)
         except Exception as exc:  # rosbags raises assorted errors on short or garbled data
             raise ValueError(f"cannot decode {typename}: {exc}") from exc
 

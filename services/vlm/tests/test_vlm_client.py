@@ -78,6 +78,7 @@ def test_api_key_is_sent_as_bearer(vlm_server: VlmServerState) -> None:
         c.locate(FRAME, "Reach the person")
     headers = {k.lower(): v for k, v in vlm_server.headers[0].items()}
     assert headers["authorization"] == "Bearer sk-test-123"
+    assert headers["user-agent"].startswith("langnav-vlm/")
     assert "sk-test-123" not in repr(settings)
 
 

@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import http.client
 import socket
 import threading
 from collections.abc import Callable, Iterator
 
 import pytest
 
-from vlm.adapters.http_pool import ConnectFailed, Disconnected, HttpPool, ReadTimeout
+from vlm.adapters.http_pool import (
+    ConnectFailed,
+    Disconnected,
+    HttpPool,
+    ReadTimeout,
+    _still_open,
+)
 
 OK = b'HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: 11\r\n\r\n{"ok": 1}\r\n'
 WAIT_S = 5.0
@@ -299,3 +306,38 @@ def test_no_proxy_from_the_environment_is_honoured(
 def test_unusable_urls_are_refused(url: str, proxies: dict[str, str], message: str) -> None:
     with pytest.raises(ValueError, match=message):
         HttpPool(url, headers={}, timeout_s=1, connect_timeout_s=1, max_idle=1, proxies=proxies)
+
+
+def test_a_reused_connection_dropped_after_the_server_worked_is_not_resent(
+    serve: Callable[[Script], ScriptedServer],
+) -> None:
+    def script(server: ScriptedServer, conn: socket.socket, index: int) -> None:
+        if server.read_request(conn) is None:
+            return
+        conn.sendall(OK)
+        if server.read_request(conn) is not None:
+            server.release.wait(0.2)  # works on it a while, then fails without an answer
+
+    server = serve(script)
+    pool = pool_for(server.port, proxies={})
+    try:
+        assert pool.post(b"{}").status == 200
+        with pytest.raises(Disconnected):
+            pool.post(b"{}")  # the caller's retries decide, with their backoff and bounds
+    finally:
+        pool.close()
+    assert server.connections == 1 and len(server.requests) == 2
+
+
+def test_an_idle_connection_the_peer_closed_is_not_reused() -> None:
+    ours, theirs = socket.socketpair()
+    conn = http.client.HTTPConnection("127.0.0.1")
+    conn.sock = ours
+    try:
+        assert _still_open(conn)
+        theirs.close()
+        assert not _still_open(conn)
+    finally:
+        conn.close()
+    conn.sock = None
+    assert not _still_open(conn)

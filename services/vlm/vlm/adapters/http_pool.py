@@ -15,9 +15,9 @@ import base64
 import http.client
 import json
 import select
-import socket
 import ssl
 import threading
+import time
 import urllib.parse
 import urllib.request
 from collections.abc import Mapping
@@ -146,15 +146,19 @@ class HttpPool:
         conn, reused = self._checkout()
         try:
             response = self._exchange(conn, body)
-        except Disconnected:
+        except _Stale:
             conn.close()
             if not reused:
-                raise
-            # A kept-alive connection the server had already closed: the request never got
-            # there, so one fresh connection is tried, as browsers and httpx do.
+                raise Disconnected("the server closed the connection at once") from None
+            # A kept-alive connection the server closed just before our request arrived
+            # (its idle timeout): the server did no work, so one fresh connection is tried.
+            # Anything later is left to the caller's retries, with their backoff and bounds.
             conn = self._connect()
             try:
                 response = self._exchange(conn, body)
+            except _Stale:
+                conn.close()
+                raise Disconnected("the server closed the connection at once") from None
             except BaseException:
                 conn.close()
                 raise
@@ -211,21 +215,39 @@ class HttpPool:
             conn.close()
             raise ConnectFailed(_describe(exc)) from exc
         assert conn.sock is not None
-        conn.sock.settimeout(self._timeout_s)
-        conn.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        conn.sock.settimeout(self._timeout_s)  # http.client has set TCP_NODELAY
         return conn
 
     def _exchange(self, conn: http.client.HTTPConnection, body: bytes) -> HttpResponse:
         try:
             conn.request("POST", self._route.target, body=body, headers=self._headers)
+        except TimeoutError as exc:
+            raise ReadTimeout(f"could not send within {self._timeout_s:g} s") from exc
+        except OSError as exc:  # reset or broken pipe: nothing reached the server
+            raise _Stale(_describe(exc)) from exc
+        sent = time.monotonic()
+        try:
             response = conn.getresponse()
             data = response.read()
         except TimeoutError as exc:
             raise ReadTimeout(f"no answer within {self._timeout_s:g} s") from exc
+        except http.client.RemoteDisconnected as exc:
+            if time.monotonic() - sent < _STALE_WINDOW_S:
+                raise _Stale(_describe(exc)) from exc
+            raise Disconnected(_describe(exc)) from exc
         except (OSError, http.client.HTTPException) as exc:
-            # Reset, broken pipe, closed before or during the answer, a malformed status line.
+            # Reset or closed during the answer, a malformed status line.
             raise Disconnected(_describe(exc)) from exc
         return HttpResponse(response.status, response.reason, response.headers, data)
+
+
+class _Stale(Exception):
+    """The connection was closed as the request went out: the server did not work on it."""
+
+
+_STALE_WINDOW_S = 0.05
+"""A close without a status line this soon after sending is an idle connection's close, not
+a server that read the request and then failed (that one is the caller's to retry)."""
 
 
 def _still_open(conn: http.client.HTTPConnection) -> bool:
@@ -233,11 +255,12 @@ def _still_open(conn: http.client.HTTPConnection) -> bool:
     sock = conn.sock
     if sock is None:
         return False
+    poller = select.poll()  # not select(): that refuses descriptors above 1023
     try:
-        readable, _, _ = select.select([sock], [], [], 0)
+        poller.register(sock, select.POLLIN)
+        return not poller.poll(0)
     except (OSError, ValueError):
         return False
-    return not readable
 
 
 def _describe(exc: BaseException) -> str:

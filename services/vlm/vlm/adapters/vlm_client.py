@@ -33,6 +33,7 @@ from vlm.errors import VlmError
 log = logging.getLogger(__name__)
 
 BODY_QUOTE_CHARS = 200
+USER_AGENT = "langnav-vlm/0.1"
 _RETRYABLE_ERRORS = (ConnectFailed, Disconnected)
 
 
@@ -42,7 +43,11 @@ class VlmClient:
     def __init__(self, settings: VlmSettings) -> None:
         self._settings = settings
         self._config = settings.call_config()
-        headers = {"Accept": "application/json", "Content-Type": "application/json"}
+        headers = {
+            "Accept": "application/json",
+            "Content-Type": "application/json",
+            "User-Agent": USER_AGENT,  # some hosted API gateways refuse requests without one
+        }
         if settings.api_key is not None:
             headers["Authorization"] = f"Bearer {settings.api_key.get_secret_value()}"
         self._http = HttpPool(
