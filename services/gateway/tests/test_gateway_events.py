@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import asyncio
+import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
 
 from gateway.adapters.coordinator import EventHub, EventSubscription
 from shared import keys
@@ -59,10 +63,41 @@ def test_requests_of_a_robot_share_one_subscription_until_the_last_ends() -> Non
 
         again = EventSubscription(hub, "bot1", "r3", loop)
         assert bus.open[robot_key] == 1
+        # A request followed twice is refused, and the refusal leaves the first one be.
+        with pytest.raises(ValueError, match="followed already"):
+            EventSubscription(hub, "bot1", "r3", loop)
+        bus.publish(keys.request_events("bot1", "r3"), b"for r3")
+        assert await again.get(timeout=2.0) == b"for r3"
         again.close()
+        assert bus.open[robot_key] == 0
         other_robot.close()
 
     try:
         asyncio.run(scenario())
     finally:
+        bus.close()
+
+
+class SlowBus(CountingBus):
+    """Declaring a subscription takes a while, as on a real session."""
+
+    def subscribe(self, key: str, callback: Callable[[Sample], None]) -> Closeable:
+        time.sleep(0.05)
+        return super().subscribe(key, callback)
+
+
+def test_followers_arriving_together_make_one_subscription() -> None:
+    bus = SlowBus()
+    hub = EventHub(bus)
+    loop = asyncio.new_event_loop()
+    try:
+        with ThreadPoolExecutor(max_workers=8) as pool:
+            subscriptions = list(
+                pool.map(lambda i: EventSubscription(hub, "bot1", f"r{i}", loop), range(8))
+            )
+            assert bus.open == {keys.request_events("bot1"): 1}
+            list(pool.map(EventSubscription.close, subscriptions))
+        assert bus.open == {keys.request_events("bot1"): 0}
+    finally:
+        loop.close()
         bus.close()

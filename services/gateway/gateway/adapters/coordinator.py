@@ -248,27 +248,48 @@ class EventHub:
         self._bus = bus
         self._lock = threading.Lock()
         self._followed: dict[tuple[str, str], EventSubscription] = {}
-        self._robots: dict[str, tuple[Closeable, int]] = {}
-        """Per robot: its subscription and how many of its requests are followed."""
+        self._robots: dict[str, tuple[Closeable | None, int]] = {}
+        """Per robot: its subscription (None while being declared) and how many of its
+        requests are followed."""
 
     def follow(self, subscription: EventSubscription) -> None:
-        """Deliver ``subscription``'s request's events to it until :meth:`unfollow`."""
-        robot = subscription.robot
+        """Deliver ``subscription``'s request's events to it until :meth:`unfollow`.
+
+        Raises ``ValueError`` if that request is followed here already.
+        """
+        robot, key = subscription.robot, (subscription.robot, subscription.request_id)
         with self._lock:
-            self._followed[(robot, subscription.request_id)] = subscription
+            if key in self._followed:
+                raise ValueError(f"request {key[1]!r} of {robot!r} is followed already")
+            self._followed[key] = subscription
             handle, count = self._robots.get(robot, (None, 0))
-            if handle is None:
-                handle = self._bus.subscribe(
-                    keys.request_events(robot), lambda sample: self._deliver(robot, sample)
-                )
             self._robots[robot] = (handle, count + 1)
+            if count:
+                return  # subscribed, or its first follower is declaring the subscription
+        # Declared outside the lock: Zenoh's threads take it to deliver samples meanwhile.
+        try:
+            handle = self._bus.subscribe(
+                keys.request_events(robot), lambda sample: self._deliver(robot, sample)
+            )
+        except BaseException:
+            self.unfollow(subscription)
+            raise
+        with self._lock:
+            entry = self._robots.get(robot)
+            if entry is not None and entry[0] is None:
+                self._robots[robot] = (handle, entry[1])
+                return
+        # Every follower left while it was being declared (or a newer one declared its own).
+        handle.close()
 
     def unfollow(self, subscription: EventSubscription) -> None:
         """Stop delivering; the robot's subscription ends with its last followed request."""
         robot, closing = subscription.robot, None
+        key = (robot, subscription.request_id)
         with self._lock:
-            if self._followed.pop((robot, subscription.request_id), None) is None:
-                return
+            if self._followed.get(key) is not subscription:
+                return  # closed already
+            del self._followed[key]
             handle, count = self._robots[robot]
             if count == 1:
                 del self._robots[robot]
