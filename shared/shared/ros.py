@@ -387,7 +387,9 @@ def crop_image(cdr: bytes | memoryview, region: tuple[int, int, int, int]) -> by
     rows = np.frombuffer(data, dtype=np.uint8, count=step * height).reshape(height, step)
     crop = rows[row0:row1, col0 * pixel : col1 * pixel]
     crop_step = (col1 - col0) * pixel
-    head = bytearray(view[:4]) + body[:frame_end]
+    # The options half of the encapsulation header is zeroed, as rosbags writes it: CycloneDDS
+    # keeps its trailing padding count there, which the crop's new length would make wrong.
+    head = bytearray(view[:2]) + b"\x00\x00" + body[:frame_end]
     head += bytes(_align4(len(head) - 4) - (len(head) - 4))
     head += struct.pack(endian + "II", row1 - row0, col1 - col0)
     head += body[size_at + 8 : encoding_end]  # the encoding string, as it was
@@ -424,6 +426,19 @@ def compressed_image(
     )
 
 
+def check_colour_format(fmt: str) -> None:
+    """Raise ``ValueError`` if a CompressedImage ``format`` says it holds depth, not colour.
+
+    image_transport writes ``"<source encoding>; <codec> compressed <encoding>"`` (plugin
+    ``compressed``) or ``"<source encoding>; compressedDepth <codec>"``; a bare ``jpeg`` or
+    ``png`` names no source and passes.
+    """
+    source = fmt.split(";", 1)[0].strip() if ";" in fmt else ""
+    if "compresseddepth" in fmt.lower() or source in _DEPTH_SOURCES:
+        raise ValueError(f"format {fmt!r} is a depth image; the VLM needs the colour image")
+
+
+_DEPTH_SOURCES = frozenset({"16UC1", "32FC1", "mono16", "16SC1", "32SC1", "64FC1"})
 _JPEG_FRAME_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
 """SOF0–SOF15: the markers whose segment gives the image size (not DHT, JPG or DAC)."""
 
@@ -438,6 +453,8 @@ def encoded_size(data: bytes | memoryview) -> tuple[str, int, int]:
         if len(view) < 24 or bytes(view[12:16]) != b"IHDR":
             raise ValueError("a PNG without its IHDR header")
         width, height = struct.unpack_from(">II", view, 16)
+        if width == 0 or height == 0:
+            raise ValueError(f"a PNG of {width}x{height} pixels")
         return "png", width, height
     if bytes(view[:2]) != b"\xff\xd8":
         raise ValueError(f"neither JPEG nor PNG (starts {bytes(view[:4]).hex()})")

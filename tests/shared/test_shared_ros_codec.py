@@ -307,6 +307,10 @@ def test_crops_keep_the_bytes_header_and_encoding(codec: ros.RosCodec) -> None:
     for region in ((0, 0, 0, 1), (2, 0, 1, 2), (0, 0, 4, 2), (-1, 0, 2, 2)):
         with pytest.raises(ValueError, match="not inside the 3x2 image"):
             ros.crop_image(cdr, region)
+    # CycloneDDS's padding count in the encapsulation options does not carry over to a crop.
+    padded_cdr = cdr[:2] + b"\x00\x02" + cdr[4:]
+    assert ros.crop_image(padded_cdr, (1, 0, 3, 2)) == ros.crop_image(cdr, (1, 0, 3, 2))
+    assert ros.crop_image(padded_cdr, (1, 0, 3, 2))[:4] == b"\x00\x01\x00\x00"
 
 
 @settings(max_examples=150, deadline=None)
@@ -463,11 +467,28 @@ def test_encoded_images_tell_their_size_from_the_header(
         (_encoded("JPEG", 8, 8)[:20], "without a frame header"),
         (b"\xff\xd8\x00\x00\x00\x00", "broken marker"),
         (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDX" + b"\x00" * 8, "IHDR"),
+        (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR" + b"\x00" * 8, "a PNG of 0x0"),
     ],
 )
 def test_what_is_not_an_encoded_image_is_refused(data: bytes, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         ros.encoded_size(data)
+
+
+@pytest.mark.parametrize(
+    "fmt", ["rgb8; jpeg compressed bgr8", "bgr8; png compressed bgr8", "jpeg", "png", ""]
+)
+def test_colour_formats_pass(fmt: str) -> None:
+    ros.check_colour_format(fmt)
+
+
+@pytest.mark.parametrize(
+    "fmt",
+    ["16UC1; compressedDepth png", "32FC1; compressedDepth rvl", "16UC1; png compressed mono16"],
+)
+def test_depth_formats_are_refused(fmt: str) -> None:
+    with pytest.raises(ValueError, match="is a depth image"):
+        ros.check_colour_format(fmt)
 
 
 def test_compressed_images_round_trip(codec: ros.RosCodec) -> None:

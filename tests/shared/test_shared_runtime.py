@@ -64,12 +64,21 @@ def test_a_signal_unwinds_a_tool_waiting_in_asyncio(signum: int, code: int) -> N
 # A service's main thread in wait_for_stop, with the signal blocked there so the kernel must
 # hand it to the other thread, as it may hand it to one of Zenoh's: the main thread still stops.
 SERVICE = """
-import signal, threading
+import signal, threading, time
 from shared.runtime import wait_for_stop
+
+def ready_once_handled():
+    # "ready" only once wait_for_stop has its handlers: a signal before that would kill us.
+    for _ in range(1000):  # 10 s at most
+        if signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+            print("ready", flush=True)
+            return
+        time.sleep(0.01)
+    print("no handler", flush=True)
 
 threading.Thread(target=threading.Event().wait, daemon=True).start()
 signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-print("ready", flush=True)
+threading.Thread(target=ready_once_handled, daemon=True).start()
 wait_for_stop()
 print("stopped", flush=True)
 """

@@ -95,6 +95,13 @@ def test_read_compressed_refuses_what_is_no_jpeg_or_png() -> None:
         read_compressed(CODEC, CODEC.encode(not_an_image), 0.0)
     with pytest.raises(ValueError):
         read_compressed(CODEC, b"\x00\x01\x00\x00garbage", 0.0)
+    buffer = io.BytesIO()
+    Image.new("I;16", (5, 3)).save(buffer, format="PNG")
+    depth_png = compressed_image(
+        CODEC, buffer.getvalue(), "16UC1; png compressed mono16", seconds_to_stamp(1.0), "cam"
+    )
+    with pytest.raises(ValueError, match="is a depth image"):
+        read_compressed(CODEC, CODEC.encode(depth_png), 0.0)
 
 
 def test_pairs_form_when_stamps_agree() -> None:

@@ -184,3 +184,8 @@ def test_a_compressed_payload_that_is_no_image_is_invalid_request(bus: InMemoryB
     assert "sensor_msgs/CompressedImage" in message and "neither JPEG nor PNG" in message
     code, message = error_of(bus, rgb_payload(), COMPRESSED_QUERY)  # a raw Image, flagged wrong
     assert code is ErrorCode.INVALID_REQUEST and "CompressedImage" in message
+    depth = CODEC.encode(
+        compressed_image(CODEC, b"\x89PNG....", "16UC1; compressedDepth png", STAMP, "cam")
+    )
+    code, message = error_of(bus, depth, COMPRESSED_QUERY)
+    assert code is ErrorCode.INVALID_REQUEST and "is a depth image" in message

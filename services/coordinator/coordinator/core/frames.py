@@ -17,7 +17,15 @@ from dataclasses import dataclass
 from coordinator.core.tf import TfBuffer, TfError
 from shared.geometry import box_region
 from shared.messages import BBox, CameraIntrinsics, ErrorCode, ErrorInfo, Point3, Transform
-from shared.ros import COMPRESSED_IMAGE, IMAGE, RosCodec, crop_image, encoded_size, stamp_to_seconds
+from shared.ros import (
+    COMPRESSED_IMAGE,
+    IMAGE,
+    RosCodec,
+    check_colour_format,
+    crop_image,
+    encoded_size,
+    stamp_to_seconds,
+)
 
 COLOR_ENCODINGS = frozenset({"rgb8", "bgr8", "rgba8", "bgra8", "mono8"})
 DEPTH_ENCODINGS = frozenset({"16UC1", "32FC1"})
@@ -71,9 +79,12 @@ def read_image(codec: RosCodec, cdr: bytes, received: float, encodings: frozense
 
 
 def read_compressed(codec: RosCodec, cdr: bytes, received: float) -> RawImage:
-    """Decode a CompressedImage's header; its size and ``encoding`` (jpeg or png) come from the
-    encoded image's own header. Raise ``ValueError`` if it is unreadable or no JPEG or PNG."""
+    """Decode a colour CompressedImage's header (size and jpeg/png from the image's own).
+
+    Raise ``ValueError`` if it is unreadable, no JPEG or PNG, or says it holds depth.
+    """
     message = codec.decode(cdr, COMPRESSED_IMAGE)
+    check_colour_format(str(message.format))
     kind, width, height = encoded_size(message.data)
     header = ImageHeader(
         stamp=stamp_to_seconds(message.header.stamp),

@@ -17,7 +17,14 @@ from pydantic import ValidationError
 from shared import keys
 from shared.bus import Bus, Closeable, Query, reply_error, reply_model
 from shared.messages import ErrorCode, LocateQuery, LocateResult, decode
-from shared.ros import COMPRESSED_IMAGE, IMAGE, RosCodec, encoded_size, image_to_array
+from shared.ros import (
+    COMPRESSED_IMAGE,
+    IMAGE,
+    RosCodec,
+    check_colour_format,
+    encoded_size,
+    image_to_array,
+)
 from vlm.core import EncodedImage, Frame, ImageFormat
 from vlm.errors import VlmError
 
@@ -85,6 +92,7 @@ def _frame(payload: bytes, codec: RosCodec, *, compressed: bool) -> Frame:
     if compressed:
         try:
             message = codec.decode(payload, COMPRESSED_IMAGE)
+            check_colour_format(str(message.format))
             data = bytes(message.data)
             kind, width, height = encoded_size(data)
         except ValueError as exc:
