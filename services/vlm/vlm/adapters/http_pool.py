@@ -228,15 +228,19 @@ class HttpPool:
         sent = time.monotonic()
         try:
             response = conn.getresponse()
-            data = response.read()
         except TimeoutError as exc:
             raise ReadTimeout(f"no answer within {self._timeout_s:g} s") from exc
-        except http.client.RemoteDisconnected as exc:
+        except ConnectionResetError as exc:  # incl. RemoteDisconnected: closed, no status line
             if time.monotonic() - sent < _STALE_WINDOW_S:
                 raise _Stale(_describe(exc)) from exc
             raise Disconnected(_describe(exc)) from exc
-        except (OSError, http.client.HTTPException) as exc:
-            # Reset or closed during the answer, a malformed status line.
+        except (OSError, http.client.HTTPException) as exc:  # e.g. a malformed status line
+            raise Disconnected(_describe(exc)) from exc
+        try:
+            data = response.read()
+        except TimeoutError as exc:
+            raise ReadTimeout(f"the answer stalled for {self._timeout_s:g} s") from exc
+        except (OSError, http.client.HTTPException) as exc:  # closed during the answer
             raise Disconnected(_describe(exc)) from exc
         return HttpResponse(response.status, response.reason, response.headers, data)
 
