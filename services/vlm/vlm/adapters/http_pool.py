@@ -146,19 +146,19 @@ class HttpPool:
         conn, reused = self._checkout()
         try:
             response = self._exchange(conn, body)
-        except _Stale:
+        except _Stale as exc:
             conn.close()
             if not reused:
-                raise Disconnected("the server closed the connection at once") from None
+                raise Disconnected(str(exc)) from exc
             # A kept-alive connection the server closed just before our request arrived
             # (its idle timeout): the server did no work, so one fresh connection is tried.
             # Anything later is left to the caller's retries, with their backoff and bounds.
             conn = self._connect()
             try:
                 response = self._exchange(conn, body)
-            except _Stale:
+            except _Stale as again:
                 conn.close()
-                raise Disconnected("the server closed the connection at once") from None
+                raise Disconnected(str(again)) from again
             except BaseException:
                 conn.close()
                 raise
