@@ -7,15 +7,21 @@ import socket
 import threading
 from collections.abc import Callable, Iterator
 
+import numpy as np
 import pytest
 
+from shared.messages import ErrorCode
 from vlm.adapters.http_pool import (
     ConnectFailed,
     Disconnected,
     HttpPool,
+    ProxyRefused,
     ReadTimeout,
     _still_open,
 )
+from vlm.adapters.vlm_client import VlmClient
+from vlm.config import VlmSettings
+from vlm.errors import VlmError
 
 OK = b'HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: 11\r\n\r\n{"ok": 1}\r\n'
 WAIT_S = 5.0
@@ -274,7 +280,7 @@ def test_https_goes_through_a_connect_tunnel(serve: Callable[[Script], ScriptedS
         max_idle=1,
         proxies={"https": f"http://u:pw@127.0.0.1:{proxy.port}"},
     )
-    with pytest.raises(ConnectFailed, match="403"):
+    with pytest.raises(ProxyRefused, match="403"):  # not a ConnectFailed: no use retrying
         pool.post(b"{}")
     head = proxy.requests[0]
     assert head.startswith(b"CONNECT api.example:443 HTTP/1.")
@@ -341,3 +347,20 @@ def test_an_idle_connection_the_peer_closed_is_not_reused() -> None:
         conn.close()
     conn.sock = None
     assert not _still_open(conn)
+
+
+def test_a_proxy_refusal_is_not_retried_by_the_client(
+    serve: Callable[[Script], ScriptedServer], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def script(server: ScriptedServer, conn: socket.socket, index: int) -> None:
+        if server.read_request(conn) is not None:
+            conn.sendall(b"HTTP/1.1 407 Proxy Authentication Required\r\nContent-Length: 0\r\n\r\n")
+
+    proxy = serve(script)
+    monkeypatch.setenv("HTTPS_PROXY", f"http://127.0.0.1:{proxy.port}")
+    monkeypatch.delenv("NO_PROXY", raising=False)
+    settings = VlmSettings(base_url="https://api.example/v1", max_retries=2, retry_backoff_s=0.01)
+    with VlmClient(settings) as client, pytest.raises(VlmError) as info:
+        client.locate(np.zeros((48, 64, 3), dtype=np.uint8), "Reach the person")
+    assert info.value.code is ErrorCode.VLM_UNAVAILABLE and "407" in info.value.message
+    assert proxy.connections == 1

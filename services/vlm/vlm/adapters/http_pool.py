@@ -37,6 +37,10 @@ class Disconnected(HttpError):
     """The connection closed, or the server sent a malformed answer, before the response."""
 
 
+class ProxyRefused(HttpError):
+    """The proxy refused the CONNECT tunnel with a 4xx (forbidden, credentials wanted)."""
+
+
 class ReadTimeout(HttpError):
     """Connected, but a send or a read did not complete within the timeout."""
 
@@ -213,6 +217,11 @@ class HttpPool:
             conn.connect()
         except (OSError, http.client.HTTPException) as exc:  # incl. socket.timeout, ssl errors
             conn.close()
+            # http.client says "Tunnel connection failed: <status> <reason>" for a CONNECT the
+            # proxy answered with anything but 200; a 4xx will not change on a retry.
+            status = str(exc).removeprefix("Tunnel connection failed: ").split(" ", 1)[0]
+            if status.isdigit() and 400 <= int(status) < 500:
+                raise ProxyRefused(_describe(exc)) from exc
             raise ConnectFailed(_describe(exc)) from exc
         assert conn.sock is not None
         conn.sock.settimeout(self._timeout_s)  # http.client has set TCP_NODELAY

@@ -24,6 +24,7 @@ from vlm.adapters.http_pool import (
     HttpError,
     HttpPool,
     HttpResponse,
+    ProxyRefused,
     ReadTimeout,
 )
 from vlm.config import VlmSettings
@@ -105,6 +106,8 @@ class VlmClient:
                 response = self._http.post(body)
             except _RETRYABLE_ERRORS as exc:
                 error = self._unreachable(exc)
+            except ProxyRefused as exc:
+                raise self._unreachable(exc) from exc
             except ReadTimeout as exc:
                 raise VlmError(
                     ErrorCode.VLM_UNAVAILABLE,
