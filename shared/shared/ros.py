@@ -562,6 +562,62 @@ def transforms_from_tf(message: Any) -> list[tuple[float, Transform]]:
     return out
 
 
+TfRecord = tuple[float, str, str, tuple[float, float, float], tuple[float, float, float, float]]
+"""One transform of a TFMessage: stamp (s), parent frame, child frame, translation, rotation."""
+
+
+def read_tf(cdr: bytes | memoryview) -> list[TfRecord]:
+    """Return a TFMessage's transforms, read from the CDR directly (``ValueError`` if unreadable).
+
+    Frame names lose a leading "/", as in :func:`transforms_from_tf`. The coordinator reads every
+    robot's /tf at its full rate, where rosbags' decode and the message models cost 2/3 of the
+    time a sample took.
+    """
+    view = memoryview(cdr).cast("B")
+    if len(view) < 8 or bytes(view[:2]) not in (b"\x00\x00", b"\x00\x01"):
+        raise ValueError("cannot decode tf2_msgs/msg/TFMessage: not CDR")
+    endian = "<" if view[1] else ">"
+    body = view[4:]
+    out: list[TfRecord] = []
+    try:
+        count: int = struct.unpack_from(endian + "I", body, 0)[0]
+        if count > len(body) // _TF_MIN_BYTES:
+            raise IndexError(f"{count} transforms announced in {len(body)} bytes")
+        at = 4
+        for _ in range(count):
+            at = _align4(at)
+            sec, nanosec = struct.unpack_from(endian + "iI", body, at)
+            parent, at = _cdr_string(body, at + 8, endian)
+            child, at = _cdr_string(body, _align4(at), endian)
+            at = (at + 7) & ~7  # float64s align to 8
+            tx, ty, tz, qx, qy, qz, qw = struct.unpack_from(endian + "7d", body, at)
+            at += 56
+            out.append(
+                (
+                    sec + nanosec * 1e-9,
+                    parent.lstrip("/"),
+                    child.lstrip("/"),
+                    (tx, ty, tz),
+                    (qx, qy, qz, qw),
+                )
+            )
+    except (struct.error, IndexError, UnicodeDecodeError) as exc:
+        raise ValueError(f"cannot decode tf2_msgs/msg/TFMessage: {exc}") from exc
+    if at + 3 < len(body):  # as rosbags: at most the final alignment may follow
+        raise ValueError("cannot decode tf2_msgs/msg/TFMessage: bytes after the message")
+    return out
+
+
+_TF_MIN_BYTES = 72
+"""The least a TransformStamped takes: stamp, two string lengths, seven float64s."""
+
+
+def _cdr_string(body: memoryview, at: int, endian: str) -> tuple[str, int]:
+    """Return the CDR string at ``at`` (its length counts the final NUL) and the offset after."""
+    end = _cdr_string_end(body, at, endian)
+    return bytes(body[at + 4 : max(at + 4, end - 1)]).decode(), end
+
+
 def tf_message(codec: RosCodec, items: list[tuple[dict[str, int], Transform]]) -> Any:
     """Build a TFMessage from (stamp, transform) pairs."""
     return codec.build(

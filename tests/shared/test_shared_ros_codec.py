@@ -505,3 +505,69 @@ def test_the_compressed_colour_topic_is_image_transports_sibling() -> None:
     assert RobotConfig(name="b").color_topic == "/camera/color/image_raw"
     compressed = RobotConfig(name="b", color_compressed=True)
     assert compressed.color_topic == "/camera/color/image_raw/compressed"
+
+
+_frames = st.text(alphabet="ab/_9", max_size=7)  # every length mod 4 and 8: every alignment
+_finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    transforms=st.lists(
+        st.tuples(
+            st.integers(0, 2**31 - 1),
+            st.integers(0, 999_999_999),
+            _frames,
+            _frames,
+            st.tuples(_finite, _finite, _finite),
+            st.tuples(_finite, _finite, _finite, _finite),
+        ),
+        max_size=4,
+    ),
+    little_endian=st.booleans(),
+)
+def test_read_tf_agrees_with_rosbags(
+    transforms: list[
+        tuple[int, int, str, str, tuple[float, float, float], tuple[float, float, float, float]]
+    ],
+    little_endian: bool,
+) -> None:
+    codec = ros.RosCodec()
+    message = codec.build(
+        ros.TF_MESSAGE,
+        {
+            "transforms": [
+                {
+                    "header": {"stamp": {"sec": sec, "nanosec": ns}, "frame_id": parent},
+                    "child_frame_id": child,
+                    "transform": {
+                        "translation": dict(zip("xyz", t, strict=True)),
+                        "rotation": dict(zip("xyzw", q, strict=True)),
+                    },
+                }
+                for sec, ns, parent, child, t, q in transforms
+            ]
+        },
+    )
+    cdr = bytes(codec.store.serialize_cdr(message, ros.TF_MESSAGE, little_endian=little_endian))
+    expected = [
+        (
+            stamp,
+            t.parent_frame,
+            t.child_frame,
+            (t.translation.x, t.translation.y, t.translation.z),
+            (t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w),
+        )
+        for stamp, t in ros.transforms_from_tf(codec.decode(cdr, ros.TF_MESSAGE))
+    ]
+    assert ros.read_tf(cdr) == expected
+    # Every truncation that drops more than the final alignment is refused.
+    for cut in range(4, len(cdr) - 3, 7):
+        with pytest.raises(ValueError, match="TFMessage"):
+            ros.read_tf(cdr[:cut])
+
+
+def test_read_tf_refuses_what_is_not_a_tf_message() -> None:
+    for data in (b"", b"\x00\x07\x00\x00\x01\x00\x00\x00", b"\x00\x01\x00\x00\xff\xff\xff\x7f"):
+        with pytest.raises(ValueError, match="TFMessage"):
+            ros.read_tf(data)

@@ -34,11 +34,10 @@ from shared.bus import Bus, Closeable, Sample, fetch_latched
 from shared.messages import NavProgress, NavResult, Pose2D, Quaternion, RobotStatus, decode
 from shared.ros import (
     CAMERA_INFO,
-    TF_MESSAGE,
     RosCodec,
     intrinsics_from_camera_info,
     quaternion_to_yaw,
-    transforms_from_tf,
+    read_tf,
 )
 from shared.settings import RobotConfig
 
@@ -220,13 +219,13 @@ class RobotLink:
     def _add_tf(self, sample: Sample, *, static: bool) -> None:
         stream = "tf_static" if static else "tf"
         try:
-            items = transforms_from_tf(self.codec.decode(sample.payload, TF_MESSAGE))
-        except (ValueError, ValidationError) as exc:
+            items = read_tf(sample.payload)
+        except ValueError as exc:
             self._refused(stream, sample.key, exc)
             return
-        for stamp, transform in items:
+        for stamp, parent, child, translation, rotation in items:
             try:
-                self.tf.add(stamp, transform, static=static)
+                self.tf.add_parts(stamp, parent, child, translation, rotation, static=static)
             except ValueError as exc:
                 self._refused(stream, sample.key, exc)
                 return

@@ -89,10 +89,14 @@ class RigidTransform:
     def from_message(cls, transform: Transform) -> RigidTransform:
         """Build from a message transform, normalizing its rotation (``ValueError`` if invalid)."""
         t, r = transform.translation, transform.rotation
-        translation = (t.x, t.y, t.z)
+        return cls.from_parts((t.x, t.y, t.z), (r.x, r.y, r.z, r.w))
+
+    @classmethod
+    def from_parts(cls, translation: Vec3, rotation: Quat) -> RigidTransform:
+        """Build from a translation and a rotation, normalized (``ValueError`` if invalid)."""
         if not all(math.isfinite(c) for c in translation):
             raise ValueError(f"not a finite translation: {translation}")
-        return cls(translation, quat_normalize((r.x, r.y, r.z, r.w)))
+        return cls(translation, quat_normalize(rotation))
 
     def to_message(self, parent_frame: str, child_frame: str) -> Transform:
         """Return this transform as ``parent_frame <- child_frame``."""
@@ -165,10 +169,30 @@ class TfBuffer:
 
     def add(self, stamp: float, transform: Transform, *, static: bool) -> None:
         """Store ``parent <- child`` (raises ``ValueError`` on a degenerate transform)."""
-        parent, child = transform.parent_frame, transform.child_frame
+        t, r = transform.translation, transform.rotation
+        self.add_parts(
+            stamp,
+            transform.parent_frame,
+            transform.child_frame,
+            (t.x, t.y, t.z),
+            (r.x, r.y, r.z, r.w),
+            static=static,
+        )
+
+    def add_parts(
+        self,
+        stamp: float,
+        parent: str,
+        child: str,
+        translation: Vec3,
+        rotation: Quat,
+        *,
+        static: bool,
+    ) -> None:
+        """Store ``parent <- child`` given as plain numbers (``ValueError`` if degenerate)."""
         if not parent or not child or parent == child:
             raise ValueError(f"not a transform between two frames: {parent!r} <- {child!r}")
-        rigid = RigidTransform.from_message(transform)
+        rigid = RigidTransform.from_parts(translation, rotation)
         with self._lock:
             edge = self._edges.get(child)
             if edge is None or edge.parent != parent or edge.static != static:
