@@ -166,18 +166,10 @@ def running_stack(
             stack.start(timeout=timeout)
             yield stack
         except Exception:
-            _print_log_tails(Path(logs))
+            print(stack.log_tails())
             raise
         finally:
             stack.stop()
-
-
-def _print_log_tails(logs: Path, lines: int = 15) -> None:
-    for log in sorted(logs.glob("*.log")):
-        tail = log.read_text(errors="replace").splitlines()[-lines:]
-        print(f"--- last lines of {log.name}")
-        for line in tail:
-            print(f"    {line}")
 
 
 ROBOT_SIDE_NICE = 10

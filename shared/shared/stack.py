@@ -255,6 +255,16 @@ class Stack:
             what="the gateway",
         )
 
+    def log_tails(self, chars: int = 3000) -> str:
+        """Return the end of each process's log (with ``log_dir``), to show why a start failed."""
+        log_dir = self.config.log_dir
+        if log_dir is None:
+            return "(the processes log to this terminal)"
+        return "\n".join(
+            f"--- {log.name}\n{log.read_text(errors='replace')[-chars:]}"
+            for log in sorted(log_dir.glob("*.log"))
+        )
+
     def stop(self, *, timeout: float = 10.0) -> None:
         """Stop every process: SIGINT in reverse start order, then SIGKILL after ``timeout``."""
         for proc in reversed(self.processes.values()):

@@ -148,8 +148,7 @@ def running(
     try:
         stack.start(timeout=90)
     except Exception:
-        for log in sorted(log_dir.glob("*.log")):
-            print(f"--- {log.name}\n{log.read_text()[-3000:]}")  # noqa: T201 - test diagnostics
+        print(stack.log_tails())  # noqa: T201 - test diagnostics
         raise
     yield case, stack
     stack.stop()

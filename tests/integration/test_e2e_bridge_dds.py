@@ -107,8 +107,7 @@ def test_a_chat_request_runs_over_dds_and_the_bridge(tmp_path: Path, bridge_bina
         # Returns once the coordinator has RGB-D frames of bot1: they came through the bridge.
         stack.start(timeout=45)
     except Exception:
-        for log in sorted(tmp_path.glob("*.log")):
-            print(f"--- {log.name}\n{log.read_text()[-3000:]}")  # noqa: T201 - test diagnostics
+        print(stack.log_tails())  # noqa: T201 - test diagnostics
         raise
     try:
         with open_session(ZenohSettings(connect=[router])) as session:

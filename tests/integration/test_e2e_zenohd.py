@@ -136,8 +136,7 @@ def test_letter_request_through_zenohd(tmp_path: Path, zenohd_binary: str) -> No
     try:
         stack.start(timeout=90)
     except Exception:
-        for log in sorted(tmp_path.glob("*.log")):
-            print(f"--- {log.name}\n{log.read_text()[-3000:]}")  # noqa: T201 - diagnostics
+        print(stack.log_tails())  # noqa: T201 - test diagnostics
         raise
     try:
         url = stack.config.gateway_url.replace("http", "ws") + "/api/v1/robots/bot1/chat"
