@@ -453,6 +453,23 @@ class Frame:
         )
 
 
+@dataclass(frozen=True)
+class _Still:
+    """The geometry of the last view rendered: all but the sensor noise of its frames."""
+
+    key: tuple[bytes, tuple[float, ...]]
+    rgb: np.ndarray
+    instances: np.ndarray
+    visible: tuple[VisibleObject, ...]
+    depth: np.ndarray
+    """Exact depth, inf where nothing is hit (the sensor model tells the two apart)."""
+    true_depth: np.ndarray
+
+
+def _planar_key(poses: Sequence[Planar]) -> tuple[float, ...]:
+    return tuple(v for p in poses for v in (p.x, p.y, p.yaw))
+
+
 class Renderer:
     """Render a world's camera view from any camera pose, other robots included."""
 
@@ -518,6 +535,7 @@ class Renderer:
         self.first_robot_id = next_id
         """Instance id of the first other robot in a frame (then one more per robot)."""
         self.robot_label = world.robot.label
+        self._still: _Still | None = None
         self._palette = np.asarray(surfaces.colours, dtype=np.uint8)
         self._instance_of = np.asarray(surfaces.instances, dtype=np.int32)
         self._corners = (
@@ -531,7 +549,29 @@ class Renderer:
 
         ``others`` are the planar poses (base_link in map) of the other robots in the world,
         drawn with the world's robot body and labelled ``robot_label``.
+        A view unchanged since the last call (same camera pose, same other robots) reuses that
+        call's geometry, read-only; only the sensor noise is drawn anew. A standing robot's
+        camera then costs a tenth of a moving one's.
         """
+        key = (np.asarray(camera_to_map, dtype=np.float64).tobytes(), _planar_key(others))
+        still = self._still
+        if still is None or still.key != key:
+            still = self._geometry(key, camera_to_map, others)
+            self._still = still
+        return Frame(
+            rgb=still.rgb,
+            depth=self._sensor_depth(still.depth),
+            instances=still.instances,
+            visible=still.visible,
+            true_depth=still.true_depth,
+        )
+
+    def _geometry(
+        self,
+        key: tuple[bytes, tuple[float, ...]],
+        camera_to_map: np.ndarray,
+        others: Sequence[Planar],
+    ) -> _Still:
         view = _View(self, camera_to_map)
         self._floor(view)
         palette, instance_of = self._palette, self._instance_of
@@ -552,13 +592,12 @@ class Renderer:
         self._draw(view, primitives, corners)
         rgb: np.ndarray = np.take(palette, view.sid, axis=0)  # 4× faster than palette[sid]
         instances: np.ndarray = np.take(instance_of, view.sid)
-        true_depth = view.depth
-        visible = self._visible(view, instances, true_depth, labels)
-        depth = self._sensor_depth(true_depth)
-        true_depth[~np.isfinite(true_depth)] = 0.0
-        return Frame(
-            rgb=rgb, depth=depth, instances=instances, visible=visible, true_depth=true_depth
-        )
+        depth = view.depth
+        visible = self._visible(view, instances, depth, labels)
+        true_depth = np.where(np.isfinite(depth), depth, np.float32(0.0))
+        for array in (rgb, instances, depth, true_depth):
+            array.flags.writeable = False  # shared by every frame of a still view
+        return _Still(key, rgb, instances, visible, depth, true_depth)
 
     def _robots(self, surfaces: _Surfaces, others: Sequence[Planar]) -> list[_Primitive]:
         body = self.world.robot

@@ -428,6 +428,27 @@ def test_other_robots_are_drawn_and_segmented() -> None:
     assert renderer.labels == {renderer.first_robot_id - 1: "cube"}  # per frame only
 
 
+def test_a_still_view_reuses_its_geometry_and_any_change_renders_anew() -> None:
+    world = _world(CUBE, BODY, camera=_noisy_camera("{sigma_c: 0.01, dropout: 0.01}"))
+    renderer = Renderer(world)
+    pose = camera_pose(Pose2D(x=0.0, y=0.0, yaw=0.0), world.camera.mount)
+    robot = [Pose2D(x=3.0, y=0.0, yaw=0.0)]
+    first, again = renderer.render(pose, robot), renderer.render(pose, robot)
+    assert again.rgb is first.rgb and again.instances is first.instances
+    assert not again.rgb.flags.writeable and not again.true_depth.flags.writeable
+    assert not np.array_equal(again.depth, first.depth)  # the noise is drawn anew
+    # Each change re-renders: the result is what a fresh renderer draws for that view.
+    moved_robot = [Pose2D(x=3.0, y=0.5, yaw=0.0)]
+    turned = camera_pose(Pose2D(x=0.0, y=0.0, yaw=0.05), world.camera.mount)
+    for view, others in ((pose, moved_robot), (turned, moved_robot), (turned, []), (pose, robot)):
+        frame = renderer.render(view, others)
+        fresh = Renderer(world).render(view, others)
+        np.testing.assert_array_equal(frame.rgb, fresh.rgb)
+        np.testing.assert_array_equal(frame.true_depth, fresh.true_depth)
+        assert frame.visible == fresh.visible
+    assert not np.array_equal(renderer.render(pose, moved_robot).rgb, first.rgb)
+
+
 def test_a_waffle_is_seen_in_a_shipped_world() -> None:
     world = load_world("exp2_person_mailbox")
     renderer = Renderer(world)

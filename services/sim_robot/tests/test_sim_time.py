@@ -23,6 +23,7 @@ from shared.ros import (
     pose_stamped,
     stamp_to_seconds,
 )
+from shared.settings import RobotConfig
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.clock import SimClock
 from sim_robot.config import SimSettings
@@ -142,3 +143,38 @@ def test_speed_is_bounded_and_read_from_the_environment(monkeypatch: pytest.Monk
         SimSettings(speed=50)
     monkeypatch.setenv("LANGNAV_SIM_SPEED", "7")
     assert SimSettings().speed == 7.0
+
+
+def test_the_robots_cameras_take_turns() -> None:
+    # Cameras in step would render all robots at once, a burst of CPU every period: robot i
+    # of n renders i/n of a period after robot 0 (its first frame comes at once).
+    settings = SimSettings(
+        vlm_enabled=False,
+        frame_rate=2.0,
+        robots=[RobotConfig(name="bot1"), RobotConfig(name="bot2")],
+        start_poses={"bot2": {"x": 0.0, "y": 1.0}},
+    )
+    bus = InMemoryBus()
+    sim = Simulator(bus, load_world(settings.world), settings)
+    arrivals: dict[str, list[float]] = {"bot1": [], "bot2": []}
+    lock = threading.Condition()
+
+    def on(sample: Sample) -> None:
+        with lock:
+            arrivals[sample.key.split("/")[0]].append(time.monotonic())
+            lock.notify_all()
+
+    handles = [bus.subscribe(f"{r}/camera/color/image_raw", on) for r in arrivals]
+    sim.start()
+    try:
+        with lock:
+            assert lock.wait_for(lambda: min(map(len, arrivals.values())) >= 4, timeout=10.0)
+            one, two = (list(a) for a in arrivals.values())
+    finally:
+        for handle in handles:
+            handle.close()
+        sim.close()
+    period = 1.0 / settings.frame_rate
+    # bot2's frames after its first, against bot1's schedule: half a period behind.
+    behind = sorted((t - one[0]) % period for t in two[1:3])
+    assert behind[0] == pytest.approx(period / 2, abs=0.15), (one, two)

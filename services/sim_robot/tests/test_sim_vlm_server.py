@@ -756,3 +756,18 @@ def test_ollama_tags_lists_the_model(client: TestClient) -> None:
     (entry,) = client.get("/api/tags").json()["models"]
     assert entry["name"] == entry["model"] == MODEL
     assert entry["modified_at"].endswith("Z")
+
+
+@pytest.mark.parametrize("shape", [(480, 640), (960, 1280), (476, 644), (61, 81)])
+def test_thumbnail_is_the_grey_block_means(shape: tuple[int, int]) -> None:
+    # Both paths (equal blocks, uneven blocks) against the definition, block by block.
+    rgb = np.random.default_rng(7).integers(0, 256, (*shape, 3), dtype=np.uint8)
+    thumb = thumbnail(rgb)
+    assert thumb.shape == (60, 80) and thumb.dtype == np.float32
+    ys = (np.arange(61) * shape[0]) // 60
+    xs = (np.arange(81) * shape[1]) // 80
+    grey = rgb.astype(np.float64).mean(axis=2)
+    expected = np.array(
+        [[grey[ys[i] : ys[i + 1], xs[j] : xs[j + 1]].mean() for j in range(80)] for i in range(60)]
+    )
+    np.testing.assert_allclose(thumb, expected, rtol=0, atol=1e-3)

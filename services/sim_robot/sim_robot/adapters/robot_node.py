@@ -80,6 +80,39 @@ OTHERS_TTL_S = 2.0
 """A robot whose state has not been heard of for this long (wall s) is gone."""
 
 
+class Roster:
+    """The simulated robots heard of on ``keys.sim_robot_state()``, for every node of a process.
+
+    One subscription per process: with one per node, ten robots' states at 20 Hz were each
+    received and decoded ten times (2000 a second).
+    """
+
+    def __init__(self) -> None:
+        self._states: dict[str, tuple[SimRobotState, float]] = {}
+        self._lock = threading.Lock()
+
+    def listen(self, bus: Bus) -> Closeable:
+        """Subscribe to every robot's state on ``bus``; close the handle to stop."""
+        return bus.subscribe(keys.sim_robot_state(), self._on_state)
+
+    def others(self, robot: str) -> list[SimRobotState]:
+        """Return the robots but ``robot`` heard of recently."""
+        now = time.monotonic()
+        with self._lock:
+            for name in [n for n, (_, seen) in self._states.items() if now - seen > OTHERS_TTL_S]:
+                del self._states[name]
+            return [state for name, (state, _) in self._states.items() if name != robot]
+
+    def _on_state(self, sample: Sample) -> None:
+        try:
+            state = decode(SimRobotState, sample.payload)
+        except ValidationError as exc:
+            log.warning("bad robot state on %s: %s", sample.key, exc)
+            return
+        with self._lock:
+            self._states[state.robot] = (state, time.monotonic())
+
+
 JPEG_QUALITY = 90
 """image_transport's default ``jpeg_quality`` is 95; 90 is what the vlm proxy sends itself."""
 COMPRESSED_FORMAT = "rgb8; jpeg compressed bgr8"
@@ -95,6 +128,8 @@ class RobotNode:
 
     ``link`` carries its ROS side (default: the bridge's keys on ``bus``); the node owns it.
     ``planner``: the global planner on ``grid`` (default: one with ``nav``'s costs).
+    ``camera_phase``: where in the frame period (0–1) the camera's frames fall after the first.
+    ``roster``: the other robots, listened to by its owner (default: the node's own).
     """
 
     def __init__(
@@ -115,6 +150,8 @@ class RobotNode:
         result_timeout_s: float = 3600.0,
         noise_seed: int | None = None,
         planner: Planner | None = None,
+        camera_phase: float = 0.0,
+        roster: Roster | None = None,
     ) -> None:
         self.robot = robot
         self.history = history
@@ -126,6 +163,7 @@ class RobotNode:
         self._codec = RosCodec(robot.ros_distro)
         self._renderer = Renderer(world, seed=noise_seed)
         self._frame_period = 1.0 / frame_rate
+        self._camera_skew = (camera_phase % 1.0) * self._frame_period
         self._tf_period = 1.0 / tf_rate
         self._depth_encoding = depth_encoding
         self._result_timeout = result_timeout_s
@@ -147,8 +185,8 @@ class RobotNode:
         self._threads: list[threading.Thread] = []
         self._handles: list[Closeable] = []
         self._started_stamp = seconds_to_stamp(clock.now())
-        self._others: dict[str, tuple[SimRobotState, float]] = {}
-        self._others_lock = threading.Lock()
+        self._own_roster = roster is None
+        self._roster = roster if roster is not None else Roster()
 
         # The keys this robot's ROS side has on Zenoh: its own in "zenoh" mode, its bridge's
         # (run with --namespace /<namespace>) in "dds" mode.
@@ -202,8 +240,9 @@ class RobotNode:
             self.link.serve(f"{self._action_name}/{name}", request_type, reply_type, handler)
         self._handles = [
             self._bus.serve(self.place_key, self._on_place),
-            self._bus.subscribe(keys.sim_robot_state(), self._on_state),
         ]
+        if self._own_roster:
+            self._handles.append(self._roster.listen(self._bus))
         self._publish_status()
         self._planner.start()
         for name, target in (("motion", self._motion_loop), ("camera", self._camera_loop)):
@@ -243,22 +282,7 @@ class RobotNode:
 
     def others(self) -> list[SimRobotState]:
         """Return the other simulated robots heard of recently."""
-        now = time.monotonic()
-        with self._others_lock:
-            for name in [n for n, (_, seen) in self._others.items() if now - seen > OTHERS_TTL_S]:
-                del self._others[name]
-            return [state for state, _ in self._others.values()]
-
-    def _on_state(self, sample: Sample) -> None:
-        try:
-            state = decode(SimRobotState, sample.payload)
-        except ValidationError as exc:
-            log.warning("robot %s: bad robot state on %s: %s", self.robot.name, sample.key, exc)
-            return
-        if state.robot == self.robot.name:
-            return
-        with self._others_lock:
-            self._others[state.robot] = (state, time.monotonic())
+        return self._roster.others(self.robot.name)
 
     def _obstacles(self) -> list[Circle]:
         return [
@@ -269,7 +293,8 @@ class RobotNode:
 
     # ------------------------------------------------------------ loops
 
-    def _run_every(self, period: float, tick: Callable[[], None]) -> None:
+    def _run_every(self, period: float, tick: Callable[[], None], skew: float = 0.0) -> None:
+        """Run ``tick`` now, then every ``period``, the second time ``skew`` later."""
         next_at = time.monotonic()
         while not self._stop.wait(max(0.0, next_at - time.monotonic())):
             try:
@@ -277,7 +302,8 @@ class RobotNode:
             except Exception:
                 # One bad tick must not kill the robot; the next one may well succeed.
                 log.exception("robot %s: simulation tick failed", self.robot.name)
-            next_at += period
+            next_at += period + skew
+            skew = 0.0
             now = time.monotonic()
             if next_at < now:  # fell behind: skip ahead rather than burst
                 next_at = now + period
@@ -378,7 +404,7 @@ class RobotNode:
                 self._publish_compressed(self._codec.encode(self._compressed(frame.rgb, stamp)))
             self._publish_depth(self._codec.encode(depth))
 
-        self._run_every(self._frame_period, tick)
+        self._run_every(self._frame_period, tick, self._camera_skew)
 
     def _compressed(self, rgb: np.ndarray, stamp: dict[str, int]) -> Any:
         jpeg = simplejpeg.encode_jpeg(

@@ -13,7 +13,7 @@ from shared.messages import Pose2D
 from shared.settings import RobotConfig
 from sim_robot.adapters.dds import RosNode
 from sim_robot.adapters.http_server import UvicornThread
-from sim_robot.adapters.robot_node import RobotNode
+from sim_robot.adapters.robot_node import RobotNode, Roster
 from sim_robot.adapters.ros_link import RosLink, ZenohRosLink
 from sim_robot.clock import SimClock
 from sim_robot.config import SimSettings
@@ -92,6 +92,8 @@ class Simulator:
             include=[(p.x, p.y) for p in starts.values()],
         )
         self.nodes: list[RobotNode] = []
+        self._roster = Roster()
+        self._listening: Closeable | None = None
         try:
             self._make_nodes(bus, world, settings, starts)
         except BaseException:
@@ -134,6 +136,9 @@ class Simulator:
                     depth_encoding=settings.depth_encoding,
                     result_timeout_s=settings.result_timeout_s,
                     noise_seed=_noise_seed(world, index),
+                    # Cameras are not in step: spread the robots' frames over the period.
+                    camera_phase=index / len(settings.robots),
+                    roster=self._roster,
                 )
             except BaseException:
                 link.close()  # no node owns it yet
@@ -156,6 +161,7 @@ class Simulator:
                 name="sim-vlm-warm-up",
                 daemon=True,
             ).start()
+        self._listening = self._roster.listen(self._bus)
         for node in self.nodes:
             node.start()
             self._tokens.append(self._bus.declare_token(keys.alive("sim_robot", node.robot.name)))
@@ -167,5 +173,8 @@ class Simulator:
         self._tokens = []
         for node in self.nodes:
             node.close()
+        if self._listening is not None:
+            self._listening.close()
+            self._listening = None
         if self.http is not None:
             self.http.stop()
