@@ -81,12 +81,26 @@ class Bus(Protocol):
         *,
         attachment: bytes | None = None,
         encoding: str | None = None,
-    ) -> None: ...
+        reliable: bool = False,
+    ) -> None:
+        """Publish ``payload`` on ``key``.
+
+        ``reliable``: never dropped, the publisher waits while the network is congested (for
+        control messages); otherwise a congested link drops it, as sensor data wants.
+        """
+        ...
 
     def subscribe(self, key: str, callback: Callable[[Sample], None]) -> Closeable: ...
 
-    def serve(self, key: str, handler: Callable[[Query], None]) -> Closeable:
-        """Serve ``key``; ``handler`` runs on a worker thread and the query ends when it returns."""
+    def serve(
+        self, key: str, handler: Callable[[Query], None], *, inline: bool = False
+    ) -> Closeable:
+        """Serve ``key``; ``handler`` runs on a worker thread and the query ends when it returns.
+
+        ``inline``: run it on the thread that received the query instead, which saves a thread
+        hand-off per query. Only for a handler that never waits (no query, no sleep, no lock
+        held for long): it holds up whatever else that thread receives.
+        """
         ...
 
     def query(
@@ -122,8 +136,8 @@ class BusError(Exception):
 
 
 def publish_model(bus: Bus, key: str, message: BaseModel) -> None:
-    """Publish a message as JSON with its schema-named encoding."""
-    bus.publish(key, encode(message), encoding=encoding_of(type(message)))
+    """Publish a message as JSON with its schema-named encoding, reliably (never dropped)."""
+    bus.publish(key, encode(message), encoding=encoding_of(type(message)), reliable=True)
 
 
 def reply_model(query: Query, message: BaseModel, *, key: str | None = None) -> None:
@@ -134,6 +148,11 @@ def reply_model(query: Query, message: BaseModel, *, key: str | None = None) -> 
 def reply_error(query: Query, code: ErrorCode, message: str) -> None:
     """Answer a query with a :class:`ServiceError`."""
     query.reply_err(encode(ServiceError(error=ErrorInfo(code=code, message=message))))
+
+
+def internal_error_reply() -> bytes:
+    """The error a query gets when its handler raised (the details stay in the server's log)."""
+    return encode(ServiceError(error=ErrorInfo(code=ErrorCode.INTERNAL, message="internal error")))
 
 
 def query_model(
@@ -254,7 +273,9 @@ class InMemoryBus:
         *,
         attachment: bytes | None = None,
         encoding: str | None = None,
+        reliable: bool = False,
     ) -> None:
+        # Delivered synchronously: never dropped, reliable or not.
         with self._lock:
             targets = [cb for pattern, cb in self._subs if key_matches(pattern, key)]
         sample = Sample(key=key, payload=payload, attachment=attachment, encoding=encoding)
@@ -267,7 +288,10 @@ class InMemoryBus:
             self._subs.append(entry)
         return _Handle(lambda: self._remove(self._subs, entry))
 
-    def serve(self, key: str, handler: Callable[[Query], None]) -> Closeable:
+    def serve(
+        self, key: str, handler: Callable[[Query], None], *, inline: bool = False
+    ) -> Closeable:
+        # Every handler runs on the pool here: a query's timeout bounds it either way.
         entry = (key, handler)
         with self._lock:
             self._queryables.append(entry)
@@ -309,7 +333,7 @@ class InMemoryBus:
                 continue
             except Exception:
                 log.exception("in-memory queryable failed on %s", key)
-                continue
+                q.replies.append(Reply(key=key, payload=internal_error_reply(), ok=False))
             replies.extend(q.replies)
         return replies
 

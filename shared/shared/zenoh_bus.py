@@ -10,7 +10,7 @@ from typing import Any
 
 import zenoh
 
-from shared.bus import Closeable, Query, Reply, Sample
+from shared.bus import Closeable, Query, Reply, Sample, internal_error_reply
 from shared.settings import ZenohSettings
 
 log = logging.getLogger(__name__)
@@ -87,12 +87,16 @@ class ZenohBus:
         *,
         attachment: bytes | None = None,
         encoding: str | None = None,
+        reliable: bool = False,
     ) -> None:
+        # Zenoh's default for a put drops it when the link's queue is full (a burst of events
+        # faster than the network thread sends them lost some).
         self.session.put(
             key,
             payload,
             attachment=attachment,
             encoding=zenoh.Encoding(encoding) if encoding else None,
+            congestion_control=zenoh.CongestionControl.BLOCK if reliable else None,
         )
 
     def subscribe(self, key: str, callback: Callable[[Sample], None]) -> Closeable:
@@ -113,7 +117,9 @@ class ZenohBus:
 
         return _Declared(self.session.declare_subscriber(key, on_sample))
 
-    def serve(self, key: str, handler: Callable[[Query], None]) -> Closeable:
+    def serve(
+        self, key: str, handler: Callable[[Query], None], *, inline: bool = False
+    ) -> Closeable:
         wild = "*" in key or "$" in key
 
         def run(query: zenoh.Query) -> None:
@@ -123,7 +129,7 @@ class ZenohBus:
                     handler(wrapped)
                 except Exception:
                     log.exception("queryable handler failed on %s", key)
-                    wrapped.reply_err(b'{"error":{"code":"internal","message":"internal error"}}')
+                    wrapped.reply_err(internal_error_reply())
 
         def on_query(query: zenoh.Query) -> None:
             # Never block Zenoh's own thread: handlers may wait on other services.
@@ -131,7 +137,9 @@ class ZenohBus:
 
         # A queryable on a concrete key answers it completely, so a query for that key goes to
         # one instance (the nearest), not to every replica of a service.
-        return _Declared(self.session.declare_queryable(key, on_query, complete=not wild))
+        return _Declared(
+            self.session.declare_queryable(key, run if inline else on_query, complete=not wild)
+        )
 
     def query(
         self,

@@ -127,6 +127,55 @@ def test_a_concrete_key_is_answered_by_one_replica(buses: tuple[Bus, Bus]) -> No
         s.close()
 
 
+def test_an_inline_handler_answers_on_the_receiving_thread(buses: tuple[Bus, Bus]) -> None:
+    a, b = buses
+    threads: list[str] = []
+
+    def handler(query: Query) -> None:
+        threads.append(threading.current_thread().name)
+        if query.payload == b"boom":
+            raise RuntimeError("handler bug")
+        reply_model(query, SubmitReply(request_id="r1", accepted=True))
+
+    served = a.serve(keys.requests("bot1"), handler, inline=True)
+    _settle(a)
+    reply = query_model(b, keys.requests("bot1"), SubmitReply, b"ok", timeout=5, service="coord")
+    assert reply.accepted
+    # A handler's exception is still an internal error to the asker, not a timeout.
+    with pytest.raises(BusError) as err:
+        query_model(b, keys.requests("bot1"), SubmitReply, b"boom", timeout=5, service="coord")
+    assert err.value.error.code is ErrorCode.INTERNAL
+    if isinstance(a, ZenohBus):
+        assert not any(name.startswith("bus") for name in threads), threads  # not the pool
+    served.close()
+
+
+def test_a_reliable_burst_arrives_whole(router: str) -> None:
+    # Zenoh's default for a put drops it when the link's queue is full (here 9 in 10 of
+    # these were lost); a reliable one waits.
+    settings = ZenohSettings(connect=[router])
+    count = 2000
+    with open_session(settings) as s1, open_session(settings) as s2:
+        publisher, subscriber = ZenohBus(s1), ZenohBus(s2)
+        got: list[bytes] = []
+        done = threading.Event()
+
+        def on_sample(sample) -> None:
+            got.append(sample.payload)
+            if len(got) == count:
+                done.set()
+
+        sub = subscriber.subscribe(keys.request_events("bot1"), on_sample)
+        _settle(subscriber)
+        payload = b"e" * 20_000
+        for i in range(count):
+            publisher.publish(keys.request_events("bot1", f"r{i % 50}"), payload, reliable=True)
+        assert done.wait(20), f"{len(got)} of {count} arrived"
+        sub.close()
+        publisher.close()
+        subscriber.close()
+
+
 def test_latched_samples_come_from_the_key_or_from_a_bridge_style_cache(router: str) -> None:
     # zenoh-bridge-ros2dds latches transient-local topics in an AdvancedPublisher cache.
     import zenoh

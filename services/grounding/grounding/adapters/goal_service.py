@@ -23,9 +23,14 @@ DEPTH_ENCODINGS = ("16UC1", "32FC1")
 def serve_goal(
     bus: Bus, params: GroundingParameters, codec: RosCodec, maps: MapSource | None = None
 ) -> Closeable:
-    """Serve ``keys.grounding_goal()`` on ``bus``, checking robust goals against ``maps``."""
+    """Serve ``keys.grounding_goal()`` on ``bus``, checking robust goals against ``maps``.
+
+    Inline: an answer is a computation of about a millisecond that never waits.
+    """
     return bus.serve(
-        keys.grounding_goal(), partial(handle_goal, params=params, codec=codec, maps=maps)
+        keys.grounding_goal(),
+        partial(handle_goal, params=params, codec=codec, maps=maps),
+        inline=True,
     )
 
 
