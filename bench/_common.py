@@ -57,7 +57,7 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.ros import GOAL_STATUS_ARRAY, RosCodec, stamp_to_seconds
+from shared.ros import read_goal_statuses
 from shared.runtime import interrupt_on_signals
 from shared.settings import RobotConfig, ZenohSettings
 from shared.stack import Stack, StackConfig
@@ -477,7 +477,6 @@ class LangnavClient:
     def __init__(self, endpoint: str, robots: Sequence[str]) -> None:
         self._session = open_session(ZenohSettings(connect=[endpoint]))
         self.bus = ZenohBus(self._session)
-        self._codec = RosCodec()
         self._lock = threading.Lock()
         self._inboxes: dict[str, queue.SimpleQueue[RequestEvent | None]] = {}
         """Events of the requests being followed; None: the client is closing."""
@@ -500,14 +499,12 @@ class LangnavClient:
             inbox.put(event)
 
     def _on_status(self, robot: str, sample: Sample) -> None:
-        message = self._codec.decode(sample.payload, GOAL_STATUS_ARRAY)
-        for status in message.status_list:
-            goal_id = bytes(status.goal_info.goal_id.uuid)
+        for goal_id, sec, nanosec, _ in read_goal_statuses(sample.payload):
             with self._lock:
                 new = goal_id not in self._seen_goals
                 self._seen_goals.add(goal_id)
             if new:
-                self._goals[robot].put(stamp_to_seconds(status.goal_info.stamp))
+                self._goals[robot].put(sec + nanosec * 1e-9)
 
     def run_request(
         self,

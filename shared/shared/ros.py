@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import struct
 import time
+from collections.abc import Iterable
 from enum import IntEnum
 from functools import cache
 from importlib import resources
@@ -616,6 +617,61 @@ def _cdr_string(body: memoryview, at: int, endian: str) -> tuple[str, int]:
     """Return the CDR string at ``at`` (its length counts the final NUL) and the offset after."""
     end = _cdr_string_end(body, at, endian)
     return bytes(body[at + 4 : max(at + 4, end - 1)]).decode(), end
+
+
+GoalStatusRecord = tuple[bytes, int, int, int]
+"""One entry of a GoalStatusArray: goal id (16 bytes), stamp sec, stamp nanosec, status."""
+
+
+def goal_status_array(statuses: Iterable[GoalStatusRecord]) -> bytes:
+    """Return the little-endian CDR of an ``action_msgs/msg/GoalStatusArray``.
+
+    An action server lists every goal of its last 15 minutes (rcl's result timeout) and
+    publishes the whole list on each change; building it through rosbags cost a simulated
+    robot ~0.1 ms per listed goal.
+    """
+    entries = list(statuses)
+    out = bytearray(b"\x00\x01\x00\x00")
+    out += struct.pack("<I", len(entries))
+    for goal_id, sec, nanosec, status in entries:
+        if len(goal_id) != 16:
+            raise ValueError(f"a goal id has 16 bytes, not {len(goal_id)}")
+        out += goal_id
+        out += bytes(_align4(len(out) - 4) - (len(out) - 4))  # offsets count from the body
+        out += struct.pack("<iIb", sec, nanosec, status)
+    return bytes(out)
+
+
+def read_goal_statuses(cdr: bytes | memoryview) -> list[GoalStatusRecord]:
+    """Return a GoalStatusArray's entries, read from the CDR (``ValueError`` if unreadable)."""
+    view = memoryview(cdr).cast("B")
+    if len(view) < 8 or bytes(view[:2]) not in (b"\x00\x00", b"\x00\x01"):
+        raise ValueError("cannot decode action_msgs/msg/GoalStatusArray: not CDR")
+    endian = "<" if view[1] else ">"
+    body = view[4:]
+    out: list[GoalStatusRecord] = []
+    try:
+        count: int = struct.unpack_from(endian + "I", body, 0)[0]
+        if count > len(body) // _GOAL_STATUS_MIN_BYTES:
+            raise IndexError(f"{count} statuses announced in {len(body)} bytes")
+        at = 4
+        for _ in range(count):
+            goal_id = bytes(body[at : at + 16])
+            at = _align4(at + 16)
+            sec, nanosec, status = struct.unpack_from(endian + "iIb", body, at)
+            if len(goal_id) != 16:
+                raise IndexError("the message ends inside a goal id")
+            at += 9
+            out.append((goal_id, sec, nanosec, status))
+    except (struct.error, IndexError) as exc:
+        raise ValueError(f"cannot decode action_msgs/msg/GoalStatusArray: {exc}") from exc
+    if at + 3 < len(body):  # as rosbags: at most the final alignment may follow
+        raise ValueError("cannot decode action_msgs/msg/GoalStatusArray: bytes after the message")
+    return out
+
+
+_GOAL_STATUS_MIN_BYTES = 25
+"""The least a GoalStatus takes: a 16-byte id, a stamp, the status byte."""
 
 
 def tf_message(codec: RosCodec, items: list[tuple[dict[str, int], Transform]]) -> Any:

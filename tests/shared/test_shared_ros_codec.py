@@ -571,3 +571,58 @@ def test_read_tf_refuses_what_is_not_a_tf_message() -> None:
     for data in (b"", b"\x00\x07\x00\x00\x01\x00\x00\x00", b"\x00\x01\x00\x00\xff\xff\xff\x7f"):
         with pytest.raises(ValueError, match="TFMessage"):
             ros.read_tf(data)
+
+
+_goal_statuses = st.lists(
+    st.tuples(
+        st.binary(min_size=16, max_size=16),
+        st.integers(-(2**31), 2**31 - 1),
+        st.integers(0, 2**32 - 1),
+        st.integers(-128, 127),
+    ),
+    max_size=6,
+)
+
+
+def _status_message(codec: ros.RosCodec, statuses: list[tuple[bytes, int, int, int]]) -> object:
+    return codec.build(
+        ros.GOAL_STATUS_ARRAY,
+        {
+            "status_list": [
+                {
+                    "goal_info": {
+                        "goal_id": {"uuid": np.frombuffer(gid, dtype=np.uint8)},
+                        "stamp": {"sec": sec, "nanosec": ns},
+                    },
+                    "status": status,
+                }
+                for gid, sec, ns, status in statuses
+            ]
+        },
+    )
+
+
+@settings(max_examples=150, deadline=None)
+@given(statuses=_goal_statuses, little_endian=st.booleans())
+def test_goal_status_array_cdr_agrees_with_rosbags(
+    statuses: list[tuple[bytes, int, int, int]], little_endian: bool
+) -> None:
+    codec = ros.RosCodec()
+    message = _status_message(codec, statuses)
+    # Written byte for byte as rosbags writes it (little-endian, as every ROS 2 host here).
+    assert ros.goal_status_array(statuses) == codec.encode(message)
+    cdr = bytes(
+        codec.store.serialize_cdr(message, ros.GOAL_STATUS_ARRAY, little_endian=little_endian)
+    )
+    assert ros.read_goal_statuses(cdr) == statuses
+    for cut in range(4, len(cdr) - 3, 5):
+        with pytest.raises(ValueError, match="GoalStatusArray"):
+            ros.read_goal_statuses(cdr[:cut])
+
+
+def test_goal_status_cdr_refuses_what_is_not_a_status_array() -> None:
+    for data in (b"", b"\x00\x07\x00\x00\x01\x00\x00\x00", b"\x00\x01\x00\x00\xff\xff\xff\x7f"):
+        with pytest.raises(ValueError, match="GoalStatusArray"):
+            ros.read_goal_statuses(data)
+    with pytest.raises(ValueError, match="16 bytes"):
+        ros.goal_status_array([(b"short", 0, 0, 1)])

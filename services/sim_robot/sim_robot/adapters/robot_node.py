@@ -47,6 +47,7 @@ from shared.ros import (
     RosCodec,
     compressed_image,
     depth_image,
+    goal_status_array,
     pose_stamped,
     rgb_image,
     seconds_to_stamp,
@@ -468,20 +469,13 @@ class RobotNode:
                 if version == self._published_status:
                     return
                 goals = self.nav.statuses()
-                values = {
-                    "status_list": [
-                        {
-                            "goal_info": {
-                                "goal_id": _uuid(g.goal_id),
-                                "stamp": seconds_to_stamp(g.stamp),
-                            },
-                            "status": int(g.status),
-                        }
-                        for g in goals
-                    ]
-                }
-            message = self._codec.build(GOAL_STATUS_ARRAY, values)
-            self._publish_goal_status(self._codec.encode(message))
+            stamps = [seconds_to_stamp(g.stamp) for g in goals]
+            self._publish_goal_status(
+                goal_status_array(
+                    (g.goal_id, t["sec"], t["nanosec"], int(g.status))
+                    for g, t in zip(goals, stamps, strict=True)
+                )
+            )
             self._published_status = version
 
     # Each handler maps request CDR to reply CDR; a BadRequest (undecodable request) is answered
