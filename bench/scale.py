@@ -13,7 +13,7 @@ then the next round starts. The requests are canceled once all of the round's ar
 cancel is the benchmark's own work (a real goal runs for seconds), and canceling the first ones
 while the last are still on their way would add its cost to theirs.
 
-Run: ``.venv/bin/python bench/scale.py [--robots 1 5 10] [--rounds 20] [--color raw compressed]``.
+Run: ``.venv/bin/python bench/scale.py [--robots 1 5 10] [--rounds 50] [--color raw compressed]``.
 """
 
 from __future__ import annotations
@@ -199,7 +199,7 @@ def main() -> None:
     """Run every robot count in turn and print its figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, nargs="+", default=[1, 5, 10])
-    parser.add_argument("--rounds", type=int, default=20)
+    parser.add_argument("--rounds", type=int, default=50)
     parser.add_argument(
         "--color",
         choices=["raw", "compressed"],
