@@ -357,10 +357,7 @@ def crop_image(cdr: bytes | memoryview, region: tuple[int, int, int, int]) -> by
     that is empty or not inside the image.
     """
     view = memoryview(cdr).cast("B")
-    if len(view) < 4 or bytes(view[:2]) not in (b"\x00\x00", b"\x00\x01"):
-        raise ValueError("cannot decode sensor_msgs/msg/Image: not CDR")
-    endian = "<" if view[1] else ">"
-    body = view[4:]  # CDR aligns relative to the end of the encapsulation header
+    body, endian = _cdr_body(view, IMAGE, min_size=4)
     try:
         frame_end = _cdr_string_end(body, 8, endian)  # after stamp (sec, nanosec)
         size_at = _align4(frame_end)
@@ -398,6 +395,19 @@ def crop_image(cdr: bytes | memoryview, region: tuple[int, int, int, int]) -> by
     head += bytes(_align4(len(head) - 4) - (len(head) - 4))
     head += struct.pack(endian + "II", crop_step, crop.size)
     return bytes(head) + np.ascontiguousarray(crop).tobytes()
+
+
+def _cdr_body(view: memoryview, typename: str, min_size: int = 8) -> tuple[memoryview, str]:
+    """Return the CDR body after its encapsulation header and its struct byte order."""
+    if len(view) < min_size or bytes(view[:2]) not in (b"\x00\x00", b"\x00\x01"):
+        raise ValueError(f"cannot decode {typename}: not CDR")
+    # CDR aligns relative to the end of the encapsulation header.
+    return view[4:], "<" if view[1] else ">"
+
+
+def _check_end(body: memoryview, at: int, typename: str) -> None:
+    if at + 3 < len(body):  # as rosbags: at most the final alignment may follow
+        raise ValueError(f"cannot decode {typename}: bytes after the message")
 
 
 def _align4(offset: int) -> int:
@@ -574,11 +584,7 @@ def read_tf(cdr: bytes | memoryview) -> list[TfRecord]:
     robot's /tf at its full rate, where rosbags' decode and the message models cost 2/3 of the
     time a sample took.
     """
-    view = memoryview(cdr).cast("B")
-    if len(view) < 8 or bytes(view[:2]) not in (b"\x00\x00", b"\x00\x01"):
-        raise ValueError("cannot decode tf2_msgs/msg/TFMessage: not CDR")
-    endian = "<" if view[1] else ">"
-    body = view[4:]
+    body, endian = _cdr_body(memoryview(cdr).cast("B"), TF_MESSAGE)
     out: list[TfRecord] = []
     try:
         count: int = struct.unpack_from(endian + "I", body, 0)[0]
@@ -604,8 +610,7 @@ def read_tf(cdr: bytes | memoryview) -> list[TfRecord]:
             )
     except (struct.error, IndexError, UnicodeDecodeError) as exc:
         raise ValueError(f"cannot decode tf2_msgs/msg/TFMessage: {exc}") from exc
-    if at + 3 < len(body):  # as rosbags: at most the final alignment may follow
-        raise ValueError("cannot decode tf2_msgs/msg/TFMessage: bytes after the message")
+    _check_end(body, at, TF_MESSAGE)
     return out
 
 
@@ -644,11 +649,7 @@ def goal_status_array(statuses: Iterable[GoalStatusRecord]) -> bytes:
 
 def read_goal_statuses(cdr: bytes | memoryview) -> list[GoalStatusRecord]:
     """Return a GoalStatusArray's entries, read from the CDR (``ValueError`` if unreadable)."""
-    view = memoryview(cdr).cast("B")
-    if len(view) < 8 or bytes(view[:2]) not in (b"\x00\x00", b"\x00\x01"):
-        raise ValueError("cannot decode action_msgs/msg/GoalStatusArray: not CDR")
-    endian = "<" if view[1] else ">"
-    body = view[4:]
+    body, endian = _cdr_body(memoryview(cdr).cast("B"), GOAL_STATUS_ARRAY)
     out: list[GoalStatusRecord] = []
     try:
         count: int = struct.unpack_from(endian + "I", body, 0)[0]
@@ -665,8 +666,7 @@ def read_goal_statuses(cdr: bytes | memoryview) -> list[GoalStatusRecord]:
             out.append((goal_id, sec, nanosec, status))
     except (struct.error, IndexError) as exc:
         raise ValueError(f"cannot decode action_msgs/msg/GoalStatusArray: {exc}") from exc
-    if at + 3 < len(body):  # as rosbags: at most the final alignment may follow
-        raise ValueError("cannot decode action_msgs/msg/GoalStatusArray: bytes after the message")
+    _check_end(body, at, GOAL_STATUS_ARRAY)
     return out
 
 
