@@ -98,8 +98,9 @@ class Bus(Protocol):
         """Serve ``key``; ``handler`` runs on a worker thread and the query ends when it returns.
 
         ``inline``: run it on the thread that received the query instead, which saves a thread
-        hand-off per query. Only for a handler that never waits (no query, no sleep, no lock
-        held for long): it holds up whatever else that thread receives.
+        hand-off per query. Only for a handler that never waits (no query, no sleep, no
+        reliable publish, no lock another thread holds across one): it holds up whatever else
+        that thread receives.
         """
         ...
 
@@ -135,9 +136,13 @@ class BusError(Exception):
         self.error = error
 
 
-def publish_model(bus: Bus, key: str, message: BaseModel) -> None:
-    """Publish a message as JSON with its schema-named encoding, reliably (never dropped)."""
-    bus.publish(key, encode(message), encoding=encoding_of(type(message)), reliable=True)
+def publish_model(bus: Bus, key: str, message: BaseModel, *, reliable: bool = True) -> None:
+    """Publish a message as JSON with its schema-named encoding, by default reliably.
+
+    ``reliable=False`` for a message the next one supersedes (progress, a pose), which may be
+    dropped rather than make the publisher wait.
+    """
+    bus.publish(key, encode(message), encoding=encoding_of(type(message)), reliable=reliable)
 
 
 def reply_model(query: Query, message: BaseModel, *, key: str | None = None) -> None:

@@ -659,9 +659,8 @@ def read_goal_statuses(cdr: bytes | memoryview) -> list[GoalStatusRecord]:
         for _ in range(count):
             goal_id = bytes(body[at : at + 16])
             at = _align4(at + 16)
+            # A truncated id leaves ``at`` past the end: unpack_from raises.
             sec, nanosec, status = struct.unpack_from(endian + "iIb", body, at)
-            if len(goal_id) != 16:
-                raise IndexError("the message ends inside a goal id")
             at += 9
             out.append((goal_id, sec, nanosec, status))
     except (struct.error, IndexError) as exc:

@@ -74,7 +74,8 @@ class _ZenohQuery:
 
 
 class ZenohBus:
-    """``Bus`` over a Zenoh session; queryable handlers run on a bounded worker pool."""
+    """``Bus`` over a Zenoh session; queryable handlers run on a bounded worker pool (or,
+    ``inline``, on the session's receiving thread)."""
 
     def __init__(self, session: zenoh.Session, *, workers: int = 16) -> None:
         self.session = session

@@ -77,22 +77,13 @@ class CoordinatorService:
         for link in self.links.values():
             link.start()
             name = link.name
-            # None of these waits (a request runs on its own thread): each answers inline.
             self._handles += [
+                self._bus.serve(keys.requests(name), self._bind(self._on_submit, link)),
+                self._bus.serve(keys.request(name, keys.ANY), self._bind(self._on_record, link)),
                 self._bus.serve(
-                    keys.requests(name), self._bind(self._on_submit, link), inline=True
+                    keys.request_cancel(name, keys.ANY), self._bind(self._on_cancel, link)
                 ),
-                self._bus.serve(
-                    keys.request(name, keys.ANY), self._bind(self._on_record, link), inline=True
-                ),
-                self._bus.serve(
-                    keys.request_cancel(name, keys.ANY),
-                    self._bind(self._on_cancel, link),
-                    inline=True,
-                ),
-                self._bus.serve(
-                    keys.robot_status(name), self._bind(self._on_status, link), inline=True
-                ),
+                self._bus.serve(keys.robot_status(name), self._bind(self._on_status, link)),
             ]
         self._handles.append(self._bus.declare_token(keys.alive(SERVICE, self._settings.instance)))
         log.info("coordinator serving robots %s", list(self.links))

@@ -239,7 +239,12 @@ class NavigatorService:
         except ValueError as exc:
             log.warning("%s: unreadable feedback on %s: %s", robot.name, sample.key, exc)
             return
-        run.emit_progress(progress, self._publisher(keys.nav_progress(robot.name, run.request_id)))
+        # On Zenoh's receiving thread: a progress message the next one supersedes must not make
+        # it wait on a congested link.
+        run.emit_progress(
+            progress,
+            self._publisher(keys.nav_progress(robot.name, run.request_id), reliable=False),
+        )
 
     # ------------------------------------------------------------ Nav2 calls
 
@@ -372,8 +377,10 @@ class NavigatorService:
 
     # ------------------------------------------------------------ plumbing
 
-    def _publisher(self, key: str) -> Callable[[NavProgress | NavResult], None]:
-        return lambda message: publish_model(self._bus, key, message)
+    def _publisher(
+        self, key: str, *, reliable: bool = True
+    ) -> Callable[[NavProgress | NavResult], None]:
+        return lambda message: publish_model(self._bus, key, message, reliable=reliable)
 
     def _spawn(self, name: str, target: Callable[..., None], *args: Any) -> None:
         def run() -> None:

@@ -354,6 +354,7 @@ class RobotNode:
                     radius=self.nav.params.robot_radius,
                     stamp=now,
                 ),
+                reliable=False,  # sent every tick: the next one supersedes it
             )
             if feedback is not None:
                 message = self._codec.build(
