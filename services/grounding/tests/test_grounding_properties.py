@@ -18,6 +18,7 @@ from grounding.core import (
     GroundingParameters,
     estimate_goal,
 )
+from grounding.core.robust import medians
 from shared.geometry import box_region
 from shared.messages import (
     BBox,
@@ -357,3 +358,26 @@ def test_a_crop_missing_pixels_the_estimate_reads_is_refused(method: GroundingMe
         estimate_goal(
             depth, query.model_copy(update={"depth_offset": (1, 0)}), GroundingParameters()
         )
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    data=st.integers(1, 40).flatmap(
+        lambda n: st.lists(
+            hnp.arrays(
+                np.float64,
+                n,
+                elements=st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False),
+            ),
+            min_size=1,
+            max_size=3,
+        )
+    )
+)
+def test_medians_are_numpys(data: list[np.ndarray]) -> None:
+    # Bit for bit: the robust estimate must not move by swapping the median's implementation.
+    assert medians(*data) == [float(np.median(column)) for column in data]
+
+
+def test_medians_of_nothing_are_nan() -> None:
+    assert all(math.isnan(m) for m in medians(np.zeros(0), np.zeros(0)))

@@ -193,6 +193,25 @@ def foreground(depth: DepthImage, box: BoxPixels, params: GroundingParameters) -
     )
 
 
+def medians(*columns: FloatArray) -> list[float]:
+    """Return ``np.median`` of each of equally long 1-D arrays of finite values (NaN if empty).
+
+    One partition for all of them: three ``np.median`` calls were a fifth of a request's time
+    in grounding, mostly their checks and dispatch on arrays of a few hundred values.
+    """
+    stacked = np.stack(columns)
+    n = stacked.shape[1]
+    if n == 0:
+        return [math.nan] * len(columns)
+    k = n // 2
+    if n % 2:
+        middle = np.partition(stacked, k, axis=1)[:, k]
+    else:
+        halves = np.partition(stacked, (k - 1, k), axis=1)
+        middle = (halves[:, k - 1] + halves[:, k]) / 2.0
+    return [float(v) for v in middle]
+
+
 @np.errstate(all="ignore")  # overflow shows up as a non-finite result, checked below
 def robust_goal(
     depth: DepthImage,
@@ -211,9 +230,7 @@ def robust_goal(
         )
     box = box_pixels(query.bbox, k.width, k.height, params.box_shrink, params.max_depth_samples)
     fg = foreground(depth, box, params)
-    z = float(np.median(fg.depths))
-    a = float(np.median((fg.cols - k.cx) / k.fx))
-    b = float(np.median((fg.rows - k.cy) / k.fy))
+    z, a, b = medians(fg.depths, (fg.cols - k.cx) / k.fx, (fg.rows - k.cy) / k.fy)
     target = to_map(query, rotation, np.array([a * z, b * z, z], dtype=np.float64))
     base = query.robot_position or query.camera_to_map.translation
     robot = (base.x, base.y)
