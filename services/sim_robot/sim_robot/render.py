@@ -453,11 +453,20 @@ class Frame:
         )
 
 
+STILL_TOLERANCE = 1e-5
+"""A view whose camera pose and other robots' poses are all within this (m, rad) of the last
+one's is that view: 10 µm and 10 µrad, a two-hundredth of a pixel 1 m away (a pixel spans
+~2 mrad). A robot held still by tiny speed limits creeps by less than this between frames."""
+
+
 @dataclass(frozen=True)
 class _Still:
     """The geometry of the last view rendered: all but the sensor noise of its frames."""
 
-    key: tuple[bytes, tuple[float, ...]]
+    camera: np.ndarray
+    """The camera pose (4×4) it was rendered from."""
+    others: np.ndarray
+    """The other robots' planar poses (n×3: x, y, yaw)."""
     rgb: np.ndarray
     instances: np.ndarray
     visible: tuple[VisibleObject, ...]
@@ -465,9 +474,17 @@ class _Still:
     """Exact depth, inf where nothing is hit (the sensor model tells the two apart)."""
     true_depth: np.ndarray
 
+    def shows(self, camera: np.ndarray, others: np.ndarray) -> bool:
+        """Whether a camera at ``camera`` with robots at ``others`` sees this same view."""
+        return (
+            others.shape == self.others.shape
+            and float(np.abs(camera - self.camera).max()) <= STILL_TOLERANCE
+            and (others.size == 0 or float(np.abs(others - self.others).max()) <= STILL_TOLERANCE)
+        )
 
-def _planar_key(poses: Sequence[Planar]) -> tuple[float, ...]:
-    return tuple(v for p in poses for v in (p.x, p.y, p.yaw))
+
+def _planar(poses: Sequence[Planar]) -> np.ndarray:
+    return np.array([(p.x, p.y, p.yaw) for p in poses], dtype=np.float64).reshape(-1, 3)
 
 
 class Renderer:
@@ -549,14 +566,16 @@ class Renderer:
 
         ``others`` are the planar poses (base_link in map) of the other robots in the world,
         drawn with the world's robot body and labelled ``robot_label``.
-        A view unchanged since the last call (same camera pose, same other robots) reuses that
-        call's geometry, read-only; only the sensor noise is drawn anew. A standing robot's
-        camera then costs a tenth of a moving one's.
+        A view unchanged since the last call (camera and other robots within
+        :data:`STILL_TOLERANCE` of where they were) reuses that call's geometry, read-only; only
+        the sensor noise is drawn anew. A standing robot's camera then costs a tenth of a
+        moving one's.
         """
-        key = (np.asarray(camera_to_map, dtype=np.float64).tobytes(), _planar_key(others))
+        camera = np.array(camera_to_map, dtype=np.float64)
+        planar = _planar(others)
         still = self._still
-        if still is None or still.key != key:
-            still = self._geometry(key, camera_to_map, others)
+        if still is None or not still.shows(camera, planar):
+            still = self._geometry(camera, planar, others)
             self._still = still
         return Frame(
             rgb=still.rgb,
@@ -567,10 +586,7 @@ class Renderer:
         )
 
     def _geometry(
-        self,
-        key: tuple[bytes, tuple[float, ...]],
-        camera_to_map: np.ndarray,
-        others: Sequence[Planar],
+        self, camera_to_map: np.ndarray, planar: np.ndarray, others: Sequence[Planar]
     ) -> _Still:
         view = _View(self, camera_to_map)
         self._floor(view)
@@ -597,7 +613,7 @@ class Renderer:
         true_depth = np.where(np.isfinite(depth), depth, np.float32(0.0))
         for array in (rgb, instances, depth, true_depth):
             array.flags.writeable = False  # shared by every frame of a still view
-        return _Still(key, rgb, instances, visible, depth, true_depth)
+        return _Still(camera_to_map, planar, rgb, instances, visible, depth, true_depth)
 
     def _robots(self, surfaces: _Surfaces, others: Sequence[Planar]) -> list[_Primitive]:
         body = self.world.robot

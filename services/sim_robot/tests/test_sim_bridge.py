@@ -394,7 +394,8 @@ def test_a_second_simulator_process_shares_the_world(
     assert proc.returncode == 0
 
 
-def test_a_handler_failure_is_internal_not_the_requests_fault(router: str) -> None:
+@pytest.mark.parametrize("inline", [False, True])
+def test_a_handler_failure_is_internal_not_the_requests_fault(router: str, inline: bool) -> None:
     def broken(cdr: bytes) -> bytes:
         raise ValueError("the simulator's own mistake")
 
@@ -405,8 +406,10 @@ def test_a_handler_failure_is_internal_not_the_requests_fault(router: str) -> No
         bus = ZenohBus(session)
         link = ZenohRosLink(bus, "robot")
         try:
-            link.serve("/broken", "std_msgs/msg/String", "std_msgs/msg/String", broken)
-            link.serve("/picky", "std_msgs/msg/String", "std_msgs/msg/String", picky)
+            link.serve(
+                "/broken", "std_msgs/msg/String", "std_msgs/msg/String", broken, inline=inline
+            )
+            link.serve("/picky", "std_msgs/msg/String", "std_msgs/msg/String", picky, inline=inline)
             (failed,) = bus.query(link.key("/broken"), b"\x00\x01\x00\x00", timeout=WAIT)
             (refused,) = bus.query(link.key("/picky"), b"\x00\x01\x00\x00", timeout=WAIT)
         finally:

@@ -19,7 +19,7 @@ from sim_robot.camera import (
     mount_transforms,
     robot_transform,
 )
-from sim_robot.render import BACKGROUND_ID, FLOOR_ID, Frame, Renderer, shade
+from sim_robot.render import BACKGROUND_ID, FLOOR_ID, STILL_TOLERANCE, Frame, Renderer, shade
 from sim_robot.world import Mount, World, available_worlds, load_world, parse_world
 
 CAMERA = "camera: {width: 640, height: 480, fx: 500, cx: 320, cy: 240, mount: {x: 0.07, z: 0.5}}"
@@ -447,6 +447,28 @@ def test_a_still_view_reuses_its_geometry_and_any_change_renders_anew() -> None:
         np.testing.assert_array_equal(frame.true_depth, fresh.true_depth)
         assert frame.visible == fresh.visible
     assert not np.array_equal(renderer.render(pose, moved_robot).rgb, first.rgb)
+
+
+def test_a_view_that_moved_less_than_the_tolerance_is_the_same_view() -> None:
+    world = _world(CUBE, BODY)
+    renderer = Renderer(world)
+    base = Pose2D(x=0.0, y=0.0, yaw=0.0)
+    robot = [Pose2D(x=3.0, y=0.0, yaw=0.0)]
+    first = renderer.render(camera_pose(base, world.camera.mount), robot)
+    creep = STILL_TOLERANCE / 2
+    crept = camera_pose(Pose2D(x=creep, y=-creep, yaw=creep), world.camera.mount)
+    again = renderer.render(crept, [Pose2D(x=3.0 + creep, y=creep, yaw=-creep)])
+    assert again.rgb is first.rgb
+    # Past the tolerance it is a new view, drawn as a fresh renderer draws it.
+    past = STILL_TOLERANCE * 2
+    for view, others in (
+        (camera_pose(Pose2D(x=past, y=0.0, yaw=0.0), world.camera.mount), robot),
+        (camera_pose(base, world.camera.mount), [Pose2D(x=3.0, y=0.0, yaw=past)]),
+        (camera_pose(base, world.camera.mount), robot + robot),
+    ):
+        frame = renderer.render(view, others)
+        assert frame.rgb is not first.rgb
+        np.testing.assert_array_equal(frame.rgb, Renderer(world).render(view, others).rgb)
 
 
 def test_a_waffle_is_seen_in_a_shipped_world() -> None:

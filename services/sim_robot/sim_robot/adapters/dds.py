@@ -328,8 +328,15 @@ class RosNode:
         request_type: str,
         reply_type: str,
         handler: Callable[[bytes], bytes],
+        *,
+        inline: bool = False,
     ) -> None:
-        """Serve a service: ``handler`` maps request CDR to reply CDR (``BadRequest``: no reply)."""
+        """Serve a service: ``handler`` maps request CDR to reply CDR (``BadRequest``: no reply).
+
+        Every call runs on the node's pool, ``inline`` or not: DDS's listener runs under the
+        node's lock, which a handler must not hold.
+        """
+        del inline
         name = ros_topic_name(ros_name)
         request_topic = self._topic(f"rq{name}Request", self.types.with_header(request_type))
         reply_topic = self._topic(f"rr{name}Reply", self.types.with_header(reply_type))

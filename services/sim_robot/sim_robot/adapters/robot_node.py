@@ -232,13 +232,23 @@ class RobotNode:
     def start(self) -> None:
         """Declare the services and subscriptions, then start the motion and camera threads."""
         self._publish_latched()
+        # A goal or cancel is answered at once (inline: no hand-over to a worker); a result
+        # waits for the goal's end, on a worker.
         services = [
-            ("send_goal", NTP_SEND_GOAL_REQUEST, NTP_SEND_GOAL_RESPONSE, self._send_goal),
-            ("get_result", NTP_GET_RESULT_REQUEST, NTP_GET_RESULT_RESPONSE, self._get_result),
-            ("cancel_goal", CANCEL_GOAL_REQUEST, CANCEL_GOAL_RESPONSE, self._cancel_goal),
+            ("send_goal", NTP_SEND_GOAL_REQUEST, NTP_SEND_GOAL_RESPONSE, self._send_goal, True),
+            (
+                "get_result",
+                NTP_GET_RESULT_REQUEST,
+                NTP_GET_RESULT_RESPONSE,
+                self._get_result,
+                False,
+            ),
+            ("cancel_goal", CANCEL_GOAL_REQUEST, CANCEL_GOAL_RESPONSE, self._cancel_goal, True),
         ]
-        for name, request_type, reply_type, handler in services:
-            self.link.serve(f"{self._action_name}/{name}", request_type, reply_type, handler)
+        for name, request_type, reply_type, handler, inline in services:
+            self.link.serve(
+                f"{self._action_name}/{name}", request_type, reply_type, handler, inline=inline
+            )
         self._handles = [
             self._bus.serve(self.place_key, self._on_place),
         ]

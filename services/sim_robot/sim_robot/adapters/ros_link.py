@@ -46,8 +46,13 @@ class RosLink(Protocol):
         request_type: str,
         reply_type: str,
         handler: Callable[[bytes], bytes],
+        *,
+        inline: bool = False,
     ) -> None:
-        """Serve a service: ``handler`` maps request CDR to reply CDR, ``BadRequest`` if bad."""
+        """Serve a service: ``handler`` maps request CDR to reply CDR, ``BadRequest`` if bad.
+
+        ``inline``: the handler never waits, so the link may run it on its receiving thread.
+        """
         ...
 
     def close(self) -> None:
@@ -107,8 +112,10 @@ class ZenohRosLink:
         request_type: str,
         reply_type: str,
         handler: Callable[[bytes], bytes],
+        *,
+        inline: bool = False,
     ) -> None:
-        """Serve a service as a queryable on its key."""
+        """Serve a service as a queryable on its key (``inline``: see ``Bus.serve``)."""
 
         def on_query(query: Query) -> None:
             try:
@@ -118,7 +125,7 @@ class ZenohRosLink:
                 return
             query.reply(reply)
 
-        self._handles.append(self._bus.serve(self.key(ros_name), on_query))
+        self._handles.append(self._bus.serve(self.key(ros_name), on_query, inline=inline))
 
     def close(self) -> None:
         """Undeclare the queryables."""
