@@ -21,6 +21,7 @@
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 import os
@@ -38,7 +39,6 @@ import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from functools import partial
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
@@ -472,7 +472,8 @@ def print_overhead(timings: Sequence[RequestTiming], *, target_ms: float, indent
 
 
 class LangnavClient:
-    """Submit requests over Zenoh and time them; robots' goal arrivals from their action status."""
+    """Submit requests over Zenoh and time them; robots' goal arrivals from their action status
+    (:meth:`match_goals`, once the requests are done)."""
 
     def __init__(self, endpoint: str, robots: Sequence[str]) -> None:
         self._session = open_session(ZenohSettings(connect=[endpoint]))
@@ -481,15 +482,9 @@ class LangnavClient:
         self._inboxes: dict[str, queue.SimpleQueue[RequestEvent | None]] = {}
         """Events of the requests being followed; None: the client is closing."""
         self._closed = False
-        self._goals: dict[str, queue.SimpleQueue[float]] = {}
-        self._seen_goals: set[bytes] = set()
-        self._handles: list[Closeable] = []
-        for robot in robots:
-            config = RobotConfig(name=robot)
-            status = keys.action_keys(config.bridge_namespace, config.topics.navigate_to_pose)
-            self._goals[robot] = queue.SimpleQueue()
-            self._handles.append(self.bus.subscribe(keys.request_events(robot), self._on_event))
-            self._handles.append(self.bus.subscribe(status.status, partial(self._on_status, robot)))
+        self._handles: list[Closeable] = [
+            self.bus.subscribe(keys.request_events(robot), self._on_event) for robot in robots
+        ]
 
     def _on_event(self, sample: Sample) -> None:
         event = decode(RequestEvent, sample.payload)
@@ -497,14 +492,6 @@ class LangnavClient:
             inbox = self._inboxes.get(event.request_id)
         if inbox is not None:
             inbox.put(event)
-
-    def _on_status(self, robot: str, sample: Sample) -> None:
-        for goal_id, sec, nanosec, _ in read_goal_statuses(sample.payload):
-            with self._lock:
-                new = goal_id not in self._seen_goals
-                self._seen_goals.add(goal_id)
-            if new:
-                self._goals[robot].put(sec + nanosec * 1e-9)
 
     def run_request(
         self,
@@ -597,24 +584,39 @@ class LangnavClient:
                 )
         if RequestStage.NAVIGATING not in timing.stamps:
             timing.error = timing.error or f"ended {timing.terminal} before navigating"
-            return
-        self._match_goal(timing)
 
-    def _match_goal(self, timing: RequestTiming) -> None:
-        # Requests to one robot run one at a time: the goal that appeared since this request
-        # was accepted is its goal.
-        accepted = timing.stamps[RequestStage.ACCEPTED]
-        goals = self._goals[timing.robot]
-        deadline = time.monotonic() + 2.0
-        while (remaining := deadline - time.monotonic()) > 0:
-            try:
-                stamp = goals.get(timeout=remaining)
-            except queue.Empty:
-                break
-            if stamp >= accepted:
-                timing.goal_stamp = stamp
-                return
-        timing.error = "the robot's action status never listed the goal"
+    def match_goals(self, timings: Sequence[RequestTiming]) -> None:
+        """Give each request that navigated the time its robot accepted the goal.
+
+        Read once per robot after the requests, from its latched action status (it lists every
+        goal of the last 15 minutes with that time): following the status live would put the
+        robots' status traffic into the bursts being timed. Requests to one robot run one at a
+        time, so a request's goal is the first one accepted between its start and its end.
+        """
+        navigated: dict[str, list[RequestTiming]] = {}
+        for timing in timings:
+            if timing.error is None and RequestStage.NAVIGATING in timing.stamps:
+                navigated.setdefault(timing.robot, []).append(timing)
+        for robot, mine in navigated.items():
+            config = RobotConfig(name=robot)
+            status = keys.action_keys(config.bridge_namespace, config.topics.navigate_to_pose)
+            listed = {
+                goal_id: sec + nanosec * 1e-9
+                for reply in self.bus.query(status.status, timeout=5.0)
+                if reply.ok
+                for goal_id, sec, nanosec, _ in read_goal_statuses(reply.payload)
+            }
+            stamps = sorted(listed.values())
+            taken = 0
+            for timing in sorted(mine, key=lambda t: t.stamps[RequestStage.ACCEPTED]):
+                start = timing.stamps[RequestStage.ACCEPTED]
+                end = timing.stamps.get(timing.terminal) if timing.terminal else None
+                taken = bisect.bisect_left(stamps, start, lo=taken)
+                if taken < len(stamps) and (end is None or stamps[taken] <= end):
+                    timing.goal_stamp = stamps[taken]
+                    taken += 1
+                else:
+                    timing.error = "the robot's action status never listed the goal"
 
     def pose(self, robot: str) -> Pose2D | None:
         """Return the robot's pose as the coordinator knows it."""

@@ -189,6 +189,7 @@ def run_robots(
                 timings.extend(pool.map(partial(client.run_request, round_barrier=barrier), robots))
             elapsed = time.monotonic() - started
             after = {robot: client.pose(robot) for robot in robots}
+            client.match_goals(timings)
     print(f"   {rounds} rounds, {len(timings)} requests in {elapsed:.1f} s")
     print_drift(before, after)
     print_overhead(timings, target_ms=TARGET_P95_MS, indent="   ")
