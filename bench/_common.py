@@ -476,7 +476,7 @@ class LangnavClient:
     (:meth:`match_goals`, once the requests are done)."""
 
     def __init__(self, endpoint: str, robots: Sequence[str]) -> None:
-        self._session = open_session(ZenohSettings(connect=[endpoint]))
+        self._session = open_session(ZenohSettings(connect=[endpoint], mode="client", listen=[]))
         self.bus = ZenohBus(self._session)
         self._lock = threading.Lock()
         self._inboxes: dict[str, queue.SimpleQueue[RequestEvent | None]] = {}

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from grounding.core import FreeSpace, GroundingError
-from grounding.core.freespace import inflate, label_regions
+from grounding.core.freespace import first_cheapest, inflate, label_regions
 from shared.messages import ErrorCode
 
 
@@ -264,3 +264,17 @@ def test_snap_gives_a_reachable_free_cell_or_an_error(
     robot_region = space.region_at(*robot)
     if robot_region:
         assert region == robot_region
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.integers(min_value=1, max_value=60).flatmap(
+        lambda n: st.tuples(
+            hnp.arrays(np.float64, n, elements=st.sampled_from([0.0, 0.5, 1.25, 2.0])),
+            hnp.arrays(np.float64, n, elements=st.sampled_from([0.0, 0.1, 3.0])),
+        )
+    )
+)
+def test_first_cheapest_is_lexsorts_first(arrays: tuple[np.ndarray, np.ndarray]) -> None:
+    cost, tie = arrays  # few distinct values: ties on both keys are common
+    assert first_cheapest(cost, tie) == int(np.lexsort((tie, cost))[0])

@@ -74,7 +74,9 @@ def handle_goal(
         return
     reply_model(query, estimate)
     goal = estimate.goal.position
-    log.info(
+    # Debug, not info: the coordinator's journal keeps each request's goal estimate, and a
+    # line per call costs about a tenth of a millisecond of CPU under load.
+    log.debug(
         "request %s: %r at %.2f m -> %s goal (%.2f, %.2f) in %s%s, %.1f ms",
         request.request_id,
         request.label,

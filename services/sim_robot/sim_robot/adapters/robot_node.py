@@ -518,7 +518,9 @@ class RobotNode:
             ended = self.nav.goal(goal_id) if accepted else None
             self._cond.notify_all()
         if accepted:
-            log.info(
+            # Debug: the navigator logs each goal it sends; this line per goal and the cancel's
+            # are the stand-in's own CPU on the machine being measured.
+            log.debug(
                 "robot %s: goal %s accepted: (%.2f, %.2f) in %r",
                 self.robot.name,
                 goal_id.hex(),
@@ -577,7 +579,7 @@ class RobotNode:
         with self._cond:
             outcome = self.nav.cancel(goal_id, stamp_to_seconds(request.goal_info.stamp))
             self._cond.notify_all()
-        log.info(
+        log.debug(
             "robot %s: cancel %s -> %s (%d goals)",
             self.robot.name,
             goal_id.hex(),

@@ -70,7 +70,9 @@ def handle_locate(query: Query, *, locator: Locator, codec: RosCodec) -> None:
         reply_error(query, exc.code, exc.message)
         return
     reply_model(query, result)
-    log.info(
+    # Debug, not info: the coordinator's journal keeps each request's reply and chosen box,
+    # and a line per call costs about a tenth of a millisecond of CPU under load.
+    log.debug(
         "request %s: found=%s target=%r boxes=%d vlm %.3f s, total %.3f s",
         request.request_id,
         result.found,
