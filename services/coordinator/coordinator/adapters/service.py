@@ -1,12 +1,13 @@
 """The coordinator's public keys: submit, record, cancel and status per robot.
 
 Each accepted request runs its pipeline on a worker thread; its events are published on
-``requests/<id>/events`` as they happen.
+``requests/<id>/events`` as they happen, in order, by the :class:`EventPublisher`.
 """
 
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -56,6 +57,73 @@ def _request_id(key: str, prefix: str, suffix: str = "") -> str | None:
     return rest
 
 
+class EventPublisher:
+    """Publishes request events reliably, in the order handed over, on a thread of its own.
+
+    A request's thread only queues its event: a put releases the GIL and, with ten requests
+    in flight, waited ~0.75 ms to take it back (its own CPU ~0.08 ms), five times on each
+    request's way to its goal. And no request's lock is held across a reliable put, which
+    may wait on a congested link. One thread keeps every event in the order emitted.
+    """
+
+    def __init__(self, bus: Bus) -> None:
+        self._bus = bus
+        self._queue: queue.SimpleQueue[tuple[str, RequestEvent] | None] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="coordinator-events", daemon=True)
+
+    def start(self) -> None:
+        """Start the publishing thread."""
+        self._thread.start()
+
+    def publish(self, key: str, event: RequestEvent) -> None:
+        """Queue ``event`` for ``key`` (never waits)."""
+        with self._lock:
+            if not self._closed:
+                self._queue.put((key, event))
+                return
+        log.warning(
+            "event #%d (%s) of request %s not published: the coordinator has closed",
+            event.seq,
+            event.stage,
+            event.request_id,
+        )
+
+    def close(self, timeout_s: float) -> None:
+        """Publish every queued event (within ``timeout_s``), then stop the thread."""
+        with self._lock:
+            self._closed = True
+            self._queue.put(None)
+        if not self._thread.is_alive():
+            return
+        self._thread.join(timeout_s)
+        if self._thread.is_alive():
+            log.warning("request events still unpublished after %.1f s at close", timeout_s)
+
+    def _run(self) -> None:
+        while (item := self._queue.get()) is not None:
+            key, event = item
+            # A line per request at its start and end; the stages between are in its record.
+            quiet = event.stage is not RequestStage.ACCEPTED and not event.stage.terminal
+            log.log(
+                logging.DEBUG if quiet else logging.INFO,
+                "%s %s #%d %s: %s",
+                event.robot,
+                event.request_id,
+                event.seq,
+                event.stage,
+                event.message,
+            )
+            try:
+                publish_model(self._bus, key, event)
+            except Exception:
+                # The session is closing or broken: the event stays in the request's record.
+                log.exception(
+                    "publishing event #%d of request %s failed", event.seq, event.request_id
+                )
+
+
 class CoordinatorService:
     """Request lifecycle for every configured robot."""
 
@@ -67,6 +135,7 @@ class CoordinatorService:
         self._settings = settings
         self.links = {robot.name: RobotLink(bus, robot, settings) for robot in settings.robots}
         self._pipeline = RequestPipeline(bus, settings)
+        self._events = EventPublisher(bus)
         self._handles: list[Closeable] = []
         self._threads: set[threading.Thread] = set()
         self._threads_lock = threading.Lock()
@@ -74,6 +143,7 @@ class CoordinatorService:
 
     def start(self) -> None:
         """Connect to each robot's sensors, serve the public keys, then declare liveliness."""
+        self._events.start()
         for link in self.links.values():
             link.start()
             name = link.name
@@ -105,6 +175,7 @@ class CoordinatorService:
         for run in open_runs:
             # A navigation whose cancel is still unconfirmed must end anyway: nobody will wait.
             run.end_canceled(f"Canceled: {reason}")
+        self._events.close(max(0.5, deadline - time.monotonic()))
         for handle in reversed(self._handles):
             handle.close()
         self._handles.clear()
@@ -211,18 +282,7 @@ class CoordinatorService:
 
     def _publisher(self, robot: str, request_id: str) -> Callable[[RequestEvent], None]:
         key = keys.request_events(robot, request_id)
-
-        def publish(event: RequestEvent) -> None:
-            # A line per request at its start and end; the stages between cost ~0.1 ms a line
-            # on the request's path (the events themselves are in the request's record).
-            quiet = event.stage is not RequestStage.ACCEPTED and not event.stage.terminal
-            level = logging.DEBUG if quiet else logging.INFO
-            log.log(
-                level, "%s %s #%d %s: %s", robot, request_id, event.seq, event.stage, event.message
-            )
-            publish_model(self._bus, key, event)
-
-        return publish
+        return lambda event: self._events.publish(key, event)
 
     def _spawn(self, name: str, target: Callable[..., None], *args: Any) -> None:
         def run() -> None:
