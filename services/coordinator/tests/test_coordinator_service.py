@@ -2,21 +2,25 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 
 import pytest
 
+from coordinator.adapters.service import EventPublisher
 from shared import keys
-from shared.bus import BusError, query_model
+from shared.bus import BusError, InMemoryBus, Sample, query_model
 from shared.messages import (
     CancelReply,
     ErrorCode,
     NavOutcome,
+    RequestEvent,
     RequestRecord,
     RequestStage,
     RobotStatus,
     SubmitReply,
+    decode,
 )
 from shared.settings import RobotConfig
 
@@ -274,3 +278,63 @@ def test_nav_mailbox_hands_messages_to_the_request_that_waits(caplog) -> None:
     # Closed: later messages of r1 are for nobody.
     mailbox.on_result(Sample(key=keys.nav_result(ROBOT, "r1"), payload=encode(result)))
     assert inbox.empty()
+
+
+def _event(request_id: str, seq: int, stage: RequestStage = S.CAPTURING) -> RequestEvent:
+    return RequestEvent(request_id=request_id, robot=ROBOT, seq=seq, stage=stage, message="m")
+
+
+def test_events_are_published_in_the_order_handed_over_and_drained_at_close() -> None:
+    bus = InMemoryBus()
+    got: list[tuple[str, int]] = []
+    gate = threading.Event()
+
+    def on_event(sample: Sample) -> None:
+        gate.wait(5.0)  # hold the publisher while more events queue up behind it
+        event = decode(RequestEvent, sample.payload)
+        got.append((event.request_id, event.seq))
+
+    bus.subscribe(keys.request_events(ROBOT, keys.ANY), on_event)
+    publisher = EventPublisher(bus)
+    publisher.start()
+    handed = [(rid, seq) for seq in range(20) for rid in ("a", "b")]
+    for rid, seq in handed:
+        publisher.publish(keys.request_events(ROBOT, rid), _event(rid, seq))
+    gate.set()
+    publisher.close(5.0)
+    assert got == handed
+
+
+def test_an_event_after_close_is_refused_with_a_warning(caplog: pytest.LogCaptureFixture) -> None:
+    bus = InMemoryBus()
+    got: list[Sample] = []
+    bus.subscribe(keys.request_events(ROBOT, keys.ANY), got.append)
+    publisher = EventPublisher(bus)
+    publisher.close(1.0)  # never started: nothing to join
+    with caplog.at_level(logging.WARNING, logger="coordinator.adapters.service"):
+        publisher.publish(keys.request_events(ROBOT, "late"), _event("late", 3, S.FAILED))
+    assert got == []
+    assert any("#3" in r.getMessage() and "late" in r.getMessage() for r in caplog.records)
+
+
+def test_a_failing_publish_is_logged_and_the_next_events_still_go(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    bus = InMemoryBus()
+    got: list[str] = []
+
+    def on_event(sample: Sample) -> None:
+        event = decode(RequestEvent, sample.payload)
+        if event.request_id == "bad":
+            raise RuntimeError("the link broke")
+        got.append(event.request_id)
+
+    bus.subscribe(keys.request_events(ROBOT, keys.ANY), on_event)
+    publisher = EventPublisher(bus)
+    publisher.start()
+    with caplog.at_level(logging.ERROR):
+        for rid in ("ok1", "bad", "ok2"):
+            publisher.publish(keys.request_events(ROBOT, rid), _event(rid, 0))
+        publisher.close(5.0)
+    assert got == ["ok1", "ok2"]
+    assert any("event #0 of request bad failed" in r.getMessage() for r in caplog.records)
