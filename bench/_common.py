@@ -9,10 +9,11 @@
   with that answer at once, so the VLM's own latency drops out of the figures.
   :func:`instant_vlm` runs it in a process of its own, as a VLM server is on a host of its own
   (at normal priority: a lower one would let langnav's own load delay its answers).
-- :func:`robot_side_priority`: the simulator stands in for the robots' own computers; on this
-  one machine it runs at a lower CPU priority (nice ``ROBOT_SIDE_NICE``), so a burst of
-  requests measures langnav's overhead, not how the kernel shares two cores between langnav
-  and the robots' rendering and path planning.
+- ``ROBOT_SIDE_NICE``: the simulator stands in for the robots' own computers; on this one
+  machine its robots' own work (motion, cameras, path planning) runs at a lower CPU priority
+  (``SimSettings.background_nice``), so a burst of requests measures langnav's overhead, not
+  how the kernel shares two cores between langnav and the robots' rendering and planning. Its
+  action servers answer at langnav's priority, as a robot's own computer answers at once.
 - :class:`LangnavClient`: submits requests over Zenoh exactly as another app would, and records
   each request's event stamps plus the moment the robot received its goal (the stamp of the
   goal in the robot's ``navigate_to_pose`` action status).
@@ -159,7 +160,11 @@ def running_stack(
                 robots=tuple(robots),
                 color_compressed=color_compressed,
                 log_dir=Path(logs),
-                env={"LANGNAV_SIM_WORLD": WORLD, **(env or {})},
+                env={
+                    "LANGNAV_SIM_WORLD": WORLD,
+                    "LANGNAV_SIM_BACKGROUND_NICE": str(ROBOT_SIDE_NICE),
+                    **(env or {}),
+                },
             )
         )
         try:
@@ -173,22 +178,8 @@ def running_stack(
 
 
 ROBOT_SIDE_NICE = 10
-"""Nice value of the simulator (the robots' side); langnav's services run at 0."""
-
-
-def lower_priority(pid: int, nice: int = ROBOT_SIDE_NICE) -> None:
-    """Set the nice value of every thread of process ``pid`` (Linux keeps one per thread)."""
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            os.setpriority(os.PRIO_PROCESS, int(task.name), nice)
-        except ProcessLookupError:
-            pass  # the thread ended meanwhile
-
-
-def robot_side_priority(stack: Stack) -> None:
-    """Lower the simulator's CPU priority (see the module docstring); threads it starts later
-    inherit it."""
-    lower_priority(stack.processes["sim_robot"].pid)
+"""Nice value of the simulated robots' own work (see the module docstring); langnav's
+services, and the simulator's action servers, run at 0."""
 
 
 # ---------------------------------------------------------------- the instant VLM server

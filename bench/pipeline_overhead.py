@@ -4,8 +4,8 @@ The whole system runs as processes (``shared.stack.Stack``) on the simulator; th
 talks to an instant OpenAI-compatible server (``_common.InstantVlmServer``, a process of its
 own) that replays the simulated VLM server's answer for the scene, so what is left is
 langnav's own cost: capture, the vlm proxy (JPEG encoding, HTTP, parsing), grounding, the
-navigator and every Zenoh hop. The simulator, standing in for the robot's own computer, runs
-at a lower CPU priority (``_common.robot_side_priority``).
+navigator and every Zenoh hop. The simulator stands in for the robot's own computer: its
+robot's own work runs at a lower CPU priority (``_common.ROBOT_SIDE_NICE``).
 Requests go over Zenoh, one at a time; each is canceled once it is navigating.
 
 Run: ``.venv/bin/python bench/pipeline_overhead.py [--requests 100] [--warmup 5]``.
@@ -27,7 +27,6 @@ from _common import (
     print_cpu_per_request,
     print_drift,
     print_overhead,
-    robot_side_priority,
     run_main,
     running_stack,
     stack_cpu,
@@ -52,7 +51,6 @@ def main() -> None:
     with instant_vlm(sim_vlm_port) as vlm:
         env = {"LANGNAV_VLM_BASE_URL": vlm.base_url, **STILL_ROBOTS}
         with running_stack(env=env, vlm_server_port=sim_vlm_port) as stack:
-            robot_side_priority(stack)
             with LangnavClient(stack.config.router_endpoint, stack.config.robots) as client:
                 warmup = [client.run_request("bot1") for _ in range(args.warmup)]
                 failed = [t for t in warmup if t.error is not None]

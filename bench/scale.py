@@ -2,10 +2,10 @@
 
 For each robot count a fresh stack runs on the simulator with that many robots (one simulator
 process renders every robot's camera) and the zero-latency VLM server of
-``pipeline_overhead.py`` (a process of its own); the simulator runs at a lower CPU priority
-than langnav's services (``_common.robot_side_priority``). The robots stand on an arc around
-the mailbox, each facing it, so all of them see it at the same place in their image and the
-one recorded answer fits every robot.
+``pipeline_overhead.py`` (a process of its own); the simulated robots' own work runs at a
+lower CPU priority than langnav's services (``_common.ROBOT_SIDE_NICE``). The robots stand on
+an arc around the mailbox, each facing it, so all of them see it at the same place in their
+image and the one recorded answer fits every robot.
 Each robot count runs with raw colour (``sensor_msgs/Image``) and with the robots' compressed
 colour (``RobotConfig.color_compressed``: JPEG from ``…/compressed``, which vlm forwards as is).
 Each round sends one request to every robot at once over Zenoh and waits until all have ended;
@@ -42,7 +42,6 @@ from _common import (
     machine_cpu,
     print_drift,
     print_overhead,
-    robot_side_priority,
     run_main,
     running_stack,
 )
@@ -167,7 +166,6 @@ def run_robots(
     with running_stack(
         robots=robots, env=env, vlm_server_port=sim_vlm_port, color_compressed=compressed
     ) as stack:
-        robot_side_priority(stack)
         print(f"   stack up in {time.monotonic() - started:.1f} s")
         # The client closes first: on Ctrl-C that wakes the workers the pool then waits for.
         with (

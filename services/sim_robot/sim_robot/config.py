@@ -56,6 +56,11 @@ class SimSettings(BaseSettings):
     vlm_host: str = "127.0.0.1"
     vlm_port: int = Field(default=8001, ge=0, le=65535)
     vlm: VlmServerSettings = Field(default_factory=VlmServerSettings)
+    background_nice: int = Field(default=0, ge=0, le=19)
+    """How much lower (nice) each robot's motion, camera and planner threads run than the rest
+    of the process, whose action servers and bus answer langnav (see
+    ``adapters/priority.py``). For a simulator sharing a host with langnav; the benchmarks set
+    10."""
     log_level: str = "INFO"
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
 

@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable
 
 from shared.ros import Nav2Error
+from sim_robot.adapters.priority import lower_this_thread
 from sim_robot.nav import PlanOutcome, PlanRequest
 from sim_robot.planner import PlanCanceled, PlanError, Planner
 
@@ -38,8 +39,11 @@ class PlanWorker:
         deliver: Callable[[PlanRequest, PlanOutcome], None],
         *,
         name: str,
+        nice: int = 0,
     ) -> None:
+        """``nice``: how much lower than the process the worker thread runs."""
         self._planner = planner
+        self._nice = nice
         self._deliver = deliver
         self._name = name
         self._cond = threading.Condition()
@@ -89,6 +93,7 @@ class PlanWorker:
             return self._taken
 
     def _loop(self) -> None:
+        lower_this_thread(self._nice)
         while (request := self._take()) is not None:
             began = time.monotonic()
             outcome: PlanOutcome

@@ -56,6 +56,7 @@ from shared.ros import (
 )
 from shared.settings import RobotConfig
 from sim_robot.adapters.plan_worker import PlanWorker
+from sim_robot.adapters.priority import lower_this_thread
 from sim_robot.adapters.ros_link import BadRequest, RosLink, ZenohRosLink
 from sim_robot.camera import (
     OPTICAL_FRAME,
@@ -153,6 +154,7 @@ class RobotNode:
         planner: Planner | None = None,
         camera_phase: float = 0.0,
         roster: Roster | None = None,
+        background_nice: int = 0,
     ) -> None:
         self.robot = robot
         self.history = history
@@ -173,8 +175,12 @@ class RobotNode:
         )
         # Guards `nav`; notified whenever a goal may have ended.
         self._cond = threading.Condition()
+        self._background_nice = background_nice
         self._planner = PlanWorker(
-            self.nav.planner, self._on_plan, name=f"sim-{robot.name}-planner"
+            self.nav.planner,
+            self._on_plan,
+            name=f"sim-{robot.name}-planner",
+            nice=background_nice,
         )
         # The pose and stamp of the last /tf, replaced whole (no lock): the camera renders from
         # it without waiting for a motion tick.
@@ -305,7 +311,9 @@ class RobotNode:
     # ------------------------------------------------------------ loops
 
     def _run_every(self, period: float, tick: Callable[[], None], skew: float = 0.0) -> None:
-        """Run ``tick`` now, then every ``period``, the second time ``skew`` later."""
+        """Run ``tick`` now, then every ``period``, the second time ``skew`` later (on a motion
+        or camera thread, at the robot's ``background_nice``)."""
+        lower_this_thread(self._background_nice)
         next_at = time.monotonic()
         while not self._stop.wait(max(0.0, next_at - time.monotonic())):
             try:

@@ -139,6 +139,7 @@ class Simulator:
                     # Cameras are not in step: spread the robots' frames over the period.
                     camera_phase=index / len(settings.robots),
                     roster=self._roster,
+                    background_nice=settings.background_nice,
                 )
             except BaseException:
                 link.close()  # no node owns it yet
