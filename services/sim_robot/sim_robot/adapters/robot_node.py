@@ -132,6 +132,8 @@ class RobotNode:
     ``planner``: the global planner on ``grid`` (default: one with ``nav``'s costs).
     ``camera_phase``: where in the frame period (0–1) the camera's frames fall after the first.
     ``roster``: the other robots, listened to by its owner (default: the node's own).
+    ``background_nice``: how much lower (nice) its motion, camera and planner threads run than
+    the process (``adapters/priority.py``).
     """
 
     def __init__(
