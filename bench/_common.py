@@ -587,14 +587,21 @@ class LangnavClient:
         navigated: dict[str, list[RequestTiming]] = {}
         for timing in timings:
             if timing.error is None and RequestStage.NAVIGATING in timing.stamps:
-                navigated.setdefault(timing.robot, []).append(timing)
+                if RequestStage.ACCEPTED in timing.stamps:
+                    navigated.setdefault(timing.robot, []).append(timing)
+                else:
+                    timing.error = "no accepted event, so no window to find its goal in"
         for robot, mine in navigated.items():
             config = RobotConfig(name=robot)
             status = keys.action_keys(config.bridge_namespace, config.topics.navigate_to_pose)
+            replies = [r for r in self.bus.query(status.status, timeout=5.0) if r.ok]
+            if not replies:
+                for timing in mine:
+                    timing.error = f"no action status from {robot} to read the goal from"
+                continue
             listed = {
                 goal_id: sec + nanosec * 1e-9
-                for reply in self.bus.query(status.status, timeout=5.0)
-                if reply.ok
+                for reply in replies
                 for goal_id, sec, nanosec, _ in read_goal_statuses(reply.payload)
             }
             stamps = sorted(listed.values())

@@ -62,9 +62,9 @@ def main() -> None:
                 timings = [client.run_request("bot1") for _ in range(args.requests)]
                 busy_cpu, elapsed = stack_cpu(stack), time.monotonic() - started
                 after = {"bot1": client.pose("bot1")}
-                client.match_goals(timings)
                 time.sleep(elapsed)  # the same time at rest, to take the idle load out
                 rest_cpu = stack_cpu(stack)
+                client.match_goals(timings)
     print_drift(before, after)
     print_overhead(timings, target_ms=TARGET_P95_MS)
     print_cpu_per_request(

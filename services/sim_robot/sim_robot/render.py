@@ -566,8 +566,8 @@ class Renderer:
 
         ``others`` are the planar poses (base_link in map) of the other robots in the world,
         drawn with the world's robot body and labelled ``robot_label``.
-        A view unchanged since the last call (camera and other robots within
-        :data:`STILL_TOLERANCE` of where they were) reuses that call's geometry, read-only; only
+        A view unchanged since the last one drawn (camera and other robots within
+        :data:`STILL_TOLERANCE` of where they were then) reuses its geometry, read-only; only
         the sensor noise is drawn anew. A standing robot's camera then costs a tenth of a
         moving one's.
         """

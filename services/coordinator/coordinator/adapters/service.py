@@ -63,7 +63,9 @@ class EventPublisher:
     A request's thread only queues its event: a put releases the GIL and, with ten requests
     in flight, waited ~0.75 ms to take it back (its own CPU ~0.08 ms), five times on each
     request's way to its goal. And no request's lock is held across a reliable put, which
-    may wait on a congested link. One thread keeps every event in the order emitted.
+    may wait on a congested link. One thread keeps every event in the order emitted. The
+    queue is unbounded: a congested link holds up this thread, not the requests, and the
+    router closes a link that stays stuck (``wait_before_close``), which ends the wait.
     """
 
     def __init__(self, bus: Bus) -> None:
@@ -71,6 +73,8 @@ class EventPublisher:
         self._queue: queue.SimpleQueue[tuple[str, RequestEvent] | None] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._closed = False
+        self._gave_up = False
+        """close() stopped waiting: the session is about to go."""
         self._thread = threading.Thread(target=self._run, name="coordinator-events", daemon=True)
 
     def start(self) -> None:
@@ -99,26 +103,31 @@ class EventPublisher:
             return
         self._thread.join(timeout_s)
         if self._thread.is_alive():
+            self._gave_up = True
             log.warning("request events still unpublished after %.1f s at close", timeout_s)
 
     def _run(self) -> None:
         while (item := self._queue.get()) is not None:
             key, event = item
-            # A line per request at its start and end; the stages between are in its record.
-            quiet = event.stage is not RequestStage.ACCEPTED and not event.stage.terminal
-            log.log(
-                logging.DEBUG if quiet else logging.INFO,
-                "%s %s #%d %s: %s",
-                event.robot,
-                event.request_id,
-                event.seq,
-                event.stage,
-                event.message,
-            )
             try:
+                # A line per request at its start and end; the stages between are in its record.
+                quiet = event.stage is not RequestStage.ACCEPTED and not event.stage.terminal
+                log.log(
+                    logging.DEBUG if quiet else logging.INFO,
+                    "%s %s #%d %s: %s",
+                    event.robot,
+                    event.request_id,
+                    event.seq,
+                    event.stage,
+                    event.message,
+                )
                 publish_model(self._bus, key, event)
             except Exception:
-                # The session is closing or broken: the event stays in the request's record.
+                if self._gave_up:
+                    # Past close()'s wait the session goes: one line, not one per event.
+                    log.warning("request events left unpublished: the session closed")
+                    return
+                # The link or session is broken: the event stays in the request's record.
                 log.exception(
                     "publishing event #%d of request %s failed", event.seq, event.request_id
                 )
@@ -140,6 +149,7 @@ class CoordinatorService:
         self._threads: set[threading.Thread] = set()
         self._threads_lock = threading.Lock()
         self._closing = threading.Event()
+        self._open_lock = threading.Lock()
 
     def start(self) -> None:
         """Connect to each robot's sensors, serve the public keys, then declare liveliness."""
@@ -161,10 +171,11 @@ class CoordinatorService:
     def close(self, join_timeout_s: float = 5.0) -> None:
         """End every open request (canceling navigations), then undeclare everything."""
         reason = "the coordinator is shutting down"
-        self._closing.set()
-        open_runs = [
-            run for link in self.links.values() for run in link.book.runs() if not run.terminal
-        ]
+        with self._open_lock:
+            self._closing.set()
+            open_runs = [
+                run for link in self.links.values() for run in link.book.runs() if not run.terminal
+            ]
         for run in open_runs:
             run.request_cancel(reason)
         deadline = time.monotonic() + join_timeout_s
@@ -197,12 +208,6 @@ class CoordinatorService:
             reply_error(query, ErrorCode.INVALID_REQUEST, f"invalid SubmitRequest: {_reason(exc)}")
             return
         request_id = submit.request_id or new_request_id()
-        if self._closing.is_set():
-            error = ErrorInfo(
-                code=ErrorCode.SERVICE_UNAVAILABLE, message="the coordinator is shutting down"
-            )
-            reply_model(query, SubmitReply(request_id=request_id, accepted=False, error=error))
-            return
         run = RequestRun(
             robot=link.name,
             request_id=request_id,
@@ -211,27 +216,36 @@ class CoordinatorService:
             progress_interval_s=self._settings.progress_interval_s,
             navigate=submit.navigate,
         )
-        try:
-            displaced = link.book.open(run)
-        except DuplicateRequest as exc:
-            reply_error(query, ErrorCode.INVALID_REQUEST, str(exc))
-            return
-        except RobotBusy as exc:
-            reply_model(
-                query,
-                SubmitReply(
-                    request_id=request_id,
-                    accepted=False,
-                    error=ErrorInfo(
-                        code=ErrorCode.BUSY,
-                        message=f"{link.name} is busy with request {exc.active_request}",
+        # close() lists the open requests under this lock: a request is either opened before
+        # that (and so canceled, its events published, at close) or refused here.
+        with self._open_lock:
+            if self._closing.is_set():
+                error = ErrorInfo(
+                    code=ErrorCode.SERVICE_UNAVAILABLE, message="the coordinator is shutting down"
+                )
+                reply_model(query, SubmitReply(request_id=request_id, accepted=False, error=error))
+                return
+            try:
+                displaced = link.book.open(run)
+            except DuplicateRequest as exc:
+                reply_error(query, ErrorCode.INVALID_REQUEST, str(exc))
+                return
+            except RobotBusy as exc:
+                reply_model(
+                    query,
+                    SubmitReply(
+                        request_id=request_id,
+                        accepted=False,
+                        error=ErrorInfo(
+                            code=ErrorCode.BUSY,
+                            message=f"{link.name} is busy with request {exc.active_request}",
+                        ),
                     ),
-                ),
-            )
-            return
-        if displaced is not None:
-            displaced.request_cancel(f"superseded by request {request_id}")
-        self._spawn(f"request-{request_id}", self._pipeline.run, link, run)
+                )
+                return
+            if displaced is not None:
+                displaced.request_cancel(f"superseded by request {request_id}")
+            self._spawn(f"request-{request_id}", self._pipeline.run, link, run)
         reply_model(query, SubmitReply(request_id=request_id, accepted=True))
 
     def _on_record(self, link: RobotLink, query: Query) -> None:

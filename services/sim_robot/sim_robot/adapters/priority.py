@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 import threading
 
 log = logging.getLogger(__name__)
@@ -19,8 +20,14 @@ MAX_NICE = 19
 
 
 def lower_this_thread(increment: int) -> None:
-    """Raise the calling thread's nice value by ``increment`` (capped at 19); 0 leaves it."""
+    """Raise the calling thread's nice value by ``increment`` (capped at 19); 0 leaves it.
+
+    Linux only: elsewhere a thread id given to ``setpriority`` is taken for a process id.
+    """
     if increment <= 0:
+        return
+    if not sys.platform.startswith("linux"):
+        log.warning("background_nice is for Linux; this thread keeps its priority")
         return
     tid = threading.get_native_id()
     try:

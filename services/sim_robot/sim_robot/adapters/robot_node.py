@@ -241,7 +241,8 @@ class RobotNode:
         """Declare the services and subscriptions, then start the motion and camera threads."""
         self._publish_latched()
         # A goal or cancel is answered at once (inline: no hand-over to a worker); a result
-        # waits for the goal's end, on a worker.
+        # waits for the goal's end, on a worker. The two inline ones take only locks held for
+        # a motion step or a status put, which never waits (a congested link drops it).
         services = [
             ("send_goal", NTP_SEND_GOAL_REQUEST, NTP_SEND_GOAL_RESPONSE, self._send_goal, True),
             (
