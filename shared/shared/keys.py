@@ -8,6 +8,7 @@ langnav's own keys, all under ``langnav/v1/`` (the public API for other apps)::
     robots/<robot>/requests/<id>/cancel    queryable  (no payload) -> CancelReply
     robots/<robot>/status                  queryable  (no payload) -> RobotStatus
     vlm/locate                             queryable  Image CDR + LocateQuery -> LocateResult
+    vlm/cancel/<id>                        publisher  (no payload): abandon request <id>'s locate
     grounding/goal                         queryable  Image CDR + GoalQuery -> GoalEstimate
     robots/<robot>/navigate                queryable  NavigateCommand -> NavigateAccepted
     robots/<robot>/navigate/<id>/progress  publisher  NavProgress
@@ -94,6 +95,11 @@ def robot_of(key: str) -> str:
 def vlm_locate() -> str:
     """Return the VLM proxy's locate queryable."""
     return f"{ROOT}/vlm/locate"
+
+
+def vlm_cancel(request_id: str = ANY) -> str:
+    """Return where the coordinator says a request's locate is no longer wanted."""
+    return f"{ROOT}/vlm/cancel/{chunk(request_id)}"
 
 
 def grounding_goal() -> str:

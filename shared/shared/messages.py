@@ -112,6 +112,9 @@ class ErrorCode(StrEnum):
     NO_FRAME = "no_frame"
     TF_UNAVAILABLE = "tf_unavailable"
     VLM_UNAVAILABLE = "vlm_unavailable"
+    """No vlm service answered, or it (or its VLM server) went away mid-answer."""
+    VLM_TIMEOUT = "vlm_timeout"
+    """The VLM took longer than the bound."""
     VLM_BAD_ANSWER = "vlm_bad_answer"
     TARGET_NOT_FOUND = "target_not_found"
     INVALID_DEPTH = "invalid_depth"
@@ -121,12 +124,17 @@ class ErrorCode(StrEnum):
     NAVIGATION_FAILED = "navigation_failed"
     TIMEOUT = "timeout"
     SERVICE_UNAVAILABLE = "service_unavailable"
+    STOP_UNCONFIRMED = "stop_unconfirmed"
+    """A stop was asked, but nothing could confirm it: the robot may still be moving."""
+    INTERRUPTED = "interrupted"
+    """A service restarted mid-request before the robot was given a goal."""
     INTERNAL = "internal"
     # HTTP-level failures the gateway reports in the same error shape.
     UNAUTHORIZED = "unauthorized"
     NOT_FOUND = "not_found"
     METHOD_NOT_ALLOWED = "method_not_allowed"
     PAYLOAD_TOO_LARGE = "payload_too_large"
+    RATE_LIMITED = "rate_limited"
 
 
 class ErrorInfo(Model):
@@ -257,6 +265,9 @@ class NavigateCommand(Model):
     request_id: str
     goal: NavGoal
     behavior_tree: str = ""
+    adopt_goal_id: str | None = None
+    """Follow this goal, already on the robot (sent by a navigator that has since restarted),
+    instead of sending ``goal``: its progress and result arrive on the request's nav keys."""
 
 
 class NavigateAccepted(Model):
@@ -376,6 +387,8 @@ class RequestRecord(Model):
     stage: RequestStage
     reply: str | None = None
     events: list[RequestEvent]
+    goal_id: str | None = None
+    """The robot's action goal id, once Nav2 accepted the request's goal."""
 
 
 class SimSetPose(Model):

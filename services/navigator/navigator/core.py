@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import math
 import threading
-import uuid
 from collections.abc import Callable
 from typing import Any
 
+from shared.action import RUNNING_STATUSES, ZERO_STAMP, uuid_values
 from shared.messages import (
     CancelReply,
     NavigateCommand,
@@ -34,28 +34,6 @@ from shared.ros import (
     yaw_to_quaternion,
 )
 
-# A zero stamp asks Nav2 for the latest transform when it moves the goal into its global
-# frame; a wall-clock stamp would break on robots running on simulated time.
-_ZERO_STAMP = {"sec": 0, "nanosec": 0}
-
-_RUNNING = frozenset({GoalStatus.ACCEPTED, GoalStatus.EXECUTING, GoalStatus.CANCELING})
-
-
-def new_goal_id() -> bytes:
-    """Return a fresh action goal id (a random UUID, 16 bytes)."""
-    return uuid.uuid4().bytes
-
-
-def goal_id_text(goal_id: bytes) -> str:
-    """Return the canonical text form of a goal id (``xxxxxxxx-xxxx-…``)."""
-    return str(uuid.UUID(bytes=goal_id))
-
-
-def _uuid_values(goal_id: bytes) -> dict[str, Any]:
-    if len(goal_id) != 16:
-        raise ValueError(f"a goal id has 16 bytes, not {len(goal_id)}")
-    return {"uuid": list(goal_id)}
-
 
 def send_goal_values(goal_id: bytes, command: NavigateCommand) -> dict[str, Any]:
     """Return the plain ``NavigateToPose_SendGoal_Request`` values of a command.
@@ -69,13 +47,15 @@ def send_goal_values(goal_id: bytes, command: NavigateCommand) -> dict[str, Any]
         raise ValueError("the goal position and yaw must be finite numbers")
     if not goal.frame_id.strip():
         raise ValueError("the goal needs a frame_id")
+    # A zero stamp asks Nav2 for the latest transform when it moves the goal into its global
+    # frame; a wall-clock stamp would break on robots running on simulated time.
     # Without a requested heading the goal keeps the frame's own orientation (identity).
     orientation = Quaternion() if goal.yaw is None else yaw_to_quaternion(goal.yaw)
     return {
-        "goal_id": _uuid_values(goal_id),
+        "goal_id": uuid_values(goal_id),
         "goal": {
             "pose": {
-                "header": {"stamp": _ZERO_STAMP, "frame_id": goal.frame_id},
+                "header": {"stamp": ZERO_STAMP, "frame_id": goal.frame_id},
                 "pose": {
                     "position": position.model_dump(),
                     "orientation": orientation.model_dump(),
@@ -88,13 +68,7 @@ def send_goal_values(goal_id: bytes, command: NavigateCommand) -> dict[str, Any]
 
 def get_result_values(goal_id: bytes) -> dict[str, Any]:
     """Return the plain ``NavigateToPose_GetResult_Request`` values for a goal."""
-    return {"goal_id": _uuid_values(goal_id)}
-
-
-def cancel_goal_values(goal_id: bytes) -> dict[str, Any]:
-    """Return the plain ``CancelGoal_Request`` values that cancel exactly one goal."""
-    # A zero stamp with a non-zero id cancels that goal only (see CancelGoal.srv).
-    return {"goal_info": {"goal_id": _uuid_values(goal_id), "stamp": _ZERO_STAMP}}
+    return {"goal_id": uuid_values(goal_id)}
 
 
 def feedback_goal_id(message: Any) -> bytes:
@@ -118,7 +92,7 @@ def progress_from_feedback(request_id: str, message: Any) -> NavProgress:
 def result_pending(response: Any) -> bool:
     """Whether a ``GetResult`` answer only says the goal is still running (ask again)."""
     # A server whose own wait ran out answers with the goal's current, non-final status.
-    return int(response.status) in _RUNNING
+    return int(response.status) in RUNNING_STATUSES
 
 
 def _status_name(status: int) -> str:

@@ -9,19 +9,17 @@ import pytest
 from navigator.core import (
     GoalTracker,
     NavigationRun,
-    cancel_goal_values,
     cancel_reply_from_response,
     failed_result,
     feedback_goal_id,
     get_result_values,
-    goal_id_text,
-    new_goal_id,
     progress_from_feedback,
     result_from_response,
     result_pending,
     send_goal_values,
     timeout_result,
 )
+from shared.action import cancel_goal_values, goal_id_text, new_goal_id
 from shared.messages import NavGoal, NavigateCommand, NavOutcome, NavProgress, Point3, Pose2D
 from shared.ros import (
     CANCEL_GOAL_REQUEST,

@@ -13,8 +13,8 @@ import pytest
 
 from navigator.adapters.service import NavigatorService
 from navigator.config import NavigatorSettings
-from navigator.core import goal_id_text
 from shared import keys
+from shared.action import goal_id_text
 from shared.bus import BusError, InMemoryBus, Sample, query_model
 from shared.messages import (
     CancelReply,

@@ -112,6 +112,7 @@ class RequestRun:
         self._reply: str | None = None
         self._label: str | None = None
         self._cancel_reason: str | None = None
+        self._goal_id: str | None = None
         self._stop_listeners: list[Callable[[], None]] = []
         self._last_progress: float | None = None
         # Re-entrant: a publisher may read the run (record, stage) while an event is emitted.
@@ -137,6 +138,17 @@ class RequestRun:
         with self._lock:
             return self._cancel_reason
 
+    @property
+    def goal_id(self) -> str | None:
+        """The robot's action goal id, once Nav2 accepted the request's goal."""
+        with self._lock:
+            return self._goal_id
+
+    def attach_goal(self, goal_id: str) -> None:
+        """Remember the robot's goal id: the robot can be asked about it, and stopped, by it."""
+        with self._lock:
+            self._goal_id = goal_id
+
     def record(self) -> RequestRecord:
         """Return everything known about the request."""
         with self._lock:
@@ -148,6 +160,7 @@ class RequestRun:
                 stage=self._stage,
                 reply=self._reply,
                 events=list(self._events),
+                goal_id=self._goal_id,
             )
 
     # ------------------------------------------------------------ transitions

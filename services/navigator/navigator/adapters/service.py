@@ -20,13 +20,10 @@ from navigator.config import NavigatorSettings
 from navigator.core import (
     GoalTracker,
     NavigationRun,
-    cancel_goal_values,
     cancel_reply_from_response,
     failed_result,
     feedback_goal_id,
     get_result_values,
-    goal_id_text,
-    new_goal_id,
     progress_from_feedback,
     result_from_response,
     result_pending,
@@ -34,6 +31,7 @@ from navigator.core import (
     timeout_result,
 )
 from shared import keys
+from shared.action import cancel_goal_values, goal_id_text, new_goal_id
 from shared.bus import Bus, Closeable, Query, Reply, Sample, publish_model, reply_error, reply_model
 from shared.messages import (
     CancelReply,
