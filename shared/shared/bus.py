@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -43,6 +44,43 @@ class Reply:
     payload: bytes
     ok: bool
     attachment: bytes | None = None
+
+
+class Cancellation:
+    """Stops the queries it is given, from any thread: a stopped query returns what it has.
+
+    A request that no longer wants an answer (it was canceled, or preempted) frees its thread
+    at once instead of waiting out the query's timeout.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._cancelled = False
+        self._listeners: list[Callable[[], None]] = []
+
+    @property
+    def cancelled(self) -> bool:
+        """Whether :meth:`cancel` was called."""
+        with self._lock:
+            return self._cancelled
+
+    def cancel(self) -> None:
+        """Stop every query given this cancellation (and any given it later)."""
+        with self._lock:
+            if self._cancelled:
+                return
+            self._cancelled = True
+            listeners, self._listeners = self._listeners, []
+        for listener in listeners:
+            listener()
+
+    def on_cancel(self, listener: Callable[[], None]) -> None:
+        """Call ``listener`` on :meth:`cancel` (at once if it was already called)."""
+        with self._lock:
+            if not self._cancelled:
+                self._listeners.append(listener)
+                return
+        listener()
 
 
 class Query(Protocol):
@@ -112,11 +150,21 @@ class Bus(Protocol):
         attachment: bytes | None = None,
         timeout: float,
         accept_any_key: bool = False,
+        cancel: Cancellation | None = None,
     ) -> list[Reply]:
-        """Query ``key``; ``accept_any_key`` also takes replies on keys outside it (a cache's)."""
+        """Query ``key``; ``accept_any_key`` also takes replies on keys outside it (a cache's).
+
+        ``cancel``: stop waiting when it is cancelled, with the replies received so far.
+        """
         ...
 
     def declare_token(self, key: str) -> Closeable: ...
+
+    def watch_tokens(self, key: str, callback: Callable[[str, bool], None]) -> Closeable:
+        """Call ``callback(token_key, alive)`` for each token matching ``key``: those alive now
+        (``True``), then each one declared (``True``) or gone (``False``, also when its
+        process dies or loses the router)."""
+        ...
 
     def alive(self, key: str, *, timeout: float) -> list[str]:
         """Return the keys of live tokens matching ``key``."""
@@ -128,12 +176,18 @@ class Bus(Protocol):
 # ---------------------------------------------------------------- typed helpers
 
 
+ZENOH_TIMEOUT_REPLY = "Timeout"
+"""The error reply Zenoh itself gives a query whose queryable did not answer in time."""
+
+
 class BusError(Exception):
     """A query failed: nobody answered, the answer was an error, or it did not validate."""
 
-    def __init__(self, error: ErrorInfo) -> None:
+    def __init__(self, error: ErrorInfo, *, timed_out: bool = False) -> None:
         super().__init__(error.message)
         self.error = error
+        self.timed_out = timed_out
+        """Nobody answered within the query's timeout (rather than: nobody was there)."""
 
 
 def publish_model(bus: Bus, key: str, message: BaseModel, *, reliable: bool = True) -> None:
@@ -169,15 +223,33 @@ def query_model(
     attachment: bytes | None = None,
     timeout: float,
     service: str,
+    cancel: Cancellation | None = None,
 ) -> M:
-    """Query ``key`` and return the first reply as ``reply_type``, or raise :class:`BusError`."""
-    replies = bus.query(key, payload, attachment=attachment, timeout=timeout)
+    """Query ``key`` and return the first reply as ``reply_type``, or raise :class:`BusError`.
+
+    No answer raises ``service_unavailable``; :attr:`BusError.timed_out` tells a query that
+    ran out of time from one whose answerer was missing or went away (Zenoh ends such a query
+    as soon as the router knows) — they call for different words to the user.
+    """
+    started = time.monotonic()
+    replies = bus.query(key, payload, attachment=attachment, timeout=timeout, cancel=cancel)
     if not replies:
+        elapsed = time.monotonic() - started
+        if cancel is not None and cancel.cancelled:
+            raise BusError(
+                ErrorInfo(
+                    code=ErrorCode.SERVICE_UNAVAILABLE, message=f"the {service} query was abandoned"
+                ),
+            )
+        timed_out = elapsed >= timeout * 0.95
         raise BusError(
             ErrorInfo(
                 code=ErrorCode.SERVICE_UNAVAILABLE,
-                message=f"{service} did not answer within {timeout:g} s",
-            )
+                message=f"{service} did not answer within {timeout:g} s"
+                if timed_out
+                else f"no {service} answered: none is running, or it stopped while answering",
+            ),
+            timed_out=timed_out,
         )
     first = replies[0]
     if not first.ok:
@@ -185,6 +257,15 @@ def query_model(
             raise BusError(decode(ServiceError, first.payload).error)
         except ValidationError:
             text = first.payload.decode(errors="replace")[:200]
+            if text == ZENOH_TIMEOUT_REPLY:
+                # A queryable that was alive but did not answer in time: Zenoh's own error.
+                raise BusError(
+                    ErrorInfo(
+                        code=ErrorCode.SERVICE_UNAVAILABLE,
+                        message=f"{service} did not answer within {timeout:g} s",
+                    ),
+                    timed_out=True,
+                ) from None
             raise BusError(
                 ErrorInfo(code=ErrorCode.INTERNAL, message=f"{service} failed: {text}")
             ) from None
@@ -269,6 +350,7 @@ class InMemoryBus:
         self._subs: list[tuple[str, Callable[[Sample], None]]] = []
         self._queryables: list[tuple[str, Callable[[Query], None]]] = []
         self._tokens: list[str] = []
+        self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []
         self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix="membus")
 
     def publish(
@@ -310,6 +392,7 @@ class InMemoryBus:
         attachment: bytes | None = None,
         timeout: float,
         accept_any_key: bool = False,
+        cancel: Cancellation | None = None,
     ) -> list[Reply]:
         with self._lock:
             matched = [(p, h) for p, h in self._queryables if key_matches(p, key)]
@@ -330,10 +413,19 @@ class InMemoryBus:
         futures: list[Future[None]] = [
             self._pool.submit(h, q) for (_, h), q in zip(matched, queries, strict=True)
         ]
+        stopped = threading.Event()
+        if cancel is not None:
+            cancel.on_cancel(stopped.set)
+        deadline = time.monotonic() + timeout
         replies: list[Reply] = []
         for fut, q in zip(futures, queries, strict=True):
             try:
-                fut.result(timeout=timeout)
+                while not fut.done():
+                    left = deadline - time.monotonic()
+                    if left <= 0 or stopped.is_set():
+                        raise TimeoutError
+                    stopped.wait(min(left, 0.01))
+                fut.result()
             except TimeoutError:
                 continue
             except Exception:
@@ -345,7 +437,31 @@ class InMemoryBus:
     def declare_token(self, key: str) -> Closeable:
         with self._lock:
             self._tokens.append(key)
-        return _Handle(lambda: self._remove(self._tokens, key))
+        self._notify(key, alive=True)
+
+        def undeclare() -> None:
+            with self._lock:
+                if key not in self._tokens:
+                    return
+                self._tokens.remove(key)
+            self._notify(key, alive=False)
+
+        return _Handle(undeclare)
+
+    def watch_tokens(self, key: str, callback: Callable[[str, bool], None]) -> Closeable:
+        entry = (key, callback)
+        with self._lock:
+            self._watchers.append(entry)
+            present = [t for t in self._tokens if key_matches(key, t)]
+        for token in present:
+            callback(token, True)
+        return _Handle(lambda: self._remove(self._watchers, entry))
+
+    def _notify(self, token: str, *, alive: bool) -> None:
+        with self._lock:
+            targets = [cb for pattern, cb in self._watchers if key_matches(pattern, token)]
+        for callback in targets:
+            callback(token, alive)
 
     def alive(self, key: str, *, timeout: float) -> list[str]:
         with self._lock:

@@ -10,7 +10,7 @@ from typing import Any
 
 import zenoh
 
-from shared.bus import Closeable, Query, Reply, Sample, internal_error_reply
+from shared.bus import Cancellation, Closeable, Query, Reply, Sample, internal_error_reply
 from shared.settings import ZenohSettings
 
 log = logging.getLogger(__name__)
@@ -150,7 +150,12 @@ class ZenohBus:
         attachment: bytes | None = None,
         timeout: float,
         accept_any_key: bool = False,
+        cancel: Cancellation | None = None,
     ) -> list[Reply]:
+        token: zenoh.CancellationToken | None = None
+        if cancel is not None:
+            token = zenoh.CancellationToken()
+            cancel.on_cancel(token.cancel)
         replies: list[Reply] = []
         for reply in self.session.get(
             key,
@@ -159,6 +164,7 @@ class ZenohBus:
             timeout=timeout,
             target=zenoh.QueryTarget.BEST_MATCHING,
             accept_replies=zenoh.ReplyKeyExpr.ANY if accept_any_key else None,
+            cancellation_token=token,
         ):
             if reply.ok is not None:
                 s = reply.ok
@@ -176,6 +182,15 @@ class ZenohBus:
 
     def declare_token(self, key: str) -> Closeable:
         return _Declared(self.session.liveliness().declare_token(key))
+
+    def watch_tokens(self, key: str, callback: Callable[[str, bool], None]) -> Closeable:
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            except Exception:
+                log.exception("liveliness callback failed on %s", sample.key_expr)
+
+        return _Declared(self.session.liveliness().declare_subscriber(key, on_sample, history=True))
 
     def alive(self, key: str, *, timeout: float) -> list[str]:
         return [

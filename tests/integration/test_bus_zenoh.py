@@ -12,6 +12,7 @@ from shared import keys
 from shared.bus import (
     Bus,
     BusError,
+    Cancellation,
     InMemoryBus,
     Query,
     fetch_latched,
@@ -208,3 +209,82 @@ def test_latched_samples_come_from_the_key_or_from_a_bridge_style_cache(router: 
             assert fetch_latched(bus, "bot1/nothing", timeout=1) == []
         finally:
             bus.close()
+
+
+def test_a_cancelled_query_returns_at_once(buses: tuple[Bus, Bus]) -> None:
+    a, b = buses
+    release = threading.Event()
+
+    def slow(query: Query) -> None:
+        release.wait(5)
+        reply_model(query, SubmitReply(request_id="r1", accepted=True))
+
+    handle = a.serve("test/cancel/slow", slow)
+    _settle(a)
+    cancel = Cancellation()
+    threading.Timer(0.2, cancel.cancel).start()
+    started = time.monotonic()
+    try:
+        with pytest.raises(BusError) as caught:
+            query_model(
+                b, "test/cancel/slow", SubmitReply, timeout=5, service="slow", cancel=cancel
+            )
+        assert time.monotonic() - started < 2.0
+        assert "abandoned" in caught.value.error.message
+        assert not caught.value.timed_out
+    finally:
+        release.set()
+        handle.close()
+
+
+def test_no_answerer_and_a_timeout_are_told_apart(buses: tuple[Bus, Bus]) -> None:
+    a, b = buses
+    with pytest.raises(BusError) as missing:
+        query_model(b, "test/cancel/nobody", SubmitReply, timeout=2, service="nobody")
+    assert not missing.value.timed_out
+    assert "none is running" in missing.value.error.message
+
+    release = threading.Event()
+    handle = a.serve("test/cancel/late", lambda q: release.wait(3))
+    _settle(a)
+    try:
+        with pytest.raises(BusError) as late:
+            query_model(b, "test/cancel/late", SubmitReply, timeout=0.5, service="late")
+        assert late.value.timed_out
+        assert late.value.error.code is ErrorCode.SERVICE_UNAVAILABLE
+        assert "did not answer within 0.5 s" in late.value.error.message
+    finally:
+        release.set()
+        handle.close()
+
+
+def test_token_watchers_see_tokens_come_and_go(buses: tuple[Bus, Bus]) -> None:
+    a, b = buses
+    seen: list[tuple[str, bool]] = []
+    changed = threading.Condition()
+
+    def on_token(key: str, alive: bool) -> None:
+        with changed:
+            seen.append((key, alive))
+            changed.notify_all()
+
+    def wait_for(entry: tuple[str, bool]) -> None:
+        with changed:
+            assert changed.wait_for(lambda: entry in seen, timeout=5), seen
+
+    first = a.declare_token(keys.alive("navigator", "n1"))
+    _settle(a)
+    watch = b.watch_tokens(keys.alive("navigator"), on_token)
+    try:
+        wait_for((keys.alive("navigator", "n1"), True))  # already alive: from history
+        second = a.declare_token(keys.alive("navigator", "n2"))
+        wait_for((keys.alive("navigator", "n2"), True))
+        first.close()
+        wait_for((keys.alive("navigator", "n1"), False))
+        other = a.declare_token(keys.alive("vlm", "v1"))
+        _settle(a)
+        assert all("vlm" not in key for key, _ in seen)
+        other.close()
+        second.close()
+    finally:
+        watch.close()
