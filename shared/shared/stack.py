@@ -3,6 +3,12 @@
 ``make run`` calls :func:`main`; the end-to-end tests use :class:`Stack` directly with free
 loopback ports. Each process gets its settings through the same environment variables that
 compose would set, so this is also a readable map of how the services are wired together.
+
+Once up, a :class:`Stack` supervises its processes as compose's ``restart: unless-stopped``
+does: one that exits (a crash, a ``kill -9``, the router included) is reaped at once and started
+again after a backoff (:class:`RestartPolicy`, every step logged); one that keeps crashing
+makes the stack give up (:attr:`Stack.failed`), and :func:`main` then stops everything and
+exits non-zero. Tests take a process down for good with ``Stack.kill(name, restart=False)``.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import threading
 import time
 import urllib.error
 import urllib.request
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -29,7 +36,6 @@ from typing import IO
 from shared import keys
 from shared.bus import Bus
 from shared.messages import RobotStatus, decode
-from shared.runtime import wait_for_stop
 from shared.settings import ZenohSettings, configure_logging
 
 log = logging.getLogger("langnav.stack")
@@ -97,6 +103,22 @@ def router_process(port: int, *, timeout: float = 15.0) -> Iterator[str]:
             proc.wait(timeout=5)
 
 
+SUPERVISE_PERIOD_S = 0.1
+"""How often the supervisor looks for exited processes (and so reaps them)."""
+
+
+@dataclass(frozen=True)
+class RestartPolicy:
+    """How a stack brings back a process that exited: bounded retries with backoff."""
+
+    max_restarts: int = 5
+    """Restarts of one process allowed within ``window_s``; the next exit gives up."""
+    window_s: float = 120.0
+    backoff_s: float = 1.0
+    """Delay before a restart, doubled for each earlier exit of that process within the window."""
+    max_backoff_s: float = 16.0
+
+
 @dataclass
 class StackConfig:
     """Ports and options of one local system."""
@@ -117,6 +139,9 @@ class StackConfig:
     extra_processes: Mapping[str, Sequence[str]] = field(default_factory=dict)
     """More processes (name → command, e.g. a zenoh-bridge-ros2dds), started after the router
     and before the services with the same environment, stopped after them."""
+    restart: RestartPolicy | None = field(default_factory=RestartPolicy)
+    """How exited processes are restarted once the stack is up; None: never (each exit is
+    still reaped and logged)."""
 
     @property
     def router_endpoint(self) -> str:
@@ -135,8 +160,27 @@ class Stack:
     def __init__(self, config: StackConfig) -> None:
         self.config = config
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        """The running (or last) process of each name; a restart replaces it."""
+        self.restarts: dict[str, int] = {}
+        """How many times each process was started again."""
+        self.failed = threading.Event()
+        """Set when a process kept exiting and the stack gave up restarting it."""
+        self.failure: str | None = None
+        """Why the stack gave up, once :attr:`failed` is set."""
+        self._commands: dict[str, list[str]] = {}
+        self._environment: dict[str, str] | None = None
         self._pumps: list[threading.Thread] = []
-        self._logs: list[IO[bytes]] = []
+        self._logs: dict[str, IO[bytes]] = {}
+        # Supervision state, under _lock (the supervisor thread, kill(), restart(), stop()).
+        self._lock = threading.Lock()
+        self._stopping = threading.Event()
+        self._supervisor: threading.Thread | None = None
+        self._held: set[str] = set()
+        """Processes kill(restart=False) took down: left down until restart()."""
+        self._down: set[str] = set()
+        """Processes whose exit was seen and handled (a restart due, held or given up)."""
+        self._due: dict[str, float] = {}
+        self._exits: dict[str, deque[float]] = {}
 
     def environment(self) -> dict[str, str]:
         """Return the environment every process of this stack gets."""
@@ -182,20 +226,27 @@ class Stack:
         except BaseException:
             self.stop()
             raise
+        self._supervisor = threading.Thread(target=self._supervise, name="supervisor", daemon=True)
+        self._supervisor.start()
 
     def _spawn(self, name: str, module: str) -> None:
         self._spawn_command(name, [sys.executable, "-m", module])
 
     def _spawn_command(self, name: str, command: list[str]) -> None:
+        self._commands[name] = command
         out: int | IO[bytes] = subprocess.PIPE
         if self.config.log_dir is not None:
-            self.config.log_dir.mkdir(parents=True, exist_ok=True)
-            handle = open(self.config.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
-            self._logs.append(handle)
+            handle = self._logs.get(name)
+            if handle is None:
+                self.config.log_dir.mkdir(parents=True, exist_ok=True)
+                handle = open(self.config.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
+                self._logs[name] = handle
             out = handle
+        if self._environment is None:
+            self._environment = self.environment()  # once: a restart gets what the start got
         proc = subprocess.Popen(
             command,
-            env=self.environment(),
+            env=self._environment,
             stdout=out,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
@@ -265,8 +316,106 @@ class Stack:
             for log in sorted(log_dir.glob("*.log"))
         )
 
+    def kill(self, name: str, sig: int = signal.SIGKILL, *, restart: bool = True) -> None:
+        """Send ``sig`` to process ``name``; with ``restart=False`` it stays down until
+        :meth:`restart` (the supervisor leaves it alone)."""
+        with self._lock:
+            if restart:
+                self._held.discard(name)
+            else:
+                self._held.add(name)
+            proc = self.processes[name]
+            if proc.poll() is None:
+                proc.send_signal(sig)
+
+    def restart(self, name: str, *, timeout: float = 10.0) -> None:
+        """Start process ``name`` again now, once its last process has exited."""
+        with self._lock:
+            self.processes[name].wait(timeout=timeout)
+            self._held.discard(name)
+            self._down.discard(name)
+            self._due.pop(name, None)
+            self._respawn(name, "restart() asked for it")
+
+    def end_supervision(self) -> None:
+        """Restart nothing from now on (safe in a signal handler; :meth:`stop` does it too)."""
+        self._stopping.set()
+
+    def _supervise(self) -> None:
+        """Reap every process that exits, restart it after a backoff or give up (a thread)."""
+        while not self._stopping.wait(SUPERVISE_PERIOD_S):
+            with self._lock:
+                if self._stopping.is_set():
+                    return
+                now = time.monotonic()
+                for name in list(self.processes):
+                    self._look_after(name, now)
+
+    def _look_after(self, name: str, now: float) -> None:
+        if name in self._down:
+            due = self._due.get(name)
+            if due is not None and now >= due and not self.failed.is_set():
+                del self._due[name]
+                self._respawn(name, "after its backoff")
+            return
+        code = self.processes[name].poll()  # reaps it: no zombie
+        if code is None:
+            return
+        self._down.add(name)
+        how = _exit_text(code)
+        policy = self.config.restart
+        if name in self._held:
+            log.info("%s exited (%s); held down, not restarting it", name, how)
+            return
+        if policy is None or self.failed.is_set():
+            log.warning("%s exited (%s); not restarting it (restarts are off)", name, how)
+            return
+        exits = self._exits.setdefault(name, deque())
+        exits.append(now)
+        while exits[0] < now - policy.window_s:
+            exits.popleft()
+        if len(exits) > policy.max_restarts:
+            self.failure = (
+                f"{name} exited {len(exits)} times within {policy.window_s:g} s (last: {how}); "
+                f"giving up after {policy.max_restarts} restarts"
+            )
+            log.error("%s", self.failure)
+            self.failed.set()
+            return
+        delay = min(policy.backoff_s * 2 ** (len(exits) - 1), policy.max_backoff_s)
+        self._due[name] = now + delay
+        log.warning(
+            "%s exited (%s); restarting it in %.1f s (restart %d of at most %d within %g s)",
+            name,
+            how,
+            delay,
+            len(exits),
+            policy.max_restarts,
+            policy.window_s,
+        )
+
+    def _respawn(self, name: str, why: str) -> None:
+        handle = self._logs.get(name)
+        if handle is not None:
+            handle.write(f"--- langnav.stack: restarting {name} ({why})\n".encode())
+            handle.flush()
+        try:
+            self._spawn_command(name, self._commands[name])
+        except OSError as exc:
+            # Seen as one more exit on the next look: the backoff and the bound apply.
+            log.error("could not start %s again: %s", name, exc)
+            self._down.discard(name)
+            return
+        self._down.discard(name)
+        self.restarts[name] = self.restarts.get(name, 0) + 1
+        log.warning("restarted %s (pid %d, %s)", name, self.processes[name].pid, why)
+
     def stop(self, *, timeout: float = 10.0) -> None:
         """Stop every process: SIGINT in reverse start order, then SIGKILL after ``timeout``."""
+        with self._lock:
+            self._stopping.set()  # no restart from here on
+        if self._supervisor is not None:
+            self._supervisor.join(timeout=5)
         for proc in reversed(self.processes.values()):
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
@@ -280,8 +429,9 @@ class Stack:
                 proc.wait(timeout=5)
         for pump in self._pumps:
             pump.join(timeout=2)
-        for handle in self._logs:
+        for handle in self._logs.values():
             handle.close()
+        self._logs.clear()
         self.processes.clear()
 
     def __enter__(self) -> Stack:
@@ -301,6 +451,16 @@ def _frames_ok(bus: Bus, robot: str) -> bool:
     return any(r.ok and decode(RobotStatus, r.payload).frames_ok for r in replies)
 
 
+def _exit_text(code: int) -> str:
+    """Say how a process ended from its Popen return code."""
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
+
+
 def _pump(name: str, stream: IO[bytes]) -> None:
     """Copy a child's output to ours, each line prefixed with the child's name."""
     prefix = f"[{name}] ".encode()
@@ -311,12 +471,22 @@ def _pump(name: str, stream: IO[bytes]) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """Run the whole system on the simulator until Ctrl-C."""
+    """Run the whole system on the simulator until Ctrl-C (or until a process keeps crashing)."""
     parser = argparse.ArgumentParser(prog="langnav-stack", description=__doc__)
     parser.add_argument("--router-port", type=int, default=7447)
     parser.add_argument("--gateway-port", type=int, default=8000)
     parser.add_argument("--vlm-server-port", type=int, default=8001)
     parser.add_argument("--robot", action="append", dest="robots", help="robot name (repeatable)")
+    default = RestartPolicy()
+    parser.add_argument(
+        "--max-restarts",
+        type=int,
+        default=default.max_restarts,
+        help="restarts of one crashed process allowed within --restart-window (0: none); "
+        "one more crash stops everything (default %(default)s)",
+    )
+    parser.add_argument("--restart-window", type=float, default=default.window_s, metavar="S")
+    parser.add_argument("--restart-backoff", type=float, default=default.backoff_s, metavar="S")
     args = parser.parse_args(argv)
     configure_logging("INFO")
     stack = Stack(
@@ -325,19 +495,36 @@ def main(argv: Sequence[str] | None = None) -> None:
             gateway_port=args.gateway_port,
             vlm_server_port=args.vlm_server_port,
             robots=tuple(args.robots or ["bot1"]),
+            restart=RestartPolicy(
+                max_restarts=args.max_restarts,
+                window_s=args.restart_window,
+                backoff_s=args.restart_backoff,
+            ),
         )
     )
-    # Ctrl-C reaches the whole process group; ignore it until we are ready to stop cleanly.
+    # Ctrl-C reaches the whole process group; ignore it until we are ready to stop cleanly,
+    # and restart none of the processes it stops.
     stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+
+    def on_signal(*_: object) -> None:
+        stack.end_supervision()
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     try:
         stack.start(timeout=120.0)
     except (TimeoutError, RuntimeError) as exc:
         log.error("could not start langnav: %s", exc)
         raise SystemExit(1) from None
     log.info("langnav is up: chat at %s (Ctrl-C to stop)", stack.config.gateway_url)
-    wait_for_stop(stop)
+    # Polled, not one unbounded wait: a signal may land on another thread (shared.runtime).
+    while not (stop.wait(timeout=0.2) or stack.failed.is_set()):
+        pass
+    if stack.failed.is_set():
+        log.error("stopping langnav: %s", stack.failure)
+        stack.stop()
+        raise SystemExit(1)
     log.info("stopping langnav")
     stack.stop()
 
