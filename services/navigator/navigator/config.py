@@ -23,6 +23,11 @@ class NavigatorSettings(BaseSettings):
     """Pause before asking for the result again after the bridge answered with an error."""
     cancel_timeout_s: float = Field(default=5.0, gt=0)
     """How long Nav2 may take to answer a cancel request."""
+    status_timeout_s: float = Field(default=2.0, gt=0)
+    """How long the robot's latched action status (GoalStatusArray) may take to answer."""
+    status_grace_s: float = Field(default=2.0, gt=0)
+    """How long a goal's result may lag behind the robot's status saying it ended; past it the
+    result is reported from the status alone (Nav2's error code and message unknown)."""
     instance: str = Field(default_factory=default_instance, pattern=r"^[A-Za-z0-9_.-]+$")
     """Instance name of the liveliness token ``langnav/v1/alive/navigator/<instance>``."""
     log_level: str = "INFO"

@@ -1,8 +1,10 @@
 """A NavigateToPose action server on the bridge keys, speaking CDR: the robot-side test double.
 
-``FakeNav2`` serves ``send_goal`` / ``get_result`` / ``cancel_goal`` and publishes feedback
-exactly as zenoh-bridge-ros2dds exposes a Nav2 server, with the real message types encoded by
-``RosCodec``; the test decides when goals finish. It works on any ``Bus`` (in-memory or Zenoh).
+``FakeNav2`` serves ``send_goal`` / ``get_result`` / ``cancel_goal``, publishes feedback and its
+``GoalStatusArray`` on ``status`` on every change (latched: a query on the key answers the last
+one, as the simulator's does) exactly as zenoh-bridge-ros2dds exposes a Nav2 server, with the
+real message types encoded by ``RosCodec``; the test decides when goals finish. It works on any
+``Bus`` (in-memory or Zenoh).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from shared.ros import (
     CancelReturn,
     GoalStatus,
     RosCodec,
+    goal_status_array,
     now_stamp,
     pose_stamped,
 )
@@ -39,9 +42,11 @@ WAIT_S = 5.0
 @dataclass
 class _Goal:
     request: object
+    stamp: dict[str, int]
     status: int = GoalStatus.EXECUTING
     error_code: int = 0
     error_msg: str = ""
+    result_forgotten: bool = False
 
 
 class FakeNav2:
@@ -56,6 +61,9 @@ class FakeNav2:
         failed_result_queries: int = 0,
         running_result_queries: int = 0,
         hold_cancels: threading.Event | None = None,
+        hold_results: threading.Event | None = None,
+        linger_canceling: bool = False,
+        serve_status: bool = True,
     ) -> None:
         self.bus = bus
         self.codec = RosCodec(robot.ros_distro)
@@ -65,18 +73,24 @@ class FakeNav2:
         self.failed_result_queries = failed_result_queries
         self.running_result_queries = running_result_queries
         self.hold_cancels = hold_cancels
+        self.hold_results = hold_results
+        self.linger_canceling = linger_canceling
         self.goals: dict[bytes, _Goal] = {}
         self.cancels: list[bytes] = []
         self.result_queries = 0
         self._cond = threading.Condition()
+        self._latest_status: bytes | None = None
+        self._status_lock = threading.Lock()
         self._handles = [
             bus.serve(self.keys.send_goal, self._on_send_goal),
-            bus.serve(self.keys.get_result, self._on_get_result),
             bus.serve(self.keys.cancel_goal, self._on_cancel_goal),
         ]
+        self._result_handle = bus.serve(self.keys.get_result, self._on_get_result)
+        if serve_status:
+            self._handles.append(bus.serve(self.keys.status, self._on_status_query))
 
     def close(self) -> None:
-        for handle in self._handles:
+        for handle in [*self._handles, self._result_handle]:
             handle.close()
         with self._cond:
             for goal in self.goals.values():
@@ -84,16 +98,45 @@ class FakeNav2:
                     goal.status = GoalStatus.ABORTED
             self._cond.notify_all()
 
+    def stop_results(self) -> None:
+        """Stop answering get_result (a restarting bridge has no queryable for it)."""
+        self._result_handle.close()
+
+    def start_results(self) -> None:
+        """Answer get_result again (the bridge is back)."""
+        self._result_handle = self.bus.serve(self.keys.get_result, self._on_get_result)
+
+    def _publish_status(self) -> None:
+        # Outside the goal lock, like an action server publishing after a transition.
+        with self._status_lock:
+            with self._cond:
+                entries = [
+                    (goal_id, g.stamp["sec"], g.stamp["nanosec"], int(g.status))
+                    for goal_id, g in self.goals.items()
+                ]
+            payload = goal_status_array(entries)
+            self._latest_status = payload
+            self.bus.publish(self.keys.status, payload)
+
+    def _on_status_query(self, query: Query) -> None:
+        with self._status_lock:
+            latest = self._latest_status
+        if latest is not None:  # nothing published yet: no reply, like an empty cache
+            query.reply(latest)
+
     def _reply(self, query: Query, typename: str, values: dict) -> None:
         query.reply(self.codec.encode(self.codec.build(typename, values)))
 
     def _on_send_goal(self, query: Query) -> None:
         request = self.codec.decode(query.payload, NTP_SEND_GOAL_REQUEST)
+        stamp = now_stamp()
         with self._cond:
             if self.accept:
-                self.goals[bytes(bytearray(request.goal_id.uuid))] = _Goal(request)
+                self.goals[bytes(bytearray(request.goal_id.uuid))] = _Goal(request, stamp)
             self._cond.notify_all()
-        self._reply(query, NTP_SEND_GOAL_RESPONSE, {"accepted": self.accept, "stamp": now_stamp()})
+        self._reply(query, NTP_SEND_GOAL_RESPONSE, {"accepted": self.accept, "stamp": stamp})
+        if self.accept:
+            self._publish_status()
 
     def _on_get_result(self, query: Query) -> None:
         goal_id = bytes(
@@ -102,13 +145,17 @@ class FakeNav2:
         with self._cond:
             self.result_queries += 1
             self._cond.notify_all()
+        if self.hold_results is not None:
+            # A result query stuck somewhere between the robot and the navigator.
+            assert self.hold_results.wait(WAIT_S)
+        with self._cond:
             if self.failed_result_queries > 0:
                 # What the bridge answers once its own queries_timeout expires.
                 self.failed_result_queries -= 1
                 query.reply_err(b"Timeout on get_result")
                 return
             goal = self.goals.get(goal_id)
-            if goal is None:
+            if goal is None or goal.result_forgotten:
                 self._reply(query, NTP_GET_RESULT_RESPONSE, {"status": GoalStatus.UNKNOWN})
                 return
             if self.running_result_queries > 0:
@@ -139,16 +186,21 @@ class FakeNav2:
             goal = self.goals.get(goal_id)
             if goal is None:
                 code = CancelReturn.ERROR_UNKNOWN_GOAL_ID
-            elif goal.status in TERMINAL_STATUSES:
+            elif goal.status not in (GoalStatus.ACCEPTED, GoalStatus.EXECUTING):
+                # rcl_action's answer for a goal that is not cancelable: ended, or canceling.
                 code = CancelReturn.ERROR_GOAL_TERMINATED
             else:
                 code = CancelReturn.ERROR_NONE
-                goal.status = GoalStatus.CANCELED
-                canceling.append({"goal_id": {"uuid": list(goal_id)}, "stamp": now_stamp()})
+                goal.status = GoalStatus.CANCELING
+                canceling.append({"goal_id": {"uuid": list(goal_id)}, "stamp": goal.stamp})
             self._cond.notify_all()
         self._reply(
             query, CANCEL_GOAL_RESPONSE, {"return_code": code, "goals_canceling": canceling}
         )
+        if canceling:
+            self._publish_status()
+            if not self.linger_canceling:
+                self.finish(goal_id, GoalStatus.CANCELED)
 
     def wait_goal(self, index: int = 0) -> bytes:
         with self._cond:
@@ -182,6 +234,16 @@ class FakeNav2:
             goal = self.goals[goal_id]
             goal.status, goal.error_code, goal.error_msg = status, error_code, error_msg
             self._cond.notify_all()
+        self._publish_status()
+
+    def forget_result(self, goal_id: bytes) -> None:
+        """Answer get_result for the goal with UNKNOWN, its status still listed."""
+        with self._cond:
+            self.goals[goal_id].result_forgotten = True
+
+    def status_of(self, goal_id: bytes) -> int:
+        with self._cond:
+            return self.goals[goal_id].status
 
 
 @pytest.fixture

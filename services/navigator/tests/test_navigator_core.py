@@ -9,15 +9,21 @@ import pytest
 from navigator.core import (
     GoalTracker,
     NavigationRun,
+    StatusEnds,
+    adopted_goal_id,
     cancel_reply_from_response,
     failed_result,
     feedback_goal_id,
     get_result_values,
     progress_from_feedback,
     result_from_response,
+    result_from_status,
     result_pending,
+    running_goals,
     send_goal_values,
+    status_in,
     timeout_result,
+    unknown_goal_result,
 )
 from shared.action import cancel_goal_values, goal_id_text, new_goal_id
 from shared.messages import NavGoal, NavigateCommand, NavOutcome, NavProgress, Point3, Pose2D
@@ -221,21 +227,131 @@ def test_timeout_and_failed_results() -> None:
     assert failed.outcome is NavOutcome.ABORTED and failed.error_msg == "garbled"
 
 
+def cancel_response(code: int, canceling: list[bytes]) -> object:
+    listed = [{"goal_id": {"uuid": list(g)}, "stamp": {"sec": 1, "nanosec": 0}} for g in canceling]
+    return roundtrip(JAZZY, CANCEL_GOAL_RESPONSE, {"return_code": code, "goals_canceling": listed})
+
+
 @pytest.mark.parametrize(
-    ("code", "accepted", "text"),
+    ("code", "canceling", "known", "accepted", "text"),
     [
-        (CancelReturn.ERROR_NONE, True, "canceling"),
-        (CancelReturn.ERROR_REJECTED, False, "rejected"),
-        (CancelReturn.ERROR_UNKNOWN_GOAL_ID, False, "does not know"),
-        (CancelReturn.ERROR_GOAL_TERMINATED, False, "already finished"),
-        (9, False, "code 9"),
+        (CancelReturn.ERROR_NONE, [GOAL_ID], None, True, "the goal is CANCELING"),
+        (CancelReturn.ERROR_NONE, [], None, False, "without listing the goal"),
+        (CancelReturn.ERROR_NONE, [bytes(16)], None, False, "without listing the goal"),
+        (CancelReturn.ERROR_REJECTED, [], None, False, "rejected"),
+        (CancelReturn.ERROR_UNKNOWN_GOAL_ID, [], None, False, "does not know"),
+        (CancelReturn.ERROR_GOAL_TERMINATED, [], None, False, "canceling or has ended"),
+        (
+            CancelReturn.ERROR_GOAL_TERMINATED,
+            [],
+            GoalStatus.CANCELING,
+            False,
+            "already canceling",
+        ),
+        (CancelReturn.ERROR_GOAL_TERMINATED, [], GoalStatus.SUCCEEDED, False, "(SUCCEEDED)"),
+        (9, [], None, False, "code 9"),
     ],
 )
-def test_cancel_response_maps_return_codes(code: int, accepted: bool, text: str) -> None:
-    response = roundtrip(JAZZY, CANCEL_GOAL_RESPONSE, {"return_code": code})
-    reply = cancel_reply_from_response("r1", response)
+def test_cancel_response_maps_return_codes(
+    code: int, canceling: list[bytes], known: GoalStatus | None, accepted: bool, text: str
+) -> None:
+    response = cancel_response(code, canceling)
+    reply = cancel_reply_from_response("r1", GOAL_ID, response, known=known)
     assert reply.accepted is accepted
     assert text in reply.message
+
+
+def test_an_accepted_cancel_does_not_claim_the_robot_stopped() -> None:
+    reply = cancel_reply_from_response("r1", GOAL_ID, cancel_response(0, [GOAL_ID]))
+    assert "stopped only once the goal's result says CANCELED" in reply.message
+
+
+def test_adopted_goal_id_is_read_from_its_text() -> None:
+    assert adopted_goal_id(command()) is None
+    adopt = command().model_copy(update={"adopt_goal_id": goal_id_text(GOAL_ID)})
+    assert adopted_goal_id(adopt) == GOAL_ID
+    with pytest.raises(ValueError, match="adopt_goal_id: 'nope' is not a goal id"):
+        adopted_goal_id(command().model_copy(update={"adopt_goal_id": "nope"}))
+
+
+@pytest.mark.parametrize(
+    ("status", "outcome", "text"),
+    [
+        (GoalStatus.SUCCEEDED, NavOutcome.SUCCEEDED, ""),
+        (GoalStatus.CANCELED, NavOutcome.CANCELED, "status says the goal was CANCELED"),
+        (GoalStatus.ABORTED, NavOutcome.ABORTED, "status says Nav2 ABORTED the goal"),
+    ],
+)
+def test_a_status_only_end_says_what_the_robot_said(
+    status: GoalStatus, outcome: NavOutcome, text: str
+) -> None:
+    result = result_from_status("r1", status, final_pose=Pose2D(x=1.0, y=2.0))
+    assert (result.outcome, result.error_code) == (outcome, 0)
+    assert text in result.error_msg if text else result.error_msg == ""
+    assert result.final_pose == Pose2D(x=1.0, y=2.0)
+
+
+def test_a_status_only_end_of_a_preempted_goal_is_canceled() -> None:
+    result = result_from_status("r1", GoalStatus.ABORTED, preempted_by="r2")
+    assert result.outcome is NavOutcome.CANCELED and "r2" in result.error_msg
+    succeeded = result_from_status("r1", GoalStatus.SUCCEEDED, preempted_by="r2")
+    assert succeeded.outcome is NavOutcome.SUCCEEDED
+
+
+@pytest.mark.parametrize("status", [GoalStatus.EXECUTING, GoalStatus.CANCELING, GoalStatus.UNKNOWN])
+def test_a_running_status_is_no_end(status: GoalStatus) -> None:
+    with pytest.raises(ValueError, match="not a final status"):
+        result_from_status("r1", status)
+
+
+def test_a_goal_the_server_forgot_is_an_abort_saying_the_end_is_unknown() -> None:
+    result = unknown_goal_result("r1", goal_id_text(GOAL_ID))
+    assert result.outcome is NavOutcome.ABORTED
+    assert goal_id_text(GOAL_ID) in result.error_msg and "unknown" in result.error_msg
+
+
+def test_status_in_takes_the_furthest_status_and_running_goals_lists_running_ones() -> None:
+    other = bytes(16)
+    old = [(GOAL_ID, 1, 0, int(GoalStatus.EXECUTING)), (other, 1, 0, int(GoalStatus.ABORTED))]
+    new = [(GOAL_ID, 1, 0, int(GoalStatus.SUCCEEDED))]
+    assert status_in([old, new], GOAL_ID) is GoalStatus.SUCCEEDED
+    assert status_in([new, old], GOAL_ID) is GoalStatus.SUCCEEDED
+    assert status_in([new], other) is None
+    assert status_in([], GOAL_ID) is None
+    assert running_goals(old) == [(GOAL_ID, GoalStatus.EXECUTING)]
+    assert running_goals([(GOAL_ID, 1, 0, 3), (other, 1, 0, 1), (bytes(15) + b"x", 1, 0, 9)]) == [
+        (GOAL_ID, GoalStatus.CANCELING),
+        (other, GoalStatus.ACCEPTED),
+    ]
+
+
+def test_a_run_keeps_the_first_end_the_status_told() -> None:
+    run = NavigationRun("bot1", "r1", GOAL_ID, adopted=True)
+    assert run.robot_status is None
+    assert not run.note_status(GoalStatus.EXECUTING)
+    assert run.robot_status is GoalStatus.EXECUTING
+    assert run.note_status(GoalStatus.CANCELED)
+    assert not run.note_status(GoalStatus.CANCELED)
+    assert not run.note_status(GoalStatus.EXECUTING)  # a late sample takes nothing back
+    assert run.robot_status is GoalStatus.CANCELED
+    done = NavigationRun("bot1", "r2", GOAL_ID)
+    done.emit_result(timeout_result("r2", 1.0), lambda result: None)
+    assert not done.note_status(GoalStatus.SUCCEEDED)  # its result is out already
+
+
+def test_status_ends_are_due_after_their_grace_unless_the_result_came() -> None:
+    ends = StatusEnds(grace_s=2.0)
+    first, second = NavigationRun("bot1", "r1", GOAL_ID), NavigationRun("bot1", "r2", bytes(16))
+    assert ends.next_due() is None
+    ends.add(first, now=10.0)
+    ends.add(second, now=11.0)
+    ends.add(first, now=11.5)  # a repeated end keeps its first grace
+    assert ends.next_due() == 12.0
+    assert ends.pop_due(11.9) == []
+    assert ends.pop_due(12.0) == [first]
+    second.emit_result(timeout_result("r2", 1.0), lambda result: None)
+    assert ends.pop_due(12.5) == []  # its result came: dropped, not due
+    assert ends.next_due() is None
 
 
 def progress(distance: float) -> NavProgress:
@@ -267,9 +383,9 @@ def test_tracker_keeps_one_active_goal_per_robot() -> None:
     first = NavigationRun("bot1", "r1", new_goal_id())
     second = NavigationRun("bot1", "r2", new_goal_id())
     other_robot = NavigationRun("bot2", "r1", new_goal_id())
-    assert tracker.register(first)
-    assert not tracker.register(NavigationRun("bot1", "r1", new_goal_id()))
-    assert tracker.register(second) and tracker.register(other_robot)
+    assert tracker.register(first) is None
+    assert tracker.register(NavigationRun("bot1", "r1", new_goal_id())) is first
+    assert tracker.register(second) is None and tracker.register(other_robot) is None
     assert tracker.activate(first) is None
     assert tracker.activate(other_robot) is None
     assert tracker.activate(second) is first
@@ -295,3 +411,35 @@ def test_a_finished_run_is_not_preempted() -> None:
     tracker.register(second)
     assert tracker.activate(second) is None
     assert first.preempted_by is None
+
+
+def test_tracker_finds_a_conflict_by_request_or_goal() -> None:
+    tracker = GoalTracker()
+    first = NavigationRun("bot1", "r1", GOAL_ID)
+    assert tracker.register(first) is None
+    same_goal = NavigationRun("bot1", "r9", GOAL_ID, adopted=True)
+    assert tracker.conflict(same_goal) is first
+    assert tracker.register(same_goal) is first
+    assert tracker.by_goal(GOAL_ID) is first
+    first.emit_result(timeout_result("r1", 1.0), lambda result: None)
+    # A finished run is in nobody's way; the goal may be followed again (re-adopted).
+    assert tracker.by_request("bot1", "r1") is None
+    again = NavigationRun("bot1", "r1", GOAL_ID, adopted=True)
+    assert tracker.register(again) is None
+    tracker.remove(first)  # the old run's thread ends late: the new run stays
+    assert tracker.by_goal(GOAL_ID) is again
+    assert tracker.runs() == [again] and tracker.runs("bot2") == []
+
+
+def test_an_adopted_run_becomes_active_only_if_the_robot_has_none() -> None:
+    tracker = GoalTracker()
+    sent = NavigationRun("bot1", "r1", new_goal_id())
+    adopted = NavigationRun("bot1", "r2", new_goal_id(), adopted=True)
+    tracker.register(sent)
+    tracker.register(adopted)
+    tracker.activate(sent)
+    assert not tracker.activate_if_idle(adopted)
+    assert tracker.active("bot1") is sent and sent.preempted_by is None
+    sent.emit_result(timeout_result("r1", 1.0), lambda result: None)
+    assert tracker.activate_if_idle(adopted)
+    assert tracker.active("bot1") is adopted
