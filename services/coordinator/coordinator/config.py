@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from coordinator.core.lifecycle import BusyPolicy
 from shared.messages import GroundingMethod
 from shared.settings import RobotConfig, ZenohSettings, default_instance, default_robots
+
+
+def default_journal_path() -> Path:
+    """Return ``$XDG_STATE_HOME/langnav/coordinator/journal.sqlite3`` (``~/.local/state``)."""
+    state = os.environ.get("XDG_STATE_HOME", "")
+    # The XDG spec ignores a relative value.
+    base = Path(state) if os.path.isabs(state) else Path.home() / ".local" / "state"
+    return base / "langnav" / "coordinator" / "journal.sqlite3"
 
 
 class CoordinatorSettings(BaseSettings):
@@ -45,7 +56,15 @@ class CoordinatorSettings(BaseSettings):
     progress_interval_s: float = Field(default=0.5, ge=0)
     """Minimum spacing of navigation progress events (2 Hz by default)."""
     journal_size: int = Field(default=200, ge=1)
-    """Requests kept per robot for record queries (oldest finished ones are dropped first)."""
+    """Requests kept per robot, in memory and in the journal file (oldest finished ones are
+    dropped first)."""
+    journal_path: Path = Field(default_factory=default_journal_path)
+    """The SQLite file (WAL mode) journaling every request and its events across restarts."""
+    journal_max_age_s: float = Field(default=7 * 24 * 3600.0, gt=0)
+    """Finished requests are forgotten by the journal file this long after they ended."""
+    journal_fsync: bool = False
+    """Sync the journal to the disk at each commit: survives a power cut, not only a crash of
+    the coordinator, at a few ms per write instead of ~0.1 ms."""
     busy_policy: BusyPolicy = BusyPolicy.PREEMPT
     """What a request does when its robot is busy."""
     grounding_method: GroundingMethod | None = None

@@ -20,6 +20,7 @@ import uuid
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from enum import StrEnum
+from typing import Protocol
 
 from shared.messages import (
     Detection,
@@ -83,6 +84,31 @@ def choose_detection(detections: Sequence[Detection]) -> Detection:
     return max(detections, key=area)  # max keeps the first of equal areas
 
 
+def after_restart(run: RequestRun) -> ErrorInfo | None:
+    """Decide what a restarted coordinator does with an unfinished run from its journal.
+
+    None: the robot has the run's goal, so it is followed to its end. Otherwise the error to
+    end it with: nothing carries it on.
+    """
+    if run.stage is RequestStage.NAVIGATING and run.goal_id is not None:
+        return None
+    if run.stage is RequestStage.NAVIGATING:
+        message = "The coordinator restarted before the robot confirmed a goal for the request"
+    else:
+        message = f"The coordinator restarted before the robot had a goal (while {run.stage})"
+    return ErrorInfo(code=ErrorCode.INTERRUPTED, message=message)
+
+
+class RunJournal(Protocol):
+    """Where requests are kept durably (the coordinator's journal file)."""
+
+    def opened(self, run: RequestRun, event: RequestEvent) -> None:
+        """Keep a new request and its ``accepted`` event before it is published; raise if not."""
+
+    def updated(self, run: RequestRun) -> None:
+        """Keep the run's goal id and pending cancel reason (never raises)."""
+
+
 class RequestRun:
     """One request's state and event stream."""
 
@@ -113,6 +139,7 @@ class RequestRun:
         self._label: str | None = None
         self._cancel_reason: str | None = None
         self._goal_id: str | None = None
+        self._journal: RunJournal | None = None
         self._stop_listeners: list[Callable[[], None]] = []
         self._last_progress: float | None = None
         # Re-entrant: a publisher may read the run (record, stage) while an event is emitted.
@@ -148,6 +175,49 @@ class RequestRun:
         """Remember the robot's goal id: the robot can be asked about it, and stopped, by it."""
         with self._lock:
             self._goal_id = goal_id
+            journal = self._journal
+        if journal is not None:
+            journal.updated(self)
+
+    def keep_in(self, journal: RunJournal) -> None:
+        """Journal the request: its acceptance before it is published, its goal id and a
+        pending cancel as they change (its later events are the publisher's to journal)."""
+        with self._lock:
+            self._journal = journal
+
+    @classmethod
+    def restore(
+        cls,
+        record: RequestRecord,
+        *,
+        navigate: bool,
+        cancel_reason: str | None,
+        publish: Callable[[RequestEvent], None],
+        progress_interval_s: float = 0.5,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> RequestRun:
+        """Rebuild a run from its journaled record: its next event follows the last one kept."""
+        run = cls(
+            robot=record.robot,
+            request_id=record.request_id,
+            text=record.text,
+            publish=publish,
+            progress_interval_s=progress_interval_s,
+            clock=clock,
+            created=record.created,
+            navigate=navigate,
+        )
+        run._events = list(record.events)
+        run._stage = record.stage
+        run._reply = record.reply
+        run._goal_id = record.goal_id
+        run._cancel_reason = cancel_reason
+        run._label = next(
+            (e.detection.label for e in reversed(record.events) if e.detection is not None), None
+        )
+        if record.stage.terminal:
+            run._ended.set()
+        return run
 
     def record(self) -> RequestRecord:
         """Return everything known about the request."""
@@ -166,11 +236,14 @@ class RequestRun:
     # ------------------------------------------------------------ transitions
 
     def accept(self) -> None:
-        """Emit the ``accepted`` event (seq 0)."""
+        """Emit the ``accepted`` event (seq 0), journaled first when the run is kept in one.
+
+        A journal's error propagates and the request stays unaccepted (no event).
+        """
         with self._lock:
             if self._events:
                 raise ValueError(f"request {self.request_id} was already accepted")
-            self._emit(RequestStage.ACCEPTED, f"Request accepted: “{self.text}”")
+            self._emit(RequestStage.ACCEPTED, f"Request accepted: “{self.text}”", durable=True)
 
     def advance(
         self,
@@ -284,6 +357,9 @@ class RequestRun:
             if self._stage is not RequestStage.NAVIGATING:
                 self._end(RequestStage.CANCELED, f"Canceled: {reason}")
                 return CancelOutcome.CANCELED
+            if self._journal is not None:
+                # A restarted coordinator must know the robot is to be stopped, not followed.
+                self._journal.updated(self)
             self._wake()
             return CancelOutcome.PENDING
 
@@ -338,11 +414,13 @@ class RequestRun:
         progress: NavProgress | None = None,
         result: NavResult | None = None,
         error: ErrorInfo | None = None,
+        durable: bool = False,
     ) -> None:
         event = RequestEvent(
             request_id=self.request_id,
             robot=self.robot,
-            seq=len(self._events),
+            # After the last event kept: a restored run's journal may have lost one.
+            seq=self._events[-1].seq + 1 if self._events else 0,
             stage=stage,
             message=message,
             reply=reply,
@@ -352,6 +430,8 @@ class RequestRun:
             result=result,
             error=error,
         )
+        if durable and self._journal is not None:
+            self._journal.opened(self, event)
         self._events.append(event)
         self._stage = stage
         self._publish(event)
@@ -378,6 +458,7 @@ class RequestBook:
         self.policy = policy
         self._runs: OrderedDict[str, RequestRun] = OrderedDict()
         self._active: RequestRun | None = None
+        self._journal: RunJournal | None = None
         self._lock = threading.Lock()
 
     def open(self, run: RequestRun) -> RequestRun | None:
@@ -389,6 +470,8 @@ class RequestBook:
         with self._lock:
             if run.request_id in self._runs:
                 raise DuplicateRequest(f"request id {run.request_id} is already in use")
+            if self._journal is not None:
+                run.keep_in(self._journal)
             active = self._active_run()
             if active is not None and self.policy is BusyPolicy.REJECT:
                 raise RobotBusy(active.request_id)
@@ -397,6 +480,21 @@ class RequestBook:
             self._active = run
             self._evict()
         return active
+
+    def restore(self, runs: Sequence[RequestRun], journal: RunJournal) -> None:
+        """Take back the requests ``journal`` kept (oldest first) and keep new ones in it.
+
+        The caller ends or resumes every unfinished one (:func:`after_restart`); the newest
+        to be resumed is the robot's active request.
+        """
+        with self._lock:
+            self._journal = journal
+            for run in runs:
+                run.keep_in(journal)
+                self._runs[run.request_id] = run
+                if not run.terminal and after_restart(run) is None:
+                    self._active = run
+            self._evict()
 
     def get(self, request_id: str) -> RequestRun | None:
         """Return a request still in the journal."""
