@@ -80,6 +80,7 @@ class FakeNav2:
         self.result_queries = 0
         self._cond = threading.Condition()
         self._latest_status: bytes | None = None
+        self._generation = 0
         self._status_lock = threading.Lock()
         self._handles = [
             bus.serve(self.keys.send_goal, self._on_send_goal),
@@ -97,6 +98,14 @@ class FakeNav2:
                 if goal.status not in TERMINAL_STATUSES:
                     goal.status = GoalStatus.ABORTED
             self._cond.notify_all()
+
+    def restart(self) -> None:
+        """Forget every goal, as a restarted action server does; pending results never come."""
+        with self._cond:
+            self.goals.clear()
+            self._generation += 1
+            self._cond.notify_all()
+        self._publish_status()
 
     def stop_results(self) -> None:
         """Stop answering get_result (a restarting bridge has no queryable for it)."""
@@ -163,8 +172,12 @@ class FakeNav2:
                 self.running_result_queries -= 1
                 self._reply(query, NTP_GET_RESULT_RESPONSE, {"status": goal.status})
                 return
-            self._cond.wait_for(lambda: goal.status in TERMINAL_STATUSES, timeout=WAIT_S)
-            if goal.status not in TERMINAL_STATUSES:
+            generation = self._generation
+            self._cond.wait_for(
+                lambda: goal.status in TERMINAL_STATUSES or self._generation != generation,
+                timeout=WAIT_S,
+            )
+            if goal.status not in TERMINAL_STATUSES or self._generation != generation:
                 return
         result = (
             {"error_code": goal.error_code, "error_msg": goal.error_msg}

@@ -6,6 +6,7 @@ protocol and message types, with the test deciding when goals finish.
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable, Iterator
 
@@ -13,8 +14,9 @@ import pytest
 
 from navigator.adapters.service import NavigatorService
 from navigator.config import NavigatorSettings
+from navigator.core import send_goal_values
 from shared import keys
-from shared.action import goal_id_text
+from shared.action import goal_id_text, new_goal_id
 from shared.bus import BusError, InMemoryBus, Sample, query_model
 from shared.messages import (
     CancelReply,
@@ -31,9 +33,13 @@ from shared.messages import (
     encode,
 )
 from shared.ros import (
+    NTP_SEND_GOAL_REQUEST,
+    NTP_SEND_GOAL_RESPONSE,
     GoalStatus,
+    RosCodec,
 )
 from shared.settings import RobotConfig, RosDistro
+from shared.stack import wait_until
 
 WAIT_S = 5.0
 ROBOT = "bot1"
@@ -88,6 +94,8 @@ def settings(distro: RosDistro = RosDistro.JAZZY, **overrides: float) -> Navigat
         "result_timeout_s": 10.0,
         "result_retry_s": 0.05,
         "cancel_timeout_s": 2.0,
+        "status_timeout_s": 1.0,
+        "status_grace_s": 0.2,
     } | overrides
     return NavigatorSettings(
         robots=[RobotConfig(name=ROBOT, ros_distro=distro)], instance="test", **values
@@ -138,6 +146,32 @@ def navigate(
         timeout=WAIT_S,
         service="navigator",
     )
+
+
+def adopt(bus: InMemoryBus, request_id: str, goal_id: bytes | str) -> NavigateAccepted:
+    text = goal_id if isinstance(goal_id, str) else goal_id_text(goal_id)
+    command = NavigateCommand(
+        request_id=request_id, goal=NavGoal(position=Point3(x=4.7, y=-1.0)), adopt_goal_id=text
+    )
+    return query_model(
+        bus,
+        keys.navigate(ROBOT),
+        NavigateAccepted,
+        encode(command),
+        timeout=WAIT_S,
+        service="navigator",
+    )
+
+
+def goal_of_a_gone_navigator(bus: InMemoryBus) -> bytes:
+    """Send a goal the way a navigator since killed did: the real SendGoal on the action key."""
+    codec, goal_id = RosCodec(), new_goal_id()
+    command = NavigateCommand(request_id="old", goal=NavGoal(position=Point3(x=4.7, y=-1.0)))
+    request = codec.encode(codec.build(NTP_SEND_GOAL_REQUEST, send_goal_values(goal_id, command)))
+    action = keys.action_keys(ROBOT, "/navigate_to_pose")
+    (reply,) = bus.query(action.send_goal, request, timeout=WAIT_S)
+    assert codec.decode(reply.payload, NTP_SEND_GOAL_RESPONSE).accepted
+    return goal_id
 
 
 def cancel(bus: InMemoryBus, request_id: str) -> CancelReply:
@@ -207,10 +241,27 @@ def test_cancel_ends_the_goal_canceled(
     goal_id = nav2.wait_goal()
     reply = cancel(bus, "r1")
     assert reply.request_id == "r1" and reply.accepted
+    assert "CANCELING" in reply.message  # accepted: Nav2 took the cancel, no more
     assert nav2.cancels == [goal_id]
     result = outputs.wait_result("r1")
     assert result.outcome is NavOutcome.CANCELED
     assert outputs.results("r1") == [result]
+
+
+def test_a_second_cancel_of_a_canceling_goal_says_so(
+    bus: InMemoryBus, navigator: NavigatorService, outputs: Outputs, fake_nav2
+) -> None:
+    nav2 = fake_nav2(bus, RobotConfig(name=ROBOT), linger_canceling=True)
+    assert navigate(bus, "r1").accepted
+    goal_id = nav2.wait_goal()
+    first = cancel(bus, "r1")
+    assert first.accepted and "the robot has stopped only once" in first.message
+    second = cancel(bus, "r1")
+    assert not second.accepted
+    assert "already canceling" in second.message  # heard on the status, not "finished"
+    assert outputs.results("r1") == []  # CANCELING is no end
+    nav2.finish(goal_id, GoalStatus.CANCELED)
+    assert outputs.wait_result("r1").outcome is NavOutcome.CANCELED
 
 
 def test_cancel_of_unknown_request_is_refused(
@@ -357,3 +408,229 @@ def test_commands_during_shutdown_are_refused(
         closing.join(timeout=WAIT_S)
     assert outputs.results("r1")[0].outcome is NavOutcome.CANCELED
     assert len(nav2.goals) == 1
+
+
+# ---------------------------------------------------------------- the robot's status
+
+
+def test_adopts_a_running_goal_and_follows_it_to_its_result(
+    bus: InMemoryBus, navigator: NavigatorService, nav2, outputs: Outputs
+) -> None:
+    goal_id = goal_of_a_gone_navigator(bus)
+    accepted = adopt(bus, "r1", goal_id)
+    assert accepted == NavigateAccepted(
+        request_id="r1", accepted=True, goal_id=goal_id_text(goal_id)
+    )
+    assert len(nav2.goals) == 1  # no new goal sent
+    nav2.feedback(goal_id, 2.0)
+    assert [p.distance_remaining for p in outputs.progress("r1")] == [2.0]
+    nav2.finish(goal_id, GoalStatus.SUCCEEDED)
+    result = outputs.wait_result("r1")
+    assert result.outcome is NavOutcome.SUCCEEDED and result.final_pose == Pose2D(x=3.0, y=0.5)
+    assert outputs.results("r1") == [result]
+    assert nav2.cancels == []
+
+
+def test_adopting_the_same_goal_again_follows_it_once(
+    bus: InMemoryBus, navigator: NavigatorService, nav2, outputs: Outputs
+) -> None:
+    goal_id = goal_of_a_gone_navigator(bus)
+    assert adopt(bus, "r1", goal_id).accepted
+    nav2.wait_result_queries(1)
+    again = adopt(bus, "r1", goal_id)
+    assert again.accepted and again.goal_id == goal_id_text(goal_id)
+    nav2.finish(goal_id, GoalStatus.ABORTED, 9000, "no valid path found")
+    assert outputs.wait_result("r1").error_msg == "no valid path found"
+    navigator.close()  # every follower done: a second one would have published by now
+    assert len(outputs.results("r1")) == 1
+    assert nav2.result_queries == 1
+
+
+def test_adopting_an_ended_goal_publishes_its_result(
+    bus: InMemoryBus, navigator: NavigatorService, nav2, outputs: Outputs
+) -> None:
+    goal_id = goal_of_a_gone_navigator(bus)
+    nav2.finish(goal_id, GoalStatus.ABORTED, 9000, "no valid path found")
+    assert adopt(bus, "r1", goal_id).accepted
+    result = outputs.wait_result("r1")
+    assert (result.outcome, result.error_code, result.error_msg) == (
+        NavOutcome.ABORTED,
+        9000,
+        "no valid path found",
+    )
+
+
+@pytest.mark.parametrize(
+    ("status", "outcome"),
+    [
+        (GoalStatus.SUCCEEDED, NavOutcome.SUCCEEDED),
+        (GoalStatus.CANCELED, NavOutcome.CANCELED),
+        (GoalStatus.ABORTED, NavOutcome.ABORTED),
+    ],
+)
+def test_an_ended_goal_whose_result_nav2_forgot_is_told_by_its_status(
+    bus: InMemoryBus,
+    navigator: NavigatorService,
+    nav2,
+    outputs: Outputs,
+    status: GoalStatus,
+    outcome: NavOutcome,
+) -> None:
+    goal_id = goal_of_a_gone_navigator(bus)
+    nav2.finish(goal_id, status)
+    nav2.forget_result(goal_id)
+    assert adopt(bus, "r1", goal_id).accepted
+    result = outputs.wait_result("r1")
+    assert result.outcome is outcome
+    assert outcome is NavOutcome.SUCCEEDED or "action status says" in result.error_msg
+
+
+def test_a_goal_neither_result_nor_status_knows_ends_aborted_saying_so(
+    bus: InMemoryBus, navigator: NavigatorService, nav2, outputs: Outputs
+) -> None:
+    assert navigate(bus, "r1").accepted
+    nav2.wait_goal()
+    nav2.wait_result_queries(1)
+    nav2.restart()
+    result = outputs.wait_result("r1")
+    assert result.outcome is NavOutcome.ABORTED and "no longer knows goal" in result.error_msg
+
+
+def test_adopting_a_goal_the_robot_does_not_list_is_refused(
+    bus: InMemoryBus, navigator: NavigatorService, nav2, outputs: Outputs
+) -> None:
+    goal_of_a_gone_navigator(bus)
+    refused = adopt(bus, "r1", new_goal_id())
+    assert not refused.accepted and refused.goal_id is None
+    assert refused.error is not None and refused.error.code is ErrorCode.NAVIGATION_FAILED
+    assert "does not list goal" in refused.error.message
+    with pytest.raises(BusError) as info:
+        adopt(bus, "r1", "not-a-uuid")
+    assert info.value.error.code is ErrorCode.INVALID_REQUEST
+    assert "adopt_goal_id" in info.value.error.message
+    assert outputs.items == []
+
+
+def test_adopting_without_the_robot_status_is_unavailable(
+    bus: InMemoryBus, navigator: NavigatorService, fake_nav2, outputs: Outputs
+) -> None:
+    fake_nav2(bus, RobotConfig(name=ROBOT), serve_status=False)
+    goal_id = goal_of_a_gone_navigator(bus)
+    refused = adopt(bus, "r1", goal_id)
+    assert not refused.accepted
+    assert refused.error is not None and refused.error.code is ErrorCode.NAVIGATION_UNAVAILABLE
+    assert "action status is unknown" in refused.error.message
+    assert outputs.items == []
+
+
+def test_a_goal_followed_for_one_request_is_not_adopted_for_another(
+    bus: InMemoryBus, navigator: NavigatorService, nav2, outputs: Outputs
+) -> None:
+    assert navigate(bus, "r1").accepted
+    goal_id = nav2.wait_goal()
+    with pytest.raises(BusError) as info:
+        adopt(bus, "r2", goal_id)
+    assert info.value.error.code is ErrorCode.INVALID_REQUEST
+    assert "already followed" in info.value.error.message and "r1" in info.value.error.message
+    # Its own request may name it (a coordinator that restarted): nothing changes.
+    assert adopt(bus, "r1", goal_id).goal_id == goal_id_text(goal_id)
+    nav2.finish(goal_id, GoalStatus.SUCCEEDED)
+    assert outputs.wait_result("r1").outcome is NavOutcome.SUCCEEDED
+    assert outputs.results("r2") == []
+
+
+def test_start_logs_the_goals_still_running_and_cancels_none(
+    bus: InMemoryBus, nav2, outputs: Outputs, caplog: pytest.LogCaptureFixture
+) -> None:
+    running, ended = goal_of_a_gone_navigator(bus), goal_of_a_gone_navigator(bus)
+    nav2.finish(ended, GoalStatus.SUCCEEDED)
+    caplog.set_level(logging.INFO, logger="navigator")
+    service = start(bus, settings())
+    try:
+        wait_until(
+            lambda: goal_id_text(running) in caplog.text, timeout=WAIT_S, what="the start log"
+        )
+        assert "EXECUTING on the robot and not followed" in caplog.text
+        assert goal_id_text(ended) not in caplog.text
+        assert nav2.cancels == [] and nav2.status_of(running) == GoalStatus.EXECUTING
+    finally:
+        service.close()
+    assert nav2.cancels == []  # shutting down cancels only what it follows
+
+
+@pytest.mark.parametrize("bridge", ["failing", "restarting"])
+@pytest.mark.parametrize(
+    ("status", "outcome"),
+    [
+        (GoalStatus.SUCCEEDED, NavOutcome.SUCCEEDED),
+        (GoalStatus.CANCELED, NavOutcome.CANCELED),
+        (GoalStatus.ABORTED, NavOutcome.ABORTED),
+    ],
+)
+def test_an_end_get_result_cannot_report_is_told_by_the_status(
+    bus: InMemoryBus,
+    outputs: Outputs,
+    fake_nav2,
+    bridge: str,
+    status: GoalStatus,
+    outcome: NavOutcome,
+) -> None:
+    # "failing": every get_result fails (the bridge's own query timeout); "restarting": there
+    # is no get_result queryable at all.
+    nav2 = fake_nav2(bus, RobotConfig(name=ROBOT), failed_result_queries=1_000_000)
+    service = start(bus, settings())
+    try:
+        assert navigate(bus, "r1").accepted
+        goal_id = nav2.wait_goal()
+        if bridge == "restarting":
+            nav2.stop_results()
+        nav2.feedback(goal_id, 1.0)
+        nav2.finish(goal_id, status, 9000, "not read: get_result never answers")
+        result = outputs.wait_result("r1")
+        assert result.outcome is outcome
+        assert result.final_pose == Pose2D(x=4.0, y=0.5)
+        if outcome is not NavOutcome.SUCCEEDED:
+            assert "the robot's action status says" in result.error_msg
+            assert result.error_code == 0  # not known: not made up
+    finally:
+        service.close()
+    assert len(outputs.results("r1")) == 1
+
+
+def test_a_stuck_result_query_is_overtaken_by_the_status_once(
+    bus: InMemoryBus, outputs: Outputs, fake_nav2
+) -> None:
+    release = threading.Event()
+    nav2 = fake_nav2(bus, RobotConfig(name=ROBOT), hold_results=release)
+    service = start(bus, settings())
+    try:
+        assert navigate(bus, "r1").accepted
+        goal_id = nav2.wait_goal()
+        nav2.wait_result_queries(1)
+        nav2.finish(goal_id, GoalStatus.CANCELED, 0, "canceled by the operator")
+        result = outputs.wait_result("r1")  # after the grace, from the status
+        assert result.outcome is NavOutcome.CANCELED and "action status" in result.error_msg
+    finally:
+        release.set()  # the stuck query answers late: nothing more is published
+        service.close()
+    assert outputs.results("r1") == [result]
+
+
+def test_close_cancels_adopted_goals_too(bus: InMemoryBus, nav2, outputs: Outputs) -> None:
+    service = start(bus, settings())
+    goal_id = goal_of_a_gone_navigator(bus)
+    assert adopt(bus, "r1", goal_id).accepted
+    service.close()
+    assert nav2.cancels == [goal_id]
+    assert outputs.results("r1")[0].outcome is NavOutcome.CANCELED
+
+
+def test_a_new_command_preempts_an_adopted_goal(
+    bus: InMemoryBus, navigator: NavigatorService, nav2, outputs: Outputs
+) -> None:
+    adopted = goal_of_a_gone_navigator(bus)
+    assert adopt(bus, "r1", adopted).accepted
+    assert navigate(bus, "r2").accepted
+    nav2.wait_cancel(adopted)
+    old = outputs.wait_result("r1")
+    assert old.outcome is NavOutcome.CANCELED and "r2" in old.error_msg

@@ -436,7 +436,8 @@ class NavigatorService:
                 return
             arrays, problem = self._read_status(robot)
             if arrays is None:
-                log.warning(
+                # A robot whose action server had no goal since it started has published none.
+                log.info(
                     "%s: at start, the robot's action status is unknown: %s", robot.name, problem
                 )
                 continue
