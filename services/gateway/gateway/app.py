@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import logging
-import re
-import secrets
+import time
 import uuid
 from importlib.metadata import version
 from pathlib import Path as FilePath
@@ -12,14 +11,15 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, FastAPI, Path, Request, Response, WebSocket
 from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, JSONResponse
-from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.security import HTTPBearer
 from fastapi.staticfiles import StaticFiles
 from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from gateway.adapters.chat import ChatSession, close_code
+from gateway.adapters.chat import ChatSession, Gate, admit
 from gateway.adapters.coordinator import CoordinatorClient
 from gateway.config import GatewaySettings
 from gateway.core import (
@@ -27,10 +27,14 @@ from gateway.core import (
     ApiError,
     ErrorFrame,
     Health,
+    KeyRing,
+    RateLimiter,
     SubmissionAccepted,
     SubmissionBody,
+    bearer_token,
     code_for_status,
     describe_validation_errors,
+    is_json_media_type,
     parse_json,
     request_navigate,
     request_text,
@@ -39,6 +43,7 @@ from shared.bus import Bus
 from shared.messages import CancelReply, ErrorCode, RequestRecord, RobotStatus, ServiceError
 
 log = logging.getLogger(__name__)
+access_log = logging.getLogger("gateway.access")
 
 STATIC_DIR = FilePath(__file__).parent / "static"
 
@@ -46,16 +51,21 @@ _DESCRIPTION = """
 Natural-language navigation requests for langnav robots.
 
 * Every error, whatever its source, has the body `{"error": {"code": ..., "message": ...}}`.
-* `POST /api/v1/robots/{robot}/requests` parses its body as JSON **whatever the Content-Type**
-  (so `curl -d '{"text": "..."}'` works without `-H 'Content-Type: application/json'`).
-* When an API key is configured, `/api` routes need `Authorization: Bearer <key>`.
+* `POST` routes take only `Content-Type: application/json` (415 otherwise): a web page of
+  another site cannot post to them without the browser asking first, and that is refused.
+* When API keys are configured, `/api` routes need `Authorization: Bearer <key>`.
+* Submissions are rate limited per client (429 `rate_limited` with `Retry-After`).
 
-**Chat websocket** `/api/v1/robots/{robot}/chat` (`?api_key=<key>` when a key is configured):
-send `{"text": "...", "ref": "<optional>"}` to submit or `{"type": "cancel", "request_id": "..."}`
-to cancel; the server answers `{"type": "accepted", "request_id", ...}` or
+**Chat websocket** `/api/v1/robots/{robot}/chat`: with keys configured, send the key in an
+`Authorization: Bearer` header or as the first frame `{"type": "auth", "api_key": "<key>"}`
+(never in the URL). Then send `{"text": "...", "ref": "<optional>"}` to submit,
+`{"type": "cancel", "request_id": "..."}` to cancel, or `{"type": "resume", "request_id": "...",
+"seq": <last seq received>}` to follow a request again after a reconnect; the server answers
+`{"type": "accepted", "request_id", ...}`, `{"type": "resumed", ...}` or
 `{"type": "error", "error": {...}}`, then streams `{"type": "event", "event": <RequestEvent>}` in
-`seq` order up to the terminal event. Close codes are 4000 + the HTTP status of the failure
-(4401 bad key, 4404 unknown robot, 4503 no coordinator, 4408 idle).
+`seq` order, each once, up to the terminal event. Close codes are 4000 + the HTTP status of the
+failure (4401 bad key, 4403 foreign origin, 4404 unknown robot or path, 4503 no coordinator,
+4408 idle).
 """
 
 _PAGE_HEADERS = {
@@ -67,23 +77,76 @@ _PAGE_HEADERS = {
     "X-Content-Type-Options": "nosniff",
 }
 
+# Documents the header in OpenAPI; the key itself is checked by ``KeyRing``.
+_BEARER = HTTPBearer(auto_error=False, description="An API key of the gateway.")
 
 # Module level: FastAPI resolves these annotations in the module's namespace.
-BearerCredentials = Annotated[
-    HTTPAuthorizationCredentials | None,
-    Depends(HTTPBearer(auto_error=False, description="The gateway's API key.")),
-]
 RobotName = Annotated[str, Path(pattern=ID_PATTERN, description="Robot name.")]
 RequestIdPath = Annotated[str, Path(pattern=ID_PATTERN, description="Request id.")]
 
 
+def safe_path(scope: Scope, limit: int = 120) -> str:
+    """The request's path as sent (percent-escapes kept: no control characters), cut short."""
+    raw = scope.get("raw_path")
+    path = raw.decode("ascii", "backslashreplace") if raw else str(scope.get("path", ""))
+    return path if len(path) <= limit else f"{path[:limit]}…"
+
+
 def _error_response(error: ApiError, headers: dict[str, str] | None = None) -> JSONResponse:
-    return JSONResponse(error.body.model_dump(mode="json"), error.status, headers=headers)
+    return JSONResponse(
+        error.body.model_dump(mode="json"),
+        error.status,
+        headers={**error.headers, **(headers or {})},
+    )
 
 
 def _responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     """Document error statuses with the one error body."""
     return {status: {"model": ServiceError} for status in statuses}
+
+
+class AccessLogMiddleware:
+    """Log each HTTP request and websocket: client, method, path, status — nothing secret.
+
+    Query strings are left out (a client may have put a key there) and no header is logged.
+    Takes the place of uvicorn's access log, which prints both.
+    """
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        started = time.monotonic()
+        outcome = {"status": 0}
+
+        async def logged_send(message: Message) -> None:
+            kind = message["type"]
+            if kind == "http.response.start":
+                outcome["status"] = int(message["status"])
+            elif kind == "websocket.accept":
+                outcome["status"] = 101
+            elif kind == "websocket.close" and outcome["status"] in (0, 101):
+                outcome["status"] = int(message.get("code", 1000))
+            await send(message)
+
+        try:
+            await self.app(scope, receive, logged_send)
+        finally:
+            client = scope.get("client")
+            method = scope.get("method", "WS")
+            query = "?…" if scope.get("query_string") else ""
+            access_log.info(
+                "%s %s %s%s %d %.0f ms",
+                client[0] if client else "-",
+                method,
+                safe_path(scope),
+                query,
+                outcome["status"],
+                (time.monotonic() - started) * 1000,
+            )
 
 
 class BodyLimitMiddleware:
@@ -124,18 +187,36 @@ class BodyLimitMiddleware:
 def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
     """Wire the gateway's routes onto ``bus``."""
     client = CoordinatorClient(bus, timeout=settings.query_timeout_s)
-    api_key = settings.api_key.get_secret_value() if settings.api_key is not None else None
+    keys = KeyRing({name: key.get_secret_value() for name, key in settings.keys().items()})
+    gate = Gate(
+        keys=keys,
+        limiter=RateLimiter(settings.submit_rate_per_s, settings.submit_burst),
+        settings=settings,
+    )
 
-    def key_ok(presented: str | None) -> bool:
-        return api_key is None or (
-            presented is not None and secrets.compare_digest(presented.encode(), api_key.encode())
-        )
-
-    async def require_key(credentials: BearerCredentials) -> None:
-        if not key_ok(credentials.credentials if credentials else None):
+    async def require_key(request: Request) -> None:
+        """Let the request in with a configured key (its client's name kept for the log)."""
+        name = keys.identify(bearer_token(request.headers.get("authorization")))
+        if name is None:
             raise ApiError(
-                ErrorCode.UNAUTHORIZED, "send the API key as 'Authorization: Bearer <key>'"
+                ErrorCode.UNAUTHORIZED, "send an API key as 'Authorization: Bearer <key>'"
             )
+        request.state.client_name = name
+
+    async def require_json(request: Request) -> None:
+        """Refuse a state-changing request that a cross-site form or beacon could send."""
+        if not is_json_media_type(request.headers.get("content-type")):
+            raise ApiError(
+                ErrorCode.INVALID_REQUEST,
+                "send 'Content-Type: application/json' (the body may be empty for a cancel)",
+                status=415,
+            )
+
+    def client_of(request: Request) -> str:
+        name = getattr(request.state, "client_name", None)
+        if name is not None:
+            return str(name)
+        return f"address {request.client.host if request.client else 'unknown'}"
 
     app = FastAPI(
         title="langnav gateway",
@@ -143,6 +224,14 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         description=_DESCRIPTION,
     )
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    if settings.allowed_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.allowed_origins,
+            allow_methods=["GET", "POST"],
+            allow_headers=["Authorization", "Content-Type"],
+        )
+    app.add_middleware(AccessLogMiddleware)
 
     @app.exception_handler(ApiError)
     async def on_api_error(request: Request, exc: ApiError) -> JSONResponse:
@@ -150,7 +239,7 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
             log.warning(
                 "%s %s -> %d %s: %s",
                 request.method,
-                request.url.path,
+                safe_path(request.scope),
                 exc.status,
                 exc.info.code.value,
                 exc.info.message,
@@ -167,30 +256,33 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
     async def on_http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         message = str(exc.detail)
         if exc.status_code == 404:
-            message = f"no such resource: {request.url.path}"
+            message = f"no such resource: {safe_path(request.scope)}"
         elif exc.status_code == 405:
-            message = f"{request.method} is not allowed on {request.url.path}"
+            message = f"{request.method} is not allowed on {safe_path(request.scope)}"
         error = ApiError(code_for_status(exc.status_code), message, status=exc.status_code)
         return _error_response(error, dict(exc.headers) if exc.headers else None)
 
     @app.exception_handler(Exception)
     async def on_crash(request: Request, exc: Exception) -> JSONResponse:
-        log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
+        log.error("%s %s failed", request.method, safe_path(request.scope), exc_info=exc)
         return _error_response(
             ApiError(ErrorCode.INTERNAL, "the gateway failed; see its log", status=500)
         )
 
-    @app.get("/health", tags=["health"])
-    async def health() -> Health:
-        """Report whether the gateway runs and how many coordinators are alive (always 200)."""
-        count = await client.coordinators()
-        return Health(status="ok" if count else "degraded", coordinators=count)
+    @app.get("/health", tags=["health"], responses={503: {"model": Health}})
+    async def health() -> JSONResponse:
+        """Report each service and each robot's camera: 200 ``ok`` only if a request could be
+        served now, 503 ``degraded`` (with ``problems``) otherwise. No API key needed."""
+        report = await client.health()
+        return JSONResponse(report.model_dump(mode="json"), 200 if report.status == "ok" else 503)
 
+    guarded = [Depends(_BEARER), Depends(require_key)] if not keys.open else []
     api = APIRouter(
         prefix="/api/v1",
-        dependencies=[Depends(require_key)] if api_key is not None else [],
-        responses=_responses(401) if api_key is not None else {},
+        dependencies=guarded,
+        responses=_responses(401) if guarded else {},
     )
+    posting = [Depends(require_json)]
 
     @api.get("/robots", tags=["robots"], responses=_responses(502, 503))
     async def list_robots() -> list[RobotStatus]:
@@ -201,11 +293,11 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         "/robots/{robot}/requests",
         tags=["requests"],
         status_code=202,
-        responses=_responses(400, 404, 409, 413, 422, 502, 503, 504),
+        dependencies=posting,
+        responses=_responses(400, 404, 409, 413, 415, 422, 429, 502, 503, 504),
         openapi_extra={
             "requestBody": {
                 "required": True,
-                "description": "Parsed as JSON whatever the Content-Type header says.",
                 "content": {"application/json": {"schema": SubmissionBody.model_json_schema()}},
             }
         },
@@ -215,10 +307,13 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         body = parse_json(await request.body())
         text = request_text(body, settings.max_text_length)
         navigate = request_navigate(body)
+        wait = gate.limiter.take(client_of(request), time.monotonic())
+        if wait:
+            raise gate.limiter.refusal(wait)
         await client.require_robot(robot)
         request_id = uuid.uuid4().hex
         await client.submit(robot, text, request_id, navigate=navigate)
-        log.info("request %s accepted for %s", request_id, robot)
+        log.info("request %s for %s by %s", request_id, robot, client_of(request))
         record_url = str(app.url_path_for("get_request", robot=robot, request_id=request_id))
         response.headers["Location"] = record_url
         return SubmissionAccepted(
@@ -243,7 +338,8 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         "/robots/{robot}/requests/{request_id}/cancel",
         tags=["requests"],
         name="cancel_request",
-        responses=_responses(404, 422, 502, 503, 504),
+        dependencies=posting,
+        responses=_responses(404, 413, 415, 422, 502, 503, 504),
     )
     async def cancel_request(robot: RobotName, request_id: RequestIdPath) -> CancelReply:
         """Ask the coordinator to cancel a request (``accepted`` says whether it will)."""
@@ -254,24 +350,18 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
     # On the app, not the router: the router's key check would refuse the handshake unexplained.
     @app.websocket("/api/v1/robots/{robot}/chat", name="chat")
     async def chat(websocket: WebSocket, robot: str) -> None:
-        """Chat with one robot: submissions and cancels in, events out."""
+        """Chat with one robot: submissions, cancels and resumes in, events out."""
+        identity = await admit(websocket, robot, client, gate)
+        if identity is not None:
+            await ChatSession(websocket, robot, client, gate, identity).run()
+
+    @app.websocket("/{path:path}")
+    async def no_such_socket(websocket: WebSocket, path: str) -> None:
+        """Explain an unknown websocket path (else: a bare HTTP 403 to the handshake)."""
         await websocket.accept()
-        # Checked after accepting: a refused handshake could not tell the client why.
-        presented = websocket.query_params.get("api_key")
-        authorization = websocket.headers.get("authorization", "")
-        if authorization.lower().startswith("bearer "):
-            presented = authorization[len("bearer ") :].strip()
-        try:
-            if not key_ok(presented):
-                raise ApiError(ErrorCode.UNAUTHORIZED, "pass the API key as ?api_key=<key>")
-            if not re.fullmatch(ID_PATTERN, robot):
-                raise ApiError(ErrorCode.UNKNOWN_ROBOT, f"no robot named {robot!r}")
-            await client.require_robot(robot)
-        except ApiError as exc:
-            await websocket.send_text(ErrorFrame(error=exc.info).model_dump_json())
-            await websocket.close(code=close_code(exc), reason=exc.info.code.value)
-            return
-        await ChatSession(websocket, robot, client, settings).run()
+        error = ApiError(ErrorCode.NOT_FOUND, f"no websocket at {safe_path(websocket.scope)}")
+        await websocket.send_text(ErrorFrame(error=error.info).model_dump_json())
+        await websocket.close(code=4000 + error.status, reason=error.info.code.value)
 
     @app.get("/", include_in_schema=False)
     async def page() -> FileResponse:

@@ -6,11 +6,17 @@ the wire and these functions.
 
 from __future__ import annotations
 
+import hashlib
+import hmac
+import ipaddress
 import json
+import math
 import re
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, get_args
+from urllib.parse import urlsplit
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
@@ -21,6 +27,7 @@ from shared.messages import (
     RequestEvent,
     RequestId,
     RequestStage,
+    RobotStatus,
     ServiceError,
 )
 
@@ -44,6 +51,7 @@ _STATUS_OF_CODE: Mapping[ErrorCode, int] = {
     ErrorCode.VLM_UNAVAILABLE: 503,
     ErrorCode.NAVIGATION_UNAVAILABLE: 503,
     ErrorCode.TIMEOUT: 504,
+    ErrorCode.RATE_LIMITED: 429,
 }
 # Any other code a coordinator reports is a failure behind the gateway.
 _UPSTREAM_FAILURE = 502
@@ -53,6 +61,7 @@ _CODE_OF_STATUS: Mapping[int, ErrorCode] = {
     404: ErrorCode.NOT_FOUND,
     405: ErrorCode.METHOD_NOT_ALLOWED,
     413: ErrorCode.PAYLOAD_TOO_LARGE,
+    429: ErrorCode.RATE_LIMITED,
     503: ErrorCode.SERVICE_UNAVAILABLE,
     504: ErrorCode.TIMEOUT,
 }
@@ -73,9 +82,19 @@ def code_for_status(status: int) -> ErrorCode:
 class ApiError(Exception):
     """A failure to report to the client: an HTTP status and an :class:`ErrorInfo`."""
 
-    def __init__(self, code: ErrorCode, message: str, *, status: int | None = None) -> None:
+    def __init__(
+        self,
+        code: ErrorCode,
+        message: str,
+        *,
+        status: int | None = None,
+        headers: Mapping[str, str] | None = None,
+    ) -> None:
         super().__init__(message)
+        # A message may quote client input: keep it encodable (no lone surrogates).
+        message = message.encode("utf-8", "backslashreplace").decode("utf-8")
         self.info = ErrorInfo(code=code, message=message)
+        self.headers = dict(headers or {})
         self.status = status if status is not None else status_for(code)
 
     @classmethod
@@ -87,6 +106,12 @@ class ApiError(Exception):
     def body(self) -> ServiceError:
         """The response body, the one error shape of the API."""
         return ServiceError(error=self.info)
+
+
+def quoted(value: object, limit: int = 64) -> str:
+    """Quote a client-supplied value for a message: escaped, and cut to ``limit`` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[: limit - 1]}…"
 
 
 def describe_validation_errors(errors: Sequence[Mapping[str, Any]]) -> str:
@@ -104,20 +129,60 @@ def describe_validation_errors(errors: Sequence[Mapping[str, Any]]) -> str:
 _EXAMPLE = '{"text": "Reach the mailbox"}'
 
 
+MAX_JSON_DEPTH = 32
+"""Deepest nesting of arrays and objects accepted in a body or frame (ours have depth 1)."""
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_JSON_BRACKET = re.compile(r"[\[\]{}]")
+
+
+def json_depth(text: str) -> int:
+    """Return how deeply arrays and objects nest in ``text`` (brackets inside strings aside)."""
+    depth = deepest = 0
+    for match in _JSON_BRACKET.finditer(_JSON_STRING.sub('""', text)):
+        if match.group() in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        else:
+            depth -= 1
+    return deepest
+
+
+def _invalid_json(reason: str) -> ApiError:
+    return ApiError(ErrorCode.INVALID_REQUEST, f"{reason}; send JSON like {_EXAMPLE}", status=400)
+
+
 def parse_json(raw: bytes | str) -> object:
-    """Parse a body or frame as JSON (400 ``invalid_request`` when it is not)."""
-    if not raw.strip():
+    """Parse a body or frame as UTF-8 JSON (400 ``invalid_request`` when it is not).
+
+    Nesting deeper than :data:`MAX_JSON_DEPTH`, numbers too long to convert and strings that
+    are not Unicode text (a lone surrogate such as ``\\ud800``) are refused here, before
+    anything else sees them.
+    """
+    try:
+        text = raw.decode("utf-8") if isinstance(raw, bytes) else raw
+    except UnicodeDecodeError as exc:
+        raise _invalid_json(f"the body is not UTF-8 ({exc.reason} at byte {exc.start})") from None
+    if not text.strip():
         raise ApiError(
             ErrorCode.INVALID_REQUEST, f"the body is empty; send JSON like {_EXAMPLE}", status=400
         )
+    if json_depth(text) > MAX_JSON_DEPTH:
+        raise _invalid_json(f"the JSON nests deeper than {MAX_JSON_DEPTH} levels")
     try:
-        return json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ApiError(
-            ErrorCode.INVALID_REQUEST,
-            f"the body is not valid JSON ({exc}); send JSON like {_EXAMPLE}",
-            status=400,
+        data = json.loads(text)
+    except ValueError as exc:  # JSONDecodeError, or an integer beyond Python's digit limit
+        raise _invalid_json(f"the body is not valid JSON ({exc})") from None
+    except RecursionError:  # only if the depth check above missed a way to nest
+        raise _invalid_json("the JSON nests too deeply") from None
+    try:
+        json.dumps(data, ensure_ascii=False).encode("utf-8")
+    except UnicodeEncodeError as exc:
+        bad = exc.object[exc.start : exc.end]
+        raise _invalid_json(
+            f"the JSON holds {quoted(bad)}, a lone surrogate that is not Unicode text"
         ) from None
+    return data
 
 
 def request_navigate(data: object) -> bool:
@@ -138,7 +203,7 @@ def request_text(
     if unknown:
         raise ApiError(
             ErrorCode.INVALID_REQUEST,
-            f"unknown field(s) {', '.join(repr(k) for k in unknown)}; "
+            f"unknown field(s) {', '.join(quoted(k) for k in unknown[:5])}; "
             f"allowed: {', '.join(sorted(allowed))}",
         )
     if "text" not in data:
@@ -184,11 +249,177 @@ class SubmissionAccepted(BaseModel):
     websocket: str = Field(description="Chat websocket of the robot (streams events).")
 
 
+HEALTH_SERVICES: tuple[str, ...] = ("coordinator", "vlm", "grounding", "navigator")
+"""The services a request needs, each followed by its liveliness tokens."""
+
+
+class ServiceHealth(BaseModel):
+    """One service as its liveliness tokens show it."""
+
+    alive: bool
+    instances: int = Field(ge=0, description="Live liveliness tokens of the service.")
+
+
+class RobotHealth(BaseModel):
+    """One robot as its coordinator reports it."""
+
+    frames_ok: bool = Field(description="The coordinator holds a recent RGB-D frame.")
+    active_request: str | None = None
+
+
 class Health(BaseModel):
-    """Gateway health: always served; ``degraded`` while no coordinator is alive."""
+    """The system as the gateway sees it: ``ok`` only when a request could be served now."""
 
     status: Literal["ok", "degraded"]
     coordinators: int = Field(ge=0, description="Live coordinator liveliness tokens.")
+    services: dict[str, ServiceHealth]
+    robots: dict[str, RobotHealth]
+    problems: list[str] = Field(description="What keeps the status from ok, one per line.")
+
+
+def assess_health(tokens: Sequence[str], statuses: Sequence[RobotStatus]) -> Health:
+    """Judge the system from live liveliness token keys and the robots' statuses."""
+    counts = dict.fromkeys(HEALTH_SERVICES, 0)
+    for key in set(tokens):
+        service = key.split("/")[-2] if key.count("/") >= 2 else ""
+        if service in counts:
+            counts[service] += 1
+    services = {name: ServiceHealth(alive=n > 0, instances=n) for name, n in counts.items()}
+    robots = {
+        s.robot: RobotHealth(frames_ok=s.frames_ok, active_request=s.active_request)
+        for s in sorted(statuses, key=lambda s: s.robot)
+    }
+    problems = [f"no {name} service is alive" for name, n in counts.items() if not n]
+    if counts["coordinator"] and not robots:
+        problems.append("no robot status answered")
+    problems += [f"{n} has no camera frames yet" for n, r in robots.items() if not r.frames_ok]
+    return Health(
+        status="degraded" if problems else "ok",
+        coordinators=counts["coordinator"],
+        services=services,
+        robots=robots,
+        problems=problems,
+    )
+
+
+# ---------------------------------------------------------------- access control
+
+
+def is_loopback(host: str) -> bool:
+    """Whether binding ``host`` keeps the gateway on this machine."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False  # a host name, or "" (every interface)
+
+
+def _digest(key: str) -> bytes:
+    # Equal-length digests: comparing them tells nothing about a key's length.
+    return hashlib.sha256(key.encode("utf-8", "surrogatepass")).digest()
+
+
+class KeyRing:
+    """The API keys by client name, checked in constant time."""
+
+    def __init__(self, keys: Mapping[str, str]) -> None:
+        self._digests = {name: _digest(key) for name, key in keys.items()}
+
+    @property
+    def open(self) -> bool:
+        """Whether no key is configured (every client is let in)."""
+        return not self._digests
+
+    def identify(self, presented: str | None) -> str | None:
+        """Return the name of the client whose key is ``presented``, or None.
+
+        Every key is compared, whichever matches, so the time taken does not tell which
+        (or whether any) key begins like the one presented.
+        """
+        if presented is None:
+            return None
+        digest = _digest(presented)
+        found = None
+        for name, expected in self._digests.items():
+            if hmac.compare_digest(digest, expected):
+                found = name
+        return found
+
+
+def bearer_token(authorization: str | None) -> str | None:
+    """Return the token of an ``Authorization: Bearer <token>`` header, if it is one."""
+    if authorization is None:
+        return None
+    scheme, _, token = authorization.strip().partition(" ")
+    return token.strip() or None if scheme.lower() == "bearer" else None
+
+
+def origin_allowed(origin: str | None, host: str | None, allowed: Sequence[str]) -> bool:
+    """Whether a browser page of ``origin`` may talk to the gateway reached as ``host``.
+
+    No ``Origin`` header: not a browser (browsers always send it on websockets). Otherwise the
+    page must come from the gateway itself (same host and port) or be listed in ``allowed``.
+    """
+    if origin is None:
+        return True
+    origin = origin.strip().rstrip("/").lower()
+    if origin in (a.strip().rstrip("/").lower() for a in allowed):
+        return True
+    try:
+        parts = urlsplit(origin)
+    except ValueError:
+        return False
+    return (
+        parts.scheme in ("http", "https")
+        and host is not None
+        and parts.netloc == host.strip().lower()
+        and not parts.path
+    )
+
+
+def is_json_media_type(content_type: str | None) -> bool:
+    """Whether a ``Content-Type`` header says ``application/json`` (parameters aside)."""
+    if content_type is None:
+        return False
+    return content_type.split(";", 1)[0].strip().lower() == "application/json"
+
+
+class RateLimiter:
+    """A token bucket per client: ``rate`` submissions a second, bursts of ``burst``.
+
+    Pure: the caller passes the clock. At most ``max_clients`` buckets are kept; the least
+    recently seen client is forgotten first (it starts again with a full bucket).
+    """
+
+    def __init__(self, rate: float, burst: int, *, max_clients: int = 10_000) -> None:
+        self.rate = rate
+        self.burst = burst
+        self._max_clients = max_clients
+        self._buckets: OrderedDict[str, tuple[float, float]] = OrderedDict()
+
+    def take(self, client: str, now: float) -> float:
+        """Take one submission for ``client``: 0 when allowed, else seconds until it would be."""
+        tokens, stamp = self._buckets.pop(client, (float(self.burst), now))
+        tokens = min(float(self.burst), tokens + max(0.0, now - stamp) * self.rate)
+        wait = 0.0
+        if tokens >= 1.0:
+            tokens -= 1.0
+        else:
+            wait = (1.0 - tokens) / self.rate
+        self._buckets[client] = (tokens, now)
+        while len(self._buckets) > self._max_clients:
+            self._buckets.popitem(last=False)
+        return wait
+
+    def refusal(self, wait: float) -> ApiError:
+        """The 429 for a client that has to wait ``wait`` seconds."""
+        return ApiError(
+            ErrorCode.RATE_LIMITED,
+            f"too many submissions: at most {self.rate:g} a second (bursts of {self.burst}); "
+            f"retry in {wait:.1f} s",
+            headers={"Retry-After": str(max(1, math.ceil(wait)))},
+        )
 
 
 # ---------------------------------------------------------------- websocket frames
@@ -211,41 +442,85 @@ class CancelFrame:
     ref: str | None = None
 
 
+@dataclass(frozen=True)
+class ResumeFrame:
+    """A client's ask to follow a request again after the last event it received."""
+
+    request_id: str
+    seq: int = -1
+    """The last ``seq`` the client has; -1: it has none."""
+    ref: str | None = None
+
+
+@dataclass(frozen=True)
+class AuthFrame:
+    """A client's API key, sent as the first frame (browsers cannot set headers)."""
+
+    api_key: str
+
+
+ClientFrame = SubmitFrame | CancelFrame | ResumeFrame | AuthFrame
+
 _REF_MAX = 64
+_FIELDS = {
+    "submit": frozenset({"type", "text", "ref", "navigate"}),
+    "cancel": frozenset({"type", "request_id", "ref"}),
+    "resume": frozenset({"type", "request_id", "seq", "ref"}),
+    "auth": frozenset({"type", "api_key"}),
+}
 
 
-def parse_client_frame(raw: str, max_text_length: int) -> SubmitFrame | CancelFrame:
-    """Validate one client frame: ``{"text"}`` or ``{"type": "cancel", "request_id"}``."""
+def _frame_request_id(data: Mapping[str, object], kind: str) -> str:
+    request_id = data.get("request_id")
+    if not isinstance(request_id, str) or not re.fullmatch(ID_PATTERN, request_id):
+        raise ApiError(
+            ErrorCode.INVALID_REQUEST, f"a {kind} needs a 'request_id' matching {ID_PATTERN}"
+        )
+    return request_id
+
+
+def parse_client_frame(raw: str, max_text_length: int) -> ClientFrame:
+    """Validate one client frame: submit (``{"text"}``), cancel, resume or auth."""
     data = parse_json(raw)
     if not isinstance(data, dict):
         raise ApiError(ErrorCode.INVALID_REQUEST, f"expected a JSON object like {_EXAMPLE}")
+    kind = data.get("type", "submit")
+    if not isinstance(kind, str) or kind not in _FIELDS:
+        raise ApiError(
+            ErrorCode.INVALID_REQUEST,
+            f"unknown frame type {quoted(kind)}; expected one of {', '.join(_FIELDS)}",
+        )
     ref = data.get("ref")
     if ref is not None and not (isinstance(ref, str) and len(ref) <= _REF_MAX):
         raise ApiError(
             ErrorCode.INVALID_REQUEST, f"'ref' must be a string of at most {_REF_MAX} characters"
         )
-    kind = data.get("type", "submit")
     if kind == "submit":
-        allowed = frozenset({"type", "text", "ref", "navigate"})
         return SubmitFrame(
-            text=request_text(data, max_text_length, allowed=allowed),
+            text=request_text(data, max_text_length, allowed=_FIELDS["submit"]),
             ref=ref,
             navigate=request_navigate(data),
         )
+    unknown = sorted(str(k) for k in data if k not in _FIELDS[kind])
+    if unknown:
+        raise ApiError(
+            ErrorCode.INVALID_REQUEST,
+            f"unknown field(s) in {kind}: {', '.join(quoted(k) for k in unknown[:5])}",
+        )
     if kind == "cancel":
-        unknown = sorted(str(k) for k in data if k not in ("type", "request_id", "ref"))
-        if unknown:
-            raise ApiError(ErrorCode.INVALID_REQUEST, f"unknown field(s) in cancel: {unknown}")
-        request_id = data.get("request_id")
-        if not isinstance(request_id, str) or not re.fullmatch(ID_PATTERN, request_id):
+        return CancelFrame(request_id=_frame_request_id(data, kind), ref=ref)
+    if kind == "resume":
+        seq = data.get("seq", -1)
+        if isinstance(seq, bool) or not isinstance(seq, int) or not -1 <= seq < 2**31:
             raise ApiError(
                 ErrorCode.INVALID_REQUEST,
-                f"a cancel needs a 'request_id' matching {ID_PATTERN}",
+                "'seq' must be the last event seq received (an integer, -1 for none)",
             )
-        return CancelFrame(request_id=request_id, ref=ref)
-    raise ApiError(
-        ErrorCode.INVALID_REQUEST, f"unknown frame type {kind!r}; expected 'submit' or 'cancel'"
-    )
+        return ResumeFrame(request_id=_frame_request_id(data, kind), seq=seq, ref=ref)
+    api_key = data.get("api_key")
+    if not isinstance(api_key, str) or not api_key:
+        raise ApiError(ErrorCode.INVALID_REQUEST, "an auth frame needs the 'api_key' string")
+    return AuthFrame(api_key=api_key)
 
 
 class AcceptedFrame(BaseModel):
@@ -273,6 +548,24 @@ class CancelReplyFrame(BaseModel):
     ref: str | None = None
 
 
+class ResumedFrame(BaseModel):
+    """Server frame: a resumed request is followed again; events after ``seq`` follow."""
+
+    type: Literal["resumed"] = "resumed"
+    request_id: str
+    robot: str
+    stage: RequestStage
+    seq: int
+    ref: str | None = None
+
+
+class AuthenticatedFrame(BaseModel):
+    """Server frame: the auth frame's key was accepted."""
+
+    type: Literal["authenticated"] = "authenticated"
+    client: str
+
+
 class ErrorFrame(BaseModel):
     """Server frame: a bad frame, a refused submission or cancel, or a request lost track of."""
 
@@ -286,11 +579,14 @@ class ErrorFrame(BaseModel):
 
 
 class EventSequencer:
-    """Reorder one request's events by ``seq``, drop duplicates, and stop at the terminal one."""
+    """Reorder one request's events by ``seq``, drop duplicates, and stop at the terminal one.
 
-    def __init__(self, request_id: str) -> None:
+    ``after``: the last seq already delivered elsewhere (a resumed client's), -1 for none.
+    """
+
+    def __init__(self, request_id: str, *, after: int = -1) -> None:
         self.request_id = request_id
-        self._next_seq = 0
+        self._next_seq = after + 1
         self._pending: dict[int, RequestEvent] = {}
         self.finished = False
 
@@ -314,3 +610,8 @@ class EventSequencer:
                 self._pending.clear()
                 break
         return ready
+
+    @property
+    def last_seq(self) -> int:
+        """The seq of the last event released (-1 before the first)."""
+        return self._next_seq - 1

@@ -100,12 +100,17 @@ class CoordinatorDouble:
     On submit it records the request and publishes its ``accepted`` event *before* replying
     (as a fast coordinator may), then — unless ``hold`` — the rest of the script.
     ``publish_order`` permutes what is published (the record keeps seq order); ``drop_seqs``
-    are recorded but never published (lost events).
+    are recorded but never published (lost events); ``frames_ok`` is what each robot's status
+    says of its camera. With ``peers`` it also declares the liveliness tokens of the services a
+    request needs (vlm, grounding, navigator), as they would on the bus.
     """
 
-    def __init__(self, bus: Bus, robots: tuple[str, ...] = ("bot1",)) -> None:
+    def __init__(
+        self, bus: Bus, robots: tuple[str, ...] = ("bot1",), *, peers: bool = True
+    ) -> None:
         self.bus = bus
         self.robots = robots
+        self.frames_ok = dict.fromkeys(robots, True)
         self.hold = False
         self.busy_when_active = True
         self.refuse_with: ErrorInfo | None = None
@@ -127,10 +132,14 @@ class CoordinatorDouble:
                 bus.serve(keys.robot_status(robot), partial(self._on_status, robot)),
             ]
         self._handles.append(bus.declare_token(keys.alive("coordinator", "test")))
+        self.peer_tokens = {
+            service: bus.declare_token(keys.alive(service, "test"))
+            for service in (("vlm", "grounding", "navigator") if peers else ())
+        }
 
     def close(self) -> None:
         self.stall.set()
-        for handle in self._handles:
+        for handle in [*self._handles, *self.peer_tokens.values()]:
             handle.close()
 
     # ------------------------------------------------------------ event production
@@ -231,7 +240,9 @@ class CoordinatorDouble:
             active = next(
                 (i for i, r in self.requests.items() if r.robot == robot and r.active), None
             )
-        reply_model(query, RobotStatus(robot=robot, frames_ok=True, active_request=active))
+        reply_model(
+            query, RobotStatus(robot=robot, frames_ok=self.frames_ok[robot], active_request=active)
+        )
 
 
 # ---------------------------------------------------------------- fixtures
@@ -267,6 +278,22 @@ def coordinator(
 @pytest.fixture
 def settings() -> GatewaySettings:
     return GatewaySettings(query_timeout_s=2.0, event_check_s=5.0, ws_idle_timeout_s=30.0)
+
+
+JSON = {"Content-Type": "application/json"}
+"""What every POST must say it sends."""
+
+
+def assert_error(response: Any, status: int, code: str) -> str:
+    """Check a response is the one error shape with ``status`` and ``code``; return its message."""
+    assert response.status_code == status, response.text
+    body = response.json()
+    assert set(body) == {"error"}
+    assert set(body["error"]) == {"code", "message"}
+    assert body["error"]["code"] == code
+    assert body["error"]["message"]
+    message: str = body["error"]["message"]
+    return message
 
 
 @pytest.fixture

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
@@ -19,18 +18,9 @@ from shared.messages import (
     RobotStatus,
 )
 
+from .conftest import JSON, assert_error
+
 SUBMIT = "/api/v1/robots/bot1/requests"
-
-
-def assert_error(response: Any, status: int, code: str) -> str:
-    assert response.status_code == status, response.text
-    body = response.json()
-    assert set(body) == {"error"}
-    assert set(body["error"]) == {"code", "message"}
-    assert body["error"]["code"] == code
-    assert body["error"]["message"]
-    message: str = body["error"]["message"]
-    return message
 
 
 # ---------------------------------------------------------------- happy path
@@ -53,12 +43,11 @@ def test_submit_returns_202_with_links_and_gateway_made_id(client, coordinator):
     assert submission.text == "Reach the mailbox"
 
 
-def test_submit_parses_json_whatever_the_content_type(client, coordinator):
-    # What `curl -d '{"text": ...}'` sends without -H 'Content-Type: application/json'.
+def test_submit_takes_json_with_a_charset(client, coordinator):
     response = client.post(
         SUBMIT,
         content=b'{"text": "Reach the mailbox"}',
-        headers={"Content-Type": "application/x-www-form-urlencoded"},
+        headers={"Content-Type": "Application/JSON; charset=utf-8"},
     )
     assert response.status_code == 202, response.text
     assert coordinator.submissions[0].text == "Reach the mailbox"
@@ -84,7 +73,7 @@ def test_get_record_then_cancel(client, coordinator):
     assert record.stage is RequestStage.ACCEPTED
     assert [e.seq for e in record.events] == [0]
 
-    response = client.post(f"{SUBMIT}/{request_id}/cancel")
+    response = client.post(f"{SUBMIT}/{request_id}/cancel", headers=JSON)
     assert response.status_code == 200, response.text
     reply = CancelReply.model_validate(response.json())
     assert reply.accepted and reply.request_id == request_id
@@ -92,8 +81,8 @@ def test_get_record_then_cancel(client, coordinator):
     record = RequestRecord.model_validate(client.get(f"{SUBMIT}/{request_id}").json())
     assert record.stage is RequestStage.CANCELED
 
-    again = CancelReply.model_validate(client.post(f"{SUBMIT}/{request_id}/cancel").json())
-    assert not again.accepted
+    again = client.post(f"{SUBMIT}/{request_id}/cancel", headers=JSON)
+    assert not CancelReply.model_validate(again.json()).accepted
 
 
 def test_finished_record_holds_every_event(client):
@@ -108,16 +97,6 @@ def test_robots_lists_every_status_sorted(client):
     assert response.status_code == 200
     statuses = [RobotStatus.model_validate(item) for item in response.json()]
     assert [s.robot for s in statuses] == ["bot1", "bot2"]
-
-
-def test_health_counts_coordinators(client):
-    assert client.get("/health").json() == {"status": "ok", "coordinators": 1}
-
-
-def test_health_is_degraded_without_coordinator(make_client, settings):
-    response = make_client(settings).get("/health")
-    assert response.status_code == 200
-    assert response.json() == {"status": "degraded", "coordinators": 0}
 
 
 # ---------------------------------------------------------------- input errors
@@ -164,13 +143,13 @@ def test_text_limit_follows_settings(make_client, coordinator):
 def test_body_over_the_limit_is_413(make_client, coordinator):
     client = make_client(GatewaySettings(max_body_bytes=64))
     big = b'{"text": "' + b"x" * 100 + b'"}'
-    assert_error(client.post(SUBMIT, content=big), 413, "payload_too_large")
+    assert_error(client.post(SUBMIT, content=big, headers=JSON), 413, "payload_too_large")
 
     def chunks():  # no Content-Length: the limit is enforced while reading
         yield big[:50]
         yield big[50:]
 
-    assert_error(client.post(SUBMIT, content=chunks()), 413, "payload_too_large")
+    assert_error(client.post(SUBMIT, content=chunks(), headers=JSON), 413, "payload_too_large")
     assert coordinator.submissions == []
 
 
@@ -229,12 +208,13 @@ def test_silent_coordinator_is_504(make_client, coordinator):
 
 def test_unknown_request_is_404(client):
     assert_error(client.get(f"{SUBMIT}/nope"), 404, "unknown_request")
-    assert_error(client.post(f"{SUBMIT}/nope/cancel"), 404, "unknown_request")
+    assert_error(client.post(f"{SUBMIT}/nope/cancel", headers=JSON), 404, "unknown_request")
 
 
 def test_request_of_unknown_robot_is_404(client):
     assert_error(client.get("/api/v1/robots/bot9/requests/abc"), 404, "unknown_robot")
-    assert_error(client.post("/api/v1/robots/bot9/requests/abc/cancel"), 404, "unknown_robot")
+    cancel = client.post("/api/v1/robots/bot9/requests/abc/cancel", headers=JSON)
+    assert_error(cancel, 404, "unknown_robot")
 
 
 def test_bad_request_id_is_422(client):

@@ -7,8 +7,6 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
-import pytest
-
 from gateway.adapters.coordinator import EventHub, EventSubscription
 from shared import keys
 from shared.bus import Closeable, InMemoryBus, Sample
@@ -63,12 +61,16 @@ def test_requests_of_a_robot_share_one_subscription_until_the_last_ends() -> Non
 
         again = EventSubscription(hub, "bot1", "r3", loop)
         assert bus.open[robot_key] == 1
-        # A request followed twice is refused, and the refusal leaves the first one be.
-        with pytest.raises(ValueError, match="followed already"):
-            EventSubscription(hub, "bot1", "r3", loop)
+        # A request followed twice (two sockets resuming it): each follower gets every event.
+        twice = EventSubscription(hub, "bot1", "r3", loop)
         bus.publish(keys.request_events("bot1", "r3"), b"for r3")
         assert await again.get(timeout=2.0) == b"for r3"
+        assert await twice.get(timeout=2.0) == b"for r3"
         again.close()
+        bus.publish(keys.request_events("bot1", "r3"), b"again")
+        assert await twice.get(timeout=2.0) == b"again"
+        assert await again.get(timeout=0.05) is None
+        twice.close()
         assert bus.open[robot_key] == 0
         other_robot.close()
 
@@ -100,4 +102,28 @@ def test_followers_arriving_together_make_one_subscription() -> None:
         assert bus.open == {keys.request_events("bot1"): 0}
     finally:
         loop.close()
+        bus.close()
+
+
+def test_resubscribe_replaces_the_robots_subscription_and_keeps_delivering() -> None:
+    bus = CountingBus()
+    hub = EventHub(bus)
+    robot_key = keys.request_events("bot1")
+
+    async def scenario() -> None:
+        loop = asyncio.get_running_loop()
+        hub.resubscribe("bot1")  # nobody follows bot1: nothing to renew
+        assert bus.open == {}
+        first = EventSubscription(hub, "bot1", "r1", loop)
+        hub.resubscribe("bot1")
+        assert bus.open == {robot_key: 1}  # the fresh one; the stale one is closed
+        bus.publish(keys.request_events("bot1", "r1"), b"after")
+        assert await first.get(timeout=2.0) == b"after"
+        assert await first.get(timeout=0.05) is None  # delivered once, not twice
+        first.close()
+        assert bus.open == {robot_key: 0}
+
+    try:
+        asyncio.run(scenario())
+    finally:
         bus.close()

@@ -42,7 +42,7 @@ def server_url(bus: InMemoryBus, coordinator) -> Iterator[str]:
 
 def test_real_server_serves_http_and_the_chat_socket(server_url, coordinator):
     with httpx.Client(base_url=f"http://{server_url}", timeout=10) as http:
-        assert http.get("/health").json() == {"status": "ok", "coordinators": 1}
+        assert http.get("/health").json()["status"] == "ok"
         assert '<form id="chat-form"' in http.get("/").text
         # Exactly what the README's curl example sends.
         response = http.post(

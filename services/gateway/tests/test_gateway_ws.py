@@ -194,20 +194,44 @@ def test_no_coordinator_closes_with_4503(make_client, settings, recv):
     assert closed.value.code == 4503
 
 
+def closed_with(ws, recv, code: str, close: int) -> str:
+    """Receive the one error frame of a refused socket, then its close; return the message."""
+    frame = recv(ws)
+    assert frame["type"] == "error" and frame["error"]["code"] == code, frame
+    with pytest.raises(WebSocketDisconnect) as closed:
+        recv(ws)
+    assert closed.value.code == close
+    message: str = frame["error"]["message"]
+    return message
+
+
 def test_api_key_on_the_socket(make_client, coordinator, recv):
-    client = make_client(GatewaySettings(api_key="s3cret"))
+    client = make_client(GatewaySettings(api_key="s3cret", auth_timeout_s=0.3))
+    with client.websocket_connect(CHAT) as ws:  # no header, no auth frame in time
+        assert "within 0.3 s" in closed_with(ws, recv, "unauthorized", 4401)
+    with client.websocket_connect(CHAT) as ws:  # a submission is not an auth frame
+        ws.send_json({"text": "go"})
+        closed_with(ws, recv, "unauthorized", 4401)
     with client.websocket_connect(CHAT) as ws:
-        assert recv(ws)["error"]["code"] == "unauthorized"
-        with pytest.raises(WebSocketDisconnect) as closed:
-            recv(ws)
-    assert closed.value.code == 4401
+        ws.send_json({"type": "auth", "api_key": "wrong"})
+        assert "not valid" in closed_with(ws, recv, "unauthorized", 4401)
+    # A key in the URL is refused, even the right one: logs and proxies would keep it.
     with client.websocket_connect(f"{CHAT}?api_key=s3cret") as ws:
+        assert "URL" in closed_with(ws, recv, "unauthorized", 4401)
+
+    # What the chat page does: the key as the first frame.
+    with client.websocket_connect(CHAT) as ws:
+        ws.send_json({"type": "auth", "api_key": "s3cret"})
+        assert recv(ws) == {"type": "authenticated", "client": "default"}
+        ws.send_json({"type": "auth", "api_key": "s3cret"})  # only taken first
+        assert recv(ws)["error"]["code"] == "invalid_request"
         ws.send_json({"text": "go"})
         assert recv(ws)["type"] == "accepted"
     headers = {"Authorization": "Bearer s3cret"}
     with client.websocket_connect(CHAT, headers=headers) as ws:
         ws.send_json({"text": "go"})
         assert recv(ws)["type"] == "accepted"
+    assert len(coordinator.submissions) == 2
 
 
 def test_idle_socket_is_closed_with_4408(make_client, coordinator, recv):

@@ -39,7 +39,7 @@ def test_gateway_over_a_real_router(buses, make_coordinator, recv):
     watcher.undeclare()
 
     with TestClient(create_app(gateway_bus, GatewaySettings())) as client:
-        assert client.get("/health").json() == {"status": "ok", "coordinators": 1}
+        assert client.get("/health").json()["status"] == "ok"
         assert [r["robot"] for r in client.get("/api/v1/robots").json()] == ["bot1", "bot2"]
         unknown = client.post("/api/v1/robots/bot9/requests", json={"text": "go"})
         assert unknown.status_code == 404 and unknown.json()["error"]["code"] == "unknown_robot"

@@ -32,7 +32,6 @@ class GatewayClient:
         self.base_url = base_url.rstrip("/")
         self.robot = robot
         self._headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
-        self._key_query = f"?api_key={api_key}" if api_key else ""
 
     def status(self, *, timeout: float = 10.0) -> RobotStatus:
         """Return the robot's status (pose, frames, active request)."""
@@ -60,12 +59,14 @@ class GatewayClient:
 
     async def _request(self, text: str, navigate: bool, timeout: float) -> Run:
         ws_url = self.base_url.replace("http", "ws", 1)
-        url = f"{ws_url}/api/v1/robots/{self.robot}/chat{self._key_query}"
+        url = f"{ws_url}/api/v1/robots/{self.robot}/chat"
         started = time.monotonic()
         deadline = started + timeout
         events: list[RequestEvent] = []
         try:
-            async with websockets.connect(url, open_timeout=10) as ws:
+            async with websockets.connect(
+                url, open_timeout=10, additional_headers=self._headers
+            ) as ws:
                 await ws.send(json.dumps({"text": text, "navigate": navigate}))
                 while not events or not events[-1].stage.terminal:
                     left = deadline - time.monotonic()

@@ -1,34 +1,48 @@
-"""One chat websocket: submissions and cancels in, accepted/event/error frames out.
+"""One chat websocket: admission, then submissions, cancels and resumes in, frames out.
 
-Every submission and cancel runs as its own task, so several requests proceed at once on one
-socket; frames are written under a lock so they never interleave.
+Every submission, cancel and resume runs as its own task, so several requests proceed at once on
+one socket; frames are written under a lock so they never interleave. A bad frame gets an error
+frame and nothing else: the socket and the requests it follows carry on.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import re
+import time
 import uuid
-from collections.abc import Coroutine
+from collections.abc import AsyncIterator, Coroutine
+from dataclasses import dataclass
 from typing import Any
 
 from pydantic import BaseModel
 from starlette.types import Message
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketDisconnected
 
-from gateway.adapters.coordinator import CoordinatorClient
+from gateway.adapters.coordinator import CoordinatorClient, EventSubscription
 from gateway.config import GatewaySettings
 from gateway.core import (
+    ID_PATTERN,
     AcceptedFrame,
     ApiError,
+    AuthenticatedFrame,
+    AuthFrame,
     CancelFrame,
     CancelReplyFrame,
     ErrorFrame,
     EventFrame,
+    KeyRing,
+    RateLimiter,
+    ResumedFrame,
+    ResumeFrame,
     SubmitFrame,
+    bearer_token,
+    origin_allowed,
     parse_client_frame,
+    quoted,
 )
-from shared.messages import ErrorCode, ErrorInfo
+from shared.messages import ErrorCode, ErrorInfo, RequestEvent
 
 log = logging.getLogger(__name__)
 
@@ -41,22 +55,116 @@ def close_code(error: ApiError) -> int:
     return 4000 + error.status
 
 
+@dataclass(frozen=True)
+class Gate:
+    """What every chat socket is admitted by: keys, origins, the submit rate limit."""
+
+    keys: KeyRing
+    limiter: RateLimiter
+    settings: GatewaySettings
+
+
+async def _send_frame(websocket: WebSocket, frame: BaseModel) -> None:
+    await websocket.send_text(frame.model_dump_json())
+
+
+async def _first_frame_key(websocket: WebSocket, settings: GatewaySettings) -> str:
+    """Wait (bounded) for the auth frame a browser sends instead of a header."""
+    need = "send the API key in an 'Authorization: Bearer' header or as the first frame"
+    example = '{"type": "auth", "api_key": "<key>"}'
+    try:
+        message = await asyncio.wait_for(websocket.receive(), settings.auth_timeout_s)
+    except TimeoutError:
+        raise ApiError(
+            ErrorCode.UNAUTHORIZED,
+            f"no API key within {settings.auth_timeout_s:g} s; {need}, {example}",
+        ) from None
+    if message["type"] == "websocket.disconnect":
+        raise WebSocketDisconnect(message.get("code", 1000))
+    text = message.get("text")
+    try:
+        if text is None or len(text.encode("utf-8", "surrogatepass")) > settings.max_body_bytes:
+            raise ApiError(ErrorCode.INVALID_REQUEST, "not an auth frame")
+        frame = parse_client_frame(text, settings.max_text_length)
+    except ApiError:
+        frame = None
+    if not isinstance(frame, AuthFrame):
+        raise ApiError(ErrorCode.UNAUTHORIZED, f"{need}, {example}")
+    return frame.api_key
+
+
+async def admit(
+    websocket: WebSocket, robot: str, client: CoordinatorClient, gate: Gate
+) -> str | None:
+    """Accept the socket and check origin, key and robot; return the client's name or None.
+
+    Refusals are explained (one error frame) before closing with 4000 + the HTTP status, which
+    a refused handshake could not do.
+    """
+    await websocket.accept()
+    try:
+        if not origin_allowed(
+            websocket.headers.get("origin"),
+            websocket.headers.get("host"),
+            gate.settings.allowed_origins,
+        ):
+            raise ApiError(
+                ErrorCode.UNAUTHORIZED,
+                f"pages of {quoted(websocket.headers.get('origin'))} may not use this gateway",
+                status=403,
+            )
+        if "api_key" in websocket.query_params:
+            raise ApiError(
+                ErrorCode.UNAUTHORIZED,
+                "never put the API key in a URL (logs and proxies keep it): send it in an "
+                "'Authorization: Bearer' header or as the first frame",
+            )
+        name = None
+        if not gate.keys.open:
+            presented = bearer_token(websocket.headers.get("authorization"))
+            from_frame = presented is None
+            if from_frame:
+                presented = await _first_frame_key(websocket, gate.settings)
+            name = gate.keys.identify(presented)
+            if name is None:
+                raise ApiError(ErrorCode.UNAUTHORIZED, "the API key is not valid")
+            if from_frame:
+                await _send_frame(websocket, AuthenticatedFrame(client=name))
+        if not re.fullmatch(ID_PATTERN, robot):
+            raise ApiError(
+                ErrorCode.INVALID_REQUEST,
+                f"robot names match {ID_PATTERN}; {quoted(robot)} does not",
+            )
+        await client.require_robot(robot)
+    except ApiError as exc:
+        await _send_frame(websocket, ErrorFrame(error=exc.info))
+        await websocket.close(code=close_code(exc), reason=exc.info.code.value)
+        return None
+    client_host = websocket.client.host if websocket.client else "unknown"
+    return name if name is not None else f"address {client_host}"
+
+
 class ChatSession:
-    """Serve one accepted chat websocket of one robot until the client leaves or idles."""
+    """Serve one admitted chat websocket of one robot until the client leaves or idles."""
 
     def __init__(
         self,
         websocket: WebSocket,
         robot: str,
         client: CoordinatorClient,
-        settings: GatewaySettings,
+        gate: Gate,
+        identity: str,
     ) -> None:
         self._ws = websocket
         self._robot = robot
         self._client = client
-        self._settings = settings
+        self._gate = gate
+        self._settings = gate.settings
+        self._identity = identity
         self._send_lock = asyncio.Lock()
         self._tasks: set[asyncio.Task[None]] = set()
+        self._following: set[str] = set()
+        """Requests whose events this socket streams (each once: one terminal event)."""
 
     async def send(self, frame: BaseModel) -> None:
         """Write one frame (JSON text)."""
@@ -79,7 +187,14 @@ class ChatSession:
                     return
                 if message["type"] == "websocket.disconnect":
                     return
-                await self._on_message(message)
+                try:
+                    await self._on_message(message)
+                except (WebSocketDisconnect, WebSocketDisconnected):
+                    return
+                except Exception:
+                    # A frame must never take the socket (and its requests) down with it.
+                    log.exception("chat frame of %s failed", self._robot)
+                    await self._error(ErrorCode.INTERNAL, "the gateway failed; see its log")
         finally:
             for task in self._tasks:
                 task.cancel()
@@ -90,7 +205,7 @@ class ChatSession:
         if text is None:
             await self._error(ErrorCode.INVALID_REQUEST, "send JSON as text frames, not binary")
             return
-        if len(text.encode()) > self._settings.max_body_bytes:
+        if len(text.encode("utf-8", "surrogatepass")) > self._settings.max_body_bytes:
             await self._error(
                 ErrorCode.PAYLOAD_TOO_LARGE,
                 f"frames may have at most {self._settings.max_body_bytes} bytes",
@@ -102,9 +217,20 @@ class ChatSession:
             await self.send(ErrorFrame(error=exc.info))
             return
         if isinstance(frame, SubmitFrame):
+            wait = self._gate.limiter.take(self._identity, time.monotonic())
+            if wait:
+                refusal = self._gate.limiter.refusal(wait)
+                await self.send(ErrorFrame(error=refusal.info, ref=frame.ref))
+                return
             self._spawn(self._submit(frame))
-        else:
+        elif isinstance(frame, CancelFrame):
             self._spawn(self._cancel(frame))
+        elif isinstance(frame, ResumeFrame):
+            self._spawn(self._resume(frame))
+        else:
+            await self._error(
+                ErrorCode.INVALID_REQUEST, "an auth frame is only taken as the socket's first"
+            )
 
     async def _error(self, code: ErrorCode, message: str) -> None:
         await self.send(ErrorFrame(error=ErrorInfo(code=code, message=message)))
@@ -126,10 +252,24 @@ class ChatSession:
             except (WebSocketDisconnect, WebSocketDisconnected):
                 pass
 
+    async def _stream(
+        self, events: AsyncIterator[RequestEvent], request_id: str, ref: str | None
+    ) -> None:
+        """Send a followed request's events; a request lost track of gets an error frame."""
+        try:
+            async for event in events:
+                await self.send(EventFrame(event=event))
+        except ApiError as exc:
+            log.warning("lost track of request %s: %s", request_id, exc.info.message)
+            await self.send(ErrorFrame(error=exc.info, request_id=request_id, ref=ref))
+
+    def _subscribe(self, request_id: str) -> EventSubscription:
+        return self._client.subscribe_events(self._robot, request_id, asyncio.get_running_loop())
+
     async def _submit(self, frame: SubmitFrame) -> None:
         request_id = uuid.uuid4().hex
-        loop = asyncio.get_running_loop()
-        subscription = self._client.subscribe_events(self._robot, request_id, loop)
+        subscription = self._subscribe(request_id)
+        self._following.add(request_id)
         try:
             try:
                 await self._client.submit(
@@ -138,21 +278,64 @@ class ChatSession:
             except ApiError as exc:
                 await self.send(ErrorFrame(error=exc.info, ref=frame.ref))
                 return
-            log.info("chat request %s accepted for %s", request_id, self._robot)
+            log.info("chat request %s for %s by %s", request_id, self._robot, self._identity)
             await self.send(
                 AcceptedFrame(
                     request_id=request_id, robot=self._robot, text=frame.text, ref=frame.ref
                 )
             )
-            try:
-                async for event in self._client.follow(
-                    subscription, check_s=self._settings.event_check_s
-                ):
-                    await self.send(EventFrame(event=event))
-            except ApiError as exc:
-                log.warning("lost track of request %s: %s", request_id, exc.info.message)
-                await self.send(ErrorFrame(error=exc.info, request_id=request_id, ref=frame.ref))
+            events = self._client.follow(
+                subscription,
+                check_s=self._settings.event_check_s,
+                retry_s=self._settings.record_retry_s,
+            )
+            await self._stream(events, request_id, frame.ref)
         finally:
+            self._following.discard(request_id)
+            subscription.close()
+
+    async def _resume(self, frame: ResumeFrame) -> None:
+        if frame.request_id in self._following:
+            await self.send(
+                ErrorFrame(
+                    error=ErrorInfo(
+                        code=ErrorCode.INVALID_REQUEST,
+                        message=f"request {frame.request_id!r} is followed on this socket already",
+                    ),
+                    request_id=frame.request_id,
+                    ref=frame.ref,
+                )
+            )
+            return
+        self._following.add(frame.request_id)
+        # Subscribed before the record is read: nothing published in between is missed.
+        subscription = self._subscribe(frame.request_id)
+        try:
+            try:
+                record = await self._client.record(self._robot, frame.request_id)
+            except ApiError as exc:
+                await self.send(
+                    ErrorFrame(error=exc.info, request_id=frame.request_id, ref=frame.ref)
+                )
+                return
+            await self.send(
+                ResumedFrame(
+                    request_id=frame.request_id,
+                    robot=self._robot,
+                    stage=record.stage,
+                    seq=frame.seq,
+                    ref=frame.ref,
+                )
+            )
+            events = self._client.follow(
+                subscription,
+                check_s=self._settings.event_check_s,
+                retry_s=self._settings.record_retry_s,
+                after=frame.seq,
+            )
+            await self._stream(events, frame.request_id, frame.ref)
+        finally:
+            self._following.discard(frame.request_id)
             subscription.close()
 
     async def _cancel(self, frame: CancelFrame) -> None:

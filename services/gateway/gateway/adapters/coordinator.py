@@ -7,6 +7,11 @@ bus's own threads and are handed to the event loop with ``call_soon_threadsafe``
 Request events come through one subscription per robot (:class:`EventHub`), held while any
 request of that robot is followed here: a subscription per request would be declared to, and
 undeclared from, every Zenoh session in the system for each chat message.
+
+Publications can be lost (a router outage, a full queue); the coordinator's record of a request
+is the truth. A followed request whose next event does not come is completed from its record,
+asked again while the coordinator is out of reach, and after such a gap the robot's
+subscription is declared anew.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ from typing import TypeVar
 
 from pydantic import BaseModel, ValidationError
 
-from gateway.core import ApiError, EventSequencer
+from gateway.core import ApiError, EventSequencer, Health, assess_health
 from shared import keys
 from shared.bus import Bus, Closeable, Reply, Sample
 from shared.messages import (
@@ -91,6 +96,14 @@ class CoordinatorClient:
         )
         return len(set(tokens))
 
+    async def health(self) -> Health:
+        """Ask which services are alive and how each robot is, at once."""
+        tokens, (replies, _) = await asyncio.gather(
+            asyncio.to_thread(self._bus.alive, keys.alive(keys.ANY), timeout=self.timeout),
+            self._query(keys.robot_status()),
+        )
+        return assess_health(tokens, self._statuses(replies))
+
     async def _explain_silence(
         self, robot: str, what: str, timed_out: bool, otherwise: ApiError
     ) -> ApiError:
@@ -109,6 +122,14 @@ class CoordinatorClient:
     async def robots(self) -> list[RobotStatus]:
         """Return the status of every robot a coordinator serves, sorted by name."""
         replies, _ = await self._query(keys.robot_status())
+        found = self._statuses(replies)
+        if not found and await self.coordinators() == 0:
+            raise ApiError(ErrorCode.SERVICE_UNAVAILABLE, "no coordinator is running")
+        return found
+
+    @staticmethod
+    def _statuses(replies: list[Reply]) -> list[RobotStatus]:
+        """Return the valid statuses among ``replies``, one per robot, sorted by robot."""
         found: dict[str, RobotStatus] = {}
         for reply in replies:
             if not reply.ok:
@@ -120,8 +141,6 @@ class CoordinatorClient:
                 log.warning("invalid RobotStatus from %s: %s", reply.key, exc.errors()[:1])
                 continue
             found.setdefault(status.robot, status)
-        if not found and await self.coordinators() == 0:
-            raise ApiError(ErrorCode.SERVICE_UNAVAILABLE, "no coordinator is running")
         return [found[name] for name in sorted(found)]
 
     async def status(self, robot: str) -> RobotStatus | None:
@@ -201,40 +220,74 @@ class CoordinatorClient:
         return EventSubscription(self._events, robot, request_id, loop)
 
     async def follow(
-        self, subscription: EventSubscription, *, check_s: float
+        self,
+        subscription: EventSubscription,
+        *,
+        check_s: float,
+        retry_s: float,
+        after: int | None = None,
     ) -> AsyncIterator[RequestEvent]:
-        """Yield a request's events in ``seq`` order, without duplicates, up to the terminal one.
+        """Yield a request's events in order, once each, up to the terminal one.
+
+        ``after``: resume after this seq (-1: from the first event) with the record at once;
+        None: a request just submitted, whose events are all still to come.
 
         When no next event arrives for ``check_s`` (silence, or a gap from a lost event), the
-        request record is fetched and its events fill in; failures raise ``ApiError``.
+        request record is fetched and its events fill in. While the record is out of reach (no
+        coordinator, a timeout: a router outage, a restart) it is asked again every ``check_s``
+        for up to ``retry_s``; then, or on any other failure, ``ApiError`` is raised.
         """
-        sequencer = EventSequencer(subscription.request_id)
+        robot, request_id = subscription.robot, subscription.request_id
+        sequencer = EventSequencer(request_id, after=-1 if after is None else after)
         loop = asyncio.get_running_loop()
-        deadline = loop.time() + check_s
+        deadline = loop.time() + (check_s if after is None else 0.0)
+        out_of_reach_since: float | None = None
         while not sequencer.finished:
             payload = await subscription.get(timeout=max(0.0, deadline - loop.time()))
-            if payload is None:
-                record = await self.record(subscription.robot, subscription.request_id)
-                ready = [e for event in record.events for e in sequencer.push(event)]
-                if record.stage.terminal and not sequencer.finished:
-                    raise ApiError(
-                        ErrorCode.INTERNAL,
-                        f"the coordinator's record of {record.request_id!r} ended "
-                        f"({record.stage}) without its terminal event",
-                        status=502,
-                    )
-                deadline = loop.time() + check_s
-            else:
+            deadline = loop.time() + check_s
+            if payload is not None:
                 try:
                     event = decode(RequestEvent, payload)
                 except ValidationError as exc:
                     log.warning("dropping an invalid RequestEvent: %s", exc.errors()[:1])
                     continue
-                ready = sequencer.push(event)
-                if ready:
-                    deadline = loop.time() + check_s
-            for event in ready:
-                yield event
+                for ready in sequencer.push(event):
+                    yield ready
+                continue
+            try:
+                record = await self.record(robot, request_id)
+            except ApiError as exc:
+                if exc.status not in (503, 504):
+                    raise
+                now = loop.time()
+                if out_of_reach_since is None:
+                    log.info("record of %s out of reach (%s); asking again", request_id, exc)
+                    out_of_reach_since = now
+                if now - out_of_reach_since >= retry_s:
+                    raise ApiError(
+                        exc.info.code,
+                        f"the record of {request_id!r} stayed out of reach for {retry_s:g} s "
+                        f"({exc.info.message}); resume the request later",
+                        status=exc.status,
+                    ) from None
+                continue
+            filled = [e for event in record.events for e in sequencer.push(event)]
+            if out_of_reach_since is not None or filled:
+                # Events went missing: the robot's subscription may not have survived.
+                await asyncio.to_thread(self._events.resubscribe, robot)
+                out_of_reach_since = None
+            for ready in filled:
+                yield ready
+            if record.stage.terminal and not sequencer.finished:
+                last = record.events[-1].seq if record.events else -1
+                if last <= sequencer.last_seq:
+                    return  # the client had the terminal event already
+                raise ApiError(
+                    ErrorCode.INTERNAL,
+                    f"the coordinator's record of {record.request_id!r} ended "
+                    f"({record.stage}) without its terminal event",
+                    status=502,
+                )
 
 
 def _unknown_request(robot: str, request_id: str) -> ApiError:
@@ -242,35 +295,36 @@ def _unknown_request(robot: str, request_id: str) -> ApiError:
 
 
 class EventHub:
-    """Each robot's request events from one subscription, handed to the requests followed."""
+    """Each robot's request events from one subscription, handed to the requests followed.
+
+    A request may be followed by several subscriptions at once (two sockets resuming it).
+    """
 
     def __init__(self, bus: Bus) -> None:
         self._bus = bus
         self._lock = threading.Lock()
-        self._followed: dict[tuple[str, str], EventSubscription] = {}
+        self._followed: dict[tuple[str, str], set[EventSubscription]] = {}
         self._robots: dict[str, tuple[Closeable | None, int]] = {}
-        """Per robot: its subscription (None while being declared) and how many of its
-        requests are followed."""
+        """Per robot: its subscription (None while being declared) and how many followers its
+        requests have."""
+
+    def _subscribe(self, robot: str) -> Closeable:
+        return self._bus.subscribe(
+            keys.request_events(robot), lambda sample: self._deliver(robot, sample)
+        )
 
     def follow(self, subscription: EventSubscription) -> None:
-        """Deliver ``subscription``'s request's events to it until :meth:`unfollow`.
-
-        Raises ``ValueError`` if that request is followed here already.
-        """
+        """Deliver ``subscription``'s request's events to it until :meth:`unfollow`."""
         robot, key = subscription.robot, (subscription.robot, subscription.request_id)
         with self._lock:
-            if key in self._followed:
-                raise ValueError(f"request {key[1]!r} of {robot!r} is followed already")
-            self._followed[key] = subscription
+            self._followed.setdefault(key, set()).add(subscription)
             handle, count = self._robots.get(robot, (None, 0))
             self._robots[robot] = (handle, count + 1)
             if count:
                 return  # subscribed, or its first follower is declaring the subscription
         # Declared outside the lock: Zenoh's threads take it to deliver samples meanwhile.
         try:
-            handle = self._bus.subscribe(
-                keys.request_events(robot), lambda sample: self._deliver(robot, sample)
-            )
+            handle = self._subscribe(robot)
         except BaseException:
             self.unfollow(subscription)
             raise
@@ -282,14 +336,34 @@ class EventHub:
         # Every follower left while it was being declared (or a newer one declared its own).
         handle.close()
 
+    def resubscribe(self, robot: str) -> None:
+        """Declare the robot's subscription anew (after an outage may have cost it)."""
+        with self._lock:
+            entry = self._robots.get(robot)
+        if entry is None or entry[0] is None:
+            return  # nobody follows the robot, or its subscription is being declared
+        fresh = self._subscribe(robot)
+        with self._lock:
+            current = self._robots.get(robot)
+            if current is not None and current[0] is entry[0]:
+                self._robots[robot] = (fresh, current[1])
+                stale: Closeable = entry[0]
+            else:
+                stale = fresh  # its followers left, or another resubscribe won
+        # Both were declared for a moment: a duplicate event is dropped by seq.
+        stale.close()
+
     def unfollow(self, subscription: EventSubscription) -> None:
-        """Stop delivering; the robot's subscription ends with its last followed request."""
+        """Stop delivering; the robot's subscription ends with its last follower."""
         robot, closing = subscription.robot, None
         key = (robot, subscription.request_id)
         with self._lock:
-            if self._followed.get(key) is not subscription:
+            followers = self._followed.get(key)
+            if followers is None or subscription not in followers:
                 return  # closed already
-            del self._followed[key]
+            followers.discard(subscription)
+            if not followers:
+                del self._followed[key]
             handle, count = self._robots[robot]
             if count == 1:
                 del self._robots[robot]
@@ -303,11 +377,11 @@ class EventHub:
         try:
             request_id = keys.event_request_id(sample.key)
         except ValueError:
-            log.warning("dropping an event on an unexpected key %r", sample.key)
+            log.warning("dropping an event on an unexpected key %r", sample.key[:200])
             return
         with self._lock:
-            subscription = self._followed.get((robot, request_id))
-        if subscription is not None:  # else a request nobody here follows (another app's)
+            followers = list(self._followed.get((robot, request_id), ()))
+        for subscription in followers:  # none: a request nobody here follows (another app's)
             subscription.on_sample(sample)
 
 
@@ -340,6 +414,8 @@ class EventSubscription:
 
     async def get(self, *, timeout: float) -> bytes | None:
         """Return the next raw event, or None after ``timeout`` seconds without one."""
+        if not self._queue.empty():
+            return self._queue.get_nowait()
         try:
             return await asyncio.wait_for(self._queue.get(), timeout)
         except TimeoutError:

@@ -1,5 +1,7 @@
 // langnav chat page: pick a robot, send requests over its chat websocket, follow each request.
 // Every piece of text from the user or the server goes through textContent, never parsed as HTML.
+// The API key never goes into a URL: a header for REST, the socket's first frame for the chat.
+// After a lost connection the page resumes each unfinished request from its last seq.
 "use strict";
 
 const KEY_STORAGE = "langnav.apiKey";
@@ -76,6 +78,7 @@ class RequestCard {
   constructor(text, ref) {
     this.ref = ref;
     this.requestId = null;
+    this.lastSeq = -1;
     this.maxDistance = 0;
     this.lastStage = null;
     this.done = false;
@@ -118,7 +121,9 @@ class RequestCard {
   }
 
   event(ev) {
-    if (this.done) return;
+    // Each event once, in order: a resumed request may send what the page already has.
+    if (this.done || ev.seq <= this.lastSeq) return;
+    this.lastSeq = ev.seq;
     // Progress arrives several times a second: the details keep one line per stage change.
     if (ev.stage !== this.lastStage || !ev.progress) {
       this.steps.append(el("li", null, `${STAGE_LABELS[ev.stage] || ev.stage}: ${ev.message}`));
@@ -158,6 +163,10 @@ class RequestCard {
     }
     this.result.textContent = text;
     this.result.className = `result ${ev.stage}`;
+  }
+
+  resumed() {
+    if (!this.done) this.status.textContent = "Reconnected; following the request again…";
   }
 
   fail(error) {
@@ -249,16 +258,25 @@ function connect(robot) {
     state.socket.onclose = null;
     state.socket.close(1000);
   }
+  if (state.robot !== robot) {
+    // Another robot's requests are not resumed on this socket.
+    state.byRef.clear();
+    state.byId.clear();
+  }
   state.robot = robot;
   const scheme = location.protocol === "https:" ? "wss" : "ws";
-  let url = `${scheme}://${location.host}/api/v1/robots/${encodeURIComponent(robot)}/chat`;
-  if (state.apiKey) url += `?api_key=${encodeURIComponent(state.apiKey)}`;
+  const url = `${scheme}://${location.host}/api/v1/robots/${encodeURIComponent(robot)}/chat`;
   setConnection("connecting", "off");
   const socket = new WebSocket(url);
   state.socket = socket;
   socket.onopen = () => {
     state.retryDelay = 500;
-    setConnection(`connected to ${robot}`, "on");
+    if (state.apiKey) {
+      // Browsers cannot set headers on a websocket: the key is the first frame.
+      socket.send(JSON.stringify({ type: "auth", api_key: state.apiKey }));
+    } else {
+      ready(robot);
+    }
   };
   socket.onmessage = (message) => {
     let frame;
@@ -268,11 +286,19 @@ function connect(robot) {
       notice("The gateway sent something unreadable.", true);
       return;
     }
+    if (frame.type === "authenticated") {
+      ready(robot);
+      return;
+    }
     onFrame(frame);
   };
   socket.onclose = (event) => {
     if (state.socket !== socket) return;
     state.socket = null;
+    for (const card of state.byRef.values()) {
+      card.fail({ message: "The connection was lost before the gateway answered; send it again." });
+    }
+    state.byRef.clear();
     for (const card of state.byId.values()) {
       if (!card.done) card.status.textContent = "Connection lost; reconnecting…";
     }
@@ -280,7 +306,11 @@ function connect(robot) {
       askForKey();
       return;
     }
-    if (event.code === 4404) {
+    if (event.code === 4403) {
+      setConnection("origin refused", "bad");
+      return;
+    }
+    if (event.code === 4404 || event.code === 4422) {
       setConnection("unknown robot", "bad");
       return;
     }
@@ -288,6 +318,14 @@ function connect(robot) {
     state.retryTimer = setTimeout(() => connect(robot), state.retryDelay);
     state.retryDelay = Math.min(state.retryDelay * 2, 10000);
   };
+}
+
+// The socket is open (and its key accepted): resume what the page still follows.
+function ready(robot) {
+  setConnection(`connected to ${robot}`, "on");
+  for (const [requestId, card] of state.byId) {
+    if (!card.done) send({ type: "resume", request_id: requestId, seq: card.lastSeq });
+  }
 }
 
 function send(frame) {
@@ -312,6 +350,11 @@ function onFrame(frame) {
     case "event": {
       const card = state.byId.get(frame.event.request_id);
       if (card) card.event(frame.event);
+      break;
+    }
+    case "resumed": {
+      const card = state.byId.get(frame.request_id);
+      if (card) card.resumed();
       break;
     }
     case "cancel_reply": {
