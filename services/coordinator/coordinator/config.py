@@ -42,11 +42,22 @@ class CoordinatorSettings(BaseSettings):
     nav_cancel_timeout_s: float = Field(default=8.0, gt=0)
     """Bound on the navigator's answer to a cancel (above its own Nav2 cancel timeout)."""
     cancel_wait_s: float = Field(default=10.0, gt=0)
-    """After canceling a navigation, how long to wait for its result before ending canceled."""
+    """After canceling a navigation, how long to wait for the robot to confirm that the goal
+    ended; past it the request fails ``stop_unconfirmed`` (the robot may still be moving)."""
+    result_grace_s: float = Field(default=2.0, ge=0)
+    """Once the robot's action status says the goal ended, how long to wait for the
+    navigator's result (it carries Nav2's error code) before ending from the status alone."""
+    stall_timeout_s: float = Field(default=10.0, gt=0)
+    """A navigation with no word from the robot for this long gets a "not reporting" event."""
+    first_frame_wait_s: float = Field(default=20.0, ge=0)
+    """How long a request waits for a robot's first RGB-D pair (just after start-up)."""
+    workers: int = Field(default=32, ge=1)
+    """Threads running requests, all robots together; more requests wait for a free one."""
     frame_max_age_s: float = Field(default=2.0, gt=0)
     """A frame pair received longer ago than this is not used."""
     frame_wait_s: float = Field(default=1.0, ge=0)
-    """How long capturing waits for a fresh frame pair before failing with ``no_frame``."""
+    """How long capturing waits for a fresh frame pair before failing with ``no_frame``
+    (once the robot has sent one: before its first, ``first_frame_wait_s``)."""
     frame_sync_tolerance_s: float = Field(default=0.001, ge=0)
     """RGB and depth images pair up when their stamps differ by at most this much."""
     tf_max_age_s: float = Field(default=0.2, ge=0)

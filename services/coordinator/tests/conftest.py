@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from coordinator.adapters.service import CoordinatorService
 from coordinator.config import CoordinatorSettings
 from coordinator.core.tf import RigidTransform
 from shared import keys
+from shared.action import goal_id_text, new_goal_id
 from shared.bus import (
     Bus,
     InMemoryBus,
@@ -284,8 +286,10 @@ class FakeNavigator:
         self.confirm_cancel = True
         self.commands: list[NavigateCommand] = []
         self.cancels: list[str] = []
+        self.goal_ids: dict[str, str] = {}
         self._cond = threading.Condition()
         self._handles = [
+            bus.declare_token(keys.alive("navigator", "fake")),
             bus.serve(keys.navigate(robot), self._on_navigate),
             bus.serve(keys.nav_cancel(robot, keys.ANY), self._on_cancel),
         ]
@@ -298,7 +302,9 @@ class FakeNavigator:
         if self.silent:
             return
         if self.accept:
-            answer = NavigateAccepted(request_id=command.request_id, accepted=True, goal_id="g1")
+            goal_id = command.adopt_goal_id or goal_id_text(new_goal_id())
+            self.goal_ids[command.request_id] = goal_id
+            answer = NavigateAccepted(request_id=command.request_id, accepted=True, goal_id=goal_id)
         else:
             answer = NavigateAccepted(
                 request_id=command.request_id,
@@ -398,8 +404,9 @@ class Events:
 class World:
     """The coordinator with a robot and the other services around it."""
 
-    def __init__(self, bus: Bus) -> None:
+    def __init__(self, bus: Bus, journal_path: Path) -> None:
         self.bus = bus
+        self.journal_path = journal_path
         self.config = RobotConfig(name=ROBOT)
         self.robot = FakeRobot(bus, self.config)
         self.vlm = FakeVlm(bus)
@@ -426,9 +433,11 @@ class World:
             "nav_cancel_timeout_s": WAIT_S,
             "cancel_wait_s": WAIT_S,
             "frame_wait_s": 0.2,
+            "first_frame_wait_s": 0.2,
             "progress_interval_s": 0.0,
             "startup_query_timeout_s": 1.0,
             "instance": "test",
+            "journal_path": self.journal_path,
         }
         return CoordinatorSettings(**(values | overrides))
 
@@ -475,21 +484,21 @@ class World:
 
 
 @pytest.fixture
-def world() -> Iterator[World]:
+def world(tmp_path: Path) -> Iterator[World]:
     bus = InMemoryBus()
-    w = World(bus)
+    w = World(bus, tmp_path / "journal.sqlite3")
     yield w
     w.close()
     bus.close()
 
 
 @pytest.fixture
-def make_world() -> Iterator[Callable[[Bus], World]]:
+def make_world(tmp_path: Path) -> Iterator[Callable[[Bus], World]]:
     """Return a factory of worlds on a given bus (a Zenoh one, say), closed after the test."""
     worlds: list[World] = []
 
     def make(bus: Bus) -> World:
-        made = World(bus)
+        made = World(bus, tmp_path / f"journal-{len(worlds)}.sqlite3")
         worlds.append(made)
         return made
 

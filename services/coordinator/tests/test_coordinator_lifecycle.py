@@ -22,6 +22,9 @@ from shared.messages import (
     SubmitReply,
 )
 from shared.ros import IMAGE, RosCodec, image_to_array
+from shared.stack import wait_until
+
+WAIT_S = 5.0
 
 S = RequestStage
 ROBOT = "bot1"
@@ -161,7 +164,8 @@ def test_no_tf_at_the_image_stamp(world) -> None:
 @pytest.mark.parametrize(
     ("error", "expected"),
     [
-        (None, ErrorCode.SERVICE_UNAVAILABLE),
+        # The query ends with no answer before its timeout: the vlm went away mid-answer.
+        (None, ErrorCode.VLM_UNAVAILABLE),
         (
             ErrorInfo(code=ErrorCode.VLM_UNAVAILABLE, message="VLM server down"),
             ErrorCode.VLM_UNAVAILABLE,
@@ -178,6 +182,47 @@ def test_vlm_not_answering(world, error: ErrorInfo | None, expected: ErrorCode) 
     assert stages(events)[-2:] == [S.LOCATING, S.FAILED]
     assert events[-1].error.code is expected
     assert world.grounding.calls == []
+
+
+def test_a_vlm_slower_than_the_bound_is_a_timeout_not_an_absence(world) -> None:
+    world.start(vlm_timeout_s=0.3)
+    world.vlm.hold = threading.Event()
+    world.ready()
+    try:
+        assert world.submit(TEXT, "r1").accepted
+        events = failed(world)
+    finally:
+        world.vlm.hold.set()
+    assert events[-1].error.code is ErrorCode.VLM_TIMEOUT
+    assert "did not answer within 0.3 s" in events[-1].message
+
+
+def test_a_preempted_request_abandons_its_vlm_call_at_once(world) -> None:
+    world.start()
+    world.vlm.hold = threading.Event()
+    abandoned: list[str] = []
+    world.bus.subscribe(keys.vlm_cancel(), lambda sample: abandoned.append(sample.key))
+    world.ready()
+    try:
+        assert world.submit(TEXT, "r1").accepted
+        assert world.vlm.called.wait(WAIT_S)
+        assert world.submit(TEXT, "r2", navigate=False).accepted  # estimate-only: no preemption
+        assert world.events.of("r1")[-1].stage is S.LOCATING
+        assert world.cancel("r1").accepted
+        events = world.events.wait_terminal("r1")
+        assert events[-1].stage is S.CANCELED
+        wait_until(lambda: abandoned == [keys.vlm_cancel("r1")], timeout=WAIT_S, what="abandon")
+    finally:
+        world.vlm.hold.set()
+
+
+def test_a_request_before_the_first_frame_waits_for_it(world) -> None:
+    world.start(first_frame_wait_s=WAIT_S)
+    world.robot.publish_tf()
+    assert world.submit(TEXT, "r1", navigate=False).accepted
+    threading.Timer(0.3, world.ready).start()
+    events = world.events.wait_terminal("r1")
+    assert events[-1].stage is S.SUCCEEDED, events[-1]
 
 
 def test_target_not_found_keeps_the_reply(world) -> None:
@@ -221,8 +266,20 @@ def test_navigator_not_answering_fails_and_cancels(world) -> None:
     world.ready()
     assert world.submit(TEXT, "r1").accepted
     events = failed(world)
-    assert events[-1].error.code is ErrorCode.SERVICE_UNAVAILABLE
+    # It was there and said nothing: it may have given the robot the goal.
+    assert events[-1].error.code is ErrorCode.STOP_UNCONFIRMED
+    assert "may be moving" in events[-1].message
     world.navigator.wait_cancel("r1")
+
+
+def test_no_navigator_at_all_means_no_goal(world) -> None:
+    world.start()
+    world.navigator.close()
+    world.ready()
+    assert world.submit(TEXT, "r1").accepted
+    events = failed(world)
+    assert events[-1].error.code is ErrorCode.NAVIGATION_UNAVAILABLE
+    assert "was not given the goal" in events[-1].message
 
 
 @pytest.mark.parametrize(
@@ -268,8 +325,10 @@ def test_cancel_ends_after_a_bounded_wait_without_confirmation(world) -> None:
     assert world.cancel("r1").accepted
     events = world.events.wait_terminal("r1")
     world.assert_well_formed(events)
-    assert events[-1].stage is S.CANCELED
-    assert "did not confirm" in events[-1].message
+    # Nothing said the robot stopped: never "canceled".
+    assert events[-1].stage is S.FAILED
+    assert events[-1].error.code is ErrorCode.STOP_UNCONFIRMED
+    assert "may still be moving" in events[-1].message
 
 
 def test_cancel_while_locating_ends_at_once(world) -> None:

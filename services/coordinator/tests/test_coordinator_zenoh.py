@@ -20,9 +20,10 @@ from shared.zenoh_bus import ZenohBus, open_session
 ROBOT = "bot1"
 
 
-def test_coordinator_process_over_a_real_router(router: str, make_world) -> None:
+def test_coordinator_process_over_a_real_router(router: str, make_world, tmp_path) -> None:
     env = {
         **os.environ,
+        "LANGNAV_COORDINATOR_JOURNAL_PATH": str(tmp_path / "process-journal.sqlite3"),
         "LANGNAV_ZENOH_CONNECT": json.dumps([router]),
         "LANGNAV_COORDINATOR_INSTANCE": "itest",
         "LANGNAV_COORDINATOR_ROBOTS": json.dumps([{"name": ROBOT}]),

@@ -9,8 +9,10 @@ per robot (oldest first, as the in-memory book does) or once older than ``max_ag
 request never is.
 
 One connection, shared by the writing threads under a lock; a commit in WAL mode with
-``synchronous=NORMAL`` is a write to the log (~80 µs here), and survives the coordinator being
+``synchronous=NORMAL`` is a write to the log (tens of µs), and survives the coordinator being
 killed; ``fsync`` makes it survive a power cut too, at a few ms per commit (``bench/journal.py``).
+Checkpoints (copying the log into the database file, and syncing it) take tens of ms: a thread
+of the journal's own runs them on a second connection, so no writer waits for one.
 What cannot be read back (a damaged file, a row that does not parse) is set aside with a
 warning, never fatal.
 """
@@ -40,6 +42,12 @@ PRUNE_EVERY = 16
 """Finished requests between two retention passes (each robot overshoots by at most this)."""
 PRUNE_INTERVAL_S = 60.0
 """Longest time between two retention passes while requests finish (the age bound's slack)."""
+OPEN_WAIT_S = 10.0
+"""Longest wait of a new request for the commit that keeps it (a stuck disk refuses it)."""
+CHECKPOINT_EVERY = 250
+"""Commits between two checkpoints (about SQLite's own 1000 pages of log)."""
+WAL_SIZE_LIMIT = 8 << 20
+"""Bytes of log left on the disk after a checkpoint emptied it."""
 
 _SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS requests (
@@ -87,6 +95,15 @@ class JournalError(RuntimeError):
     """The journal could not keep something it was asked to."""
 
 
+@dataclass
+class _Opening:
+    """A request waiting for the commit that keeps it."""
+
+    statements: list[tuple[str, tuple[Any, ...]]]
+    done: bool = False
+    error: sqlite3.Error | None = None
+
+
 @dataclass(frozen=True)
 class JournaledRequest:
     """A request as the journal kept it: its record and what else a restart needs."""
@@ -132,6 +149,11 @@ class RequestJournal:
         self._closed = False
         self._ended_since_prune = 0
         self._last_prune = clock()
+        self._commits = 0
+        self._checkpoint_due = threading.Event()
+        self._group = threading.Condition()
+        self._opening: list[_Opening] = []
+        self._committing = False
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -149,6 +171,18 @@ class RequestJournal:
                 self._db = self._connect(fsync)
             except sqlite3.Error as again:
                 raise JournalError(f"cannot open the journal {path}: {again}") from again
+        try:
+            checkpoints = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+        except sqlite3.Error as exc:
+            self._db.close()
+            raise JournalError(f"cannot open the journal {path}: {exc}") from exc
+        self._checkpointer = threading.Thread(
+            target=self._checkpoint_loop,
+            args=(checkpoints,),
+            name="coordinator-journal-checkpoints",
+            daemon=True,
+        )
+        self._checkpointer.start()
         self.prune()
 
     def _connect(self, fsync: bool) -> sqlite3.Connection:
@@ -164,6 +198,8 @@ class RequestJournal:
             if mode != "wal":
                 raise sqlite3.OperationalError(f"WAL mode refused (journal_mode is {mode})")
             db.execute(f"PRAGMA synchronous={'FULL' if fsync else 'NORMAL'}")
+            db.execute("PRAGMA wal_autocheckpoint=0")  # the checkpoint thread's work
+            db.execute(f"PRAGMA journal_size_limit={WAL_SIZE_LIMIT}")
             db.executescript(_SCHEMA)
         except BaseException:
             db.close()
@@ -190,29 +226,62 @@ class RequestJournal:
     # ------------------------------------------------------------ writing
 
     def opened(self, run: RequestRun, event: RequestEvent) -> None:
-        """Keep a new request and its ``accepted`` event, durably (raises :class:`JournalError`)."""
-        with self._lock:
+        """Keep a new request and its ``accepted`` event, durably (raises :class:`JournalError`).
+
+        Requests opened at the same moment share a commit: while one caller commits, the
+        others wait, and the next of them commits every request that arrived meanwhile (ten
+        robots asked at once cost two commits, not ten in a row).
+        """
+        mine = _Opening(
+            [
+                # A request id may be reused once it has left the journal in memory.
+                (
+                    "DELETE FROM requests WHERE robot = ? AND request_id = ?",
+                    (run.robot, run.request_id),
+                ),
+                (
+                    "INSERT INTO requests (robot, request_id, text, created, navigate) "
+                    "VALUES (?, ?, ?, ?, ?)",
+                    (run.robot, run.request_id, run.text, run.created, run.navigate),
+                ),
+                (
+                    "INSERT INTO events (robot, request_id, seq, event) VALUES (?, ?, ?, ?)",
+                    (run.robot, run.request_id, event.seq, encode(event).decode()),
+                ),
+            ]
+        )
+        deadline = time.monotonic() + OPEN_WAIT_S
+        with self._group:
+            self._opening.append(mine)
+            while not mine.done and self._committing:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 and mine in self._opening:
+                    self._opening.remove(mine)
+                    raise JournalError(
+                        f"the journal could not keep request {run.request_id}: "
+                        f"no commit within {OPEN_WAIT_S:g} s"
+                    )
+                self._group.wait(timeout=max(remaining, 0.05))
+            batch: list[_Opening] = []
+            if not mine.done:
+                batch, self._opening = self._opening, []
+                self._committing = True
+        if batch:
+            error: sqlite3.Error | None = None
             try:
-                self._transaction(
-                    # A request id may be reused once it has left the journal in memory.
-                    (
-                        "DELETE FROM requests WHERE robot = ? AND request_id = ?",
-                        (run.robot, run.request_id),
-                    ),
-                    (
-                        "INSERT INTO requests (robot, request_id, text, created, navigate) "
-                        "VALUES (?, ?, ?, ?, ?)",
-                        (run.robot, run.request_id, run.text, run.created, run.navigate),
-                    ),
-                    (
-                        "INSERT INTO events (robot, request_id, seq, event) VALUES (?, ?, ?, ?)",
-                        (run.robot, run.request_id, event.seq, encode(event).decode()),
-                    ),
-                )
+                with self._lock:
+                    self._transaction(*[s for opening in batch for s in opening.statements])
             except sqlite3.Error as exc:
-                raise JournalError(
-                    f"the journal could not keep request {run.request_id}: {exc}"
-                ) from exc
+                error = exc
+            with self._group:
+                for opening in batch:
+                    opening.done, opening.error = True, error
+                self._committing = False
+                self._group.notify_all()
+        if mine.error is not None:
+            raise JournalError(
+                f"the journal could not keep request {run.request_id}: {mine.error}"
+            ) from mine.error
 
     def updated(self, run: RequestRun) -> None:
         """Keep the request's goal id and pending cancel (a failure is logged, not raised)."""
@@ -318,6 +387,25 @@ class RequestJournal:
             if self._db.in_transaction:
                 self._db.execute("ROLLBACK")
             raise
+        self._commits += 1
+        if self._commits >= CHECKPOINT_EVERY:
+            self._commits = 0
+            self._checkpoint_due.set()
+
+    def _checkpoint_loop(self, db: sqlite3.Connection) -> None:
+        try:
+            while True:
+                self._checkpoint_due.wait()
+                self._checkpoint_due.clear()
+                if self._closed:
+                    return
+                try:
+                    # PASSIVE: copies what it can without waiting for, or blocking, a writer.
+                    db.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchone()
+                except sqlite3.Error as exc:
+                    log.warning("journal checkpoint failed (the log grows meanwhile): %s", exc)
+        finally:
+            db.close()
 
     # ------------------------------------------------------------ reading
 
@@ -394,9 +482,16 @@ class RequestJournal:
             return None
         return event
 
-    def close(self) -> None:
+    def close(self, timeout_s: float = 5.0) -> None:
         """Close the file (later writes fail with :class:`JournalError`)."""
         with self._lock:
-            if not self._closed:
-                self._closed = True
-                self._db.close()
+            if self._closed:
+                return
+            self._closed = True
+        self._checkpoint_due.set()
+        self._checkpointer.join(timeout_s)
+        if self._checkpointer.is_alive():
+            log.warning("the journal's checkpoint still runs after %.1f s at close", timeout_s)
+        with self._lock:
+            # The last connection to close checkpoints the whole log and removes it.
+            self._db.close()

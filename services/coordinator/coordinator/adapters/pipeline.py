@@ -11,12 +11,13 @@ import logging
 import queue
 import time
 
-from coordinator.adapters.robot import NavMessage, RobotLink
+from coordinator.adapters.robot import NavigatorChange, NavMessage, RobotGoalStatus, RobotLink
 from coordinator.config import CoordinatorSettings
 from coordinator.core.frames import CaptureError, capture, depth_for_box
 from coordinator.core.lifecycle import RequestRun, choose_detection
 from shared import keys
-from shared.bus import Bus, BusError, query_model
+from shared.action import goal_id_bytes
+from shared.bus import Bus, BusError, Cancellation, query_model
 from shared.messages import (
     CancelReply,
     ErrorCode,
@@ -27,10 +28,13 @@ from shared.messages import (
     LocateResult,
     NavigateAccepted,
     NavigateCommand,
+    NavOutcome,
     NavProgress,
+    NavResult,
     RequestStage,
     encode,
 )
+from shared.ros import GoalStatus
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +68,10 @@ class RequestPipeline:
                 link.tf,
                 map_frame=link.config.map_frame,
                 max_age_s=settings.frame_max_age_s,
-                wait_s=settings.frame_wait_s,
+                # Just after start-up the robot's first frames may still be on their way.
+                wait_s=settings.frame_wait_s
+                if link.frames.latest() is not None
+                else settings.first_frame_wait_s,
                 base_frame=link.config.base_frame,
             )
         except CaptureError as exc:
@@ -73,6 +80,8 @@ class RequestPipeline:
 
         if not run.advance(RequestStage.LOCATING, "Asking the vision model what you mean"):
             return
+        abandon = Cancellation()
+        run.on_stop(abandon.cancel)  # a canceled or preempted request frees its thread at once
         try:
             located = query_model(
                 self._bus,
@@ -88,9 +97,14 @@ class RequestPipeline:
                 ),
                 timeout=settings.vlm_timeout_s,
                 service="vlm",
+                cancel=abandon,
             )
         except BusError as exc:
-            run.fail(exc.error)
+            if abandon.cancelled:
+                # Nobody wants the answer: let the vlm drop it and free its VLM server slot.
+                self._bus.publish(keys.vlm_cancel(run.request_id), b"", reliable=True)
+                return
+            run.fail(self._vlm_error(exc))
             return
         if not located.found or not located.detections:
             run.fail(
@@ -171,6 +185,23 @@ class RequestPipeline:
             return
         self._navigate(link, run, estimate)
 
+    def _vlm_error(self, exc: BusError) -> ErrorInfo:
+        """Say why the vlm gave no answer: too slow, gone, or its own error."""
+        if exc.error.code is not ErrorCode.SERVICE_UNAVAILABLE:
+            return exc.error
+        if exc.timed_out:
+            return ErrorInfo(
+                code=ErrorCode.VLM_TIMEOUT,
+                message="The vision model did not answer within "
+                f"{self._settings.vlm_timeout_s:g} s",
+            )
+        if not self._bus.alive(keys.alive("vlm"), timeout=0.5):
+            return ErrorInfo(code=ErrorCode.VLM_UNAVAILABLE, message="No vlm service is running")
+        return ErrorInfo(
+            code=ErrorCode.VLM_UNAVAILABLE,
+            message="The vlm service stopped before it answered; please ask again",
+        )
+
     # ------------------------------------------------------------ navigation
 
     def _navigate(self, link: RobotLink, run: RequestRun, estimate: GoalEstimate) -> None:
@@ -188,10 +219,11 @@ class RequestPipeline:
                     service="navigator",
                 )
             except BusError as exc:
-                if exc.error.code is ErrorCode.SERVICE_UNAVAILABLE:
+                error = self._navigator_error(exc)
+                if error.code is ErrorCode.STOP_UNCONFIRMED:
                     # No answer does not mean no goal: make sure the robot does not drive off.
                     self._cancel_navigation(link, run)
-                self._not_navigating(run, exc.error)
+                self._not_navigating(run, error)
                 return
             if not accepted.accepted:
                 self._not_navigating(
@@ -202,53 +234,289 @@ class RequestPipeline:
                     ),
                 )
                 return
-            self._follow(link, run, inbox)
+            goal_id = self._goal_bytes(link, run, accepted.goal_id)
+            self._follow(link, run, inbox, goal_id)
+
+    def resume(self, link: RobotLink, run: RequestRun) -> None:
+        """Follow a restored navigating request's goal on the robot to its end (blocks: run it
+        on a worker, as :meth:`run`). A navigator is asked to adopt the goal; without one the
+        robot's own action status says how it ends."""
+        try:
+            goal_id = self._goal_bytes(link, run, run.goal_id)
+            if goal_id is None:
+                run.fail(
+                    ErrorInfo(
+                        code=ErrorCode.STOP_UNCONFIRMED,
+                        message="The coordinator restarted and does not know the robot's goal: "
+                        "the robot may still be moving",
+                    )
+                )
+                return
+            with link.nav.inbox(run.request_id) as inbox:
+                run.on_stop(lambda: inbox.put(None))
+                if not self._adopt(link, run):
+                    run.notice("Following the robot's own status: no navigator took over the goal")
+                self._follow(link, run, inbox, goal_id)
+        except Exception:
+            log.exception("%s: resuming request %s failed", link.name, run.request_id)
+            run.fail(
+                ErrorInfo(
+                    code=ErrorCode.STOP_UNCONFIRMED,
+                    message="The coordinator could not follow the robot after a restart: "
+                    "the robot may still be moving",
+                )
+            )
+
+    def _goal_bytes(self, link: RobotLink, run: RequestRun, goal_id: str | None) -> bytes | None:
+        if goal_id is None:
+            return None
+        try:
+            raw = goal_id_bytes(goal_id)
+        except ValueError:
+            log.warning(
+                "%s: request %s has an unreadable goal id %r", link.name, run.request_id, goal_id
+            )
+            return None
+        run.attach_goal(goal_id)
+        link.nav.watch_goal(run.request_id, raw)
+        return raw
+
+    def _adopt(self, link: RobotLink, run: RequestRun) -> bool:
+        """Ask a navigator to take over following the request's goal; whether one did."""
+        goal = next((e.goal.goal for e in reversed(run.record().events) if e.goal), None)
+        if goal is None or run.goal_id is None:
+            return False
+        command = NavigateCommand(request_id=run.request_id, goal=goal, adopt_goal_id=run.goal_id)
+        try:
+            accepted = query_model(
+                self._bus,
+                keys.navigate(link.name),
+                NavigateAccepted,
+                encode(command),
+                timeout=self._settings.navigate_timeout_s,
+                service="navigator",
+            )
+        except BusError as exc:
+            log.info(
+                "%s: no navigator adopted %s: %s", link.name, run.request_id, exc.error.message
+            )
+            return False
+        if not accepted.accepted:
+            reason = accepted.error.message if accepted.error else "refused"
+            log.info("%s: the navigator did not adopt %s: %s", link.name, run.request_id, reason)
+        return accepted.accepted
 
     def _follow(
-        self, link: RobotLink, run: RequestRun, inbox: queue.SimpleQueue[NavMessage]
+        self,
+        link: RobotLink,
+        run: RequestRun,
+        inbox: queue.SimpleQueue[NavMessage],
+        goal_id: bytes | None,
     ) -> None:
+        """Wait for the navigation's end: the navigator's result, or the robot's own status."""
         settings = self._settings
-        deadline = time.monotonic() + settings.navigation_timeout_s
-        canceling = False
+        clock = time.monotonic
+        deadline = clock() + settings.navigation_timeout_s
+        heard = clock()
+        stalled = False
+        recoveries = 0
+        navigator_lost = False
+        ended_at: float | None = None
+        """When the robot said the goal ended: its navigator's result gets a short grace."""
+        ended: GoalStatus | None = None
+        while True:
+            wakes = [deadline]
+            if not stalled and not navigator_lost:
+                wakes.append(heard + settings.stall_timeout_s)
+            if ended_at is not None:
+                wakes.append(ended_at + settings.result_grace_s)
+            try:
+                item: NavMessage | _Nothing = inbox.get(timeout=max(0.0, min(wakes) - clock()))
+            except queue.Empty:
+                item = _Nothing()
+            now = clock()
+            if item is None:
+                if run.terminal:
+                    return  # ended elsewhere (shutdown): nothing left to wait for
+                if run.cancel_reason is not None:
+                    self._stop(link, run, inbox, goal_id, why=run.cancel_reason)
+                    return
+            elif isinstance(item, NavProgress):
+                heard = now
+                if stalled:
+                    stalled = False
+                    run.notice("The robot is reporting again", progress=item)
+                if item.number_of_recoveries > recoveries:
+                    recoveries = item.number_of_recoveries
+                    run.notice(
+                        f"The robot is stuck and trying to free itself (recovery {recoveries})",
+                        progress=item,
+                    )
+                else:
+                    run.progress(item)
+            elif isinstance(item, NavResult):
+                run.finish_navigation(item)
+                return
+            elif isinstance(item, RobotGoalStatus):
+                heard = now
+                if item.status is not None and item.status.terminal and ended_at is None:
+                    ended, ended_at = item.status, now
+            elif isinstance(item, NavigatorChange):
+                if not item.alive and not self._bus.alive(keys.alive("navigator"), timeout=0.5):
+                    if not navigator_lost:
+                        navigator_lost = True
+                        run.notice(
+                            "Lost contact with the navigator; watching the robot's own status"
+                        )
+                elif item.alive and navigator_lost and self._adopt(link, run):
+                    navigator_lost = False
+                    heard = now
+                    run.notice("A navigator took over following the robot")
+            if (
+                ended is not None
+                and ended_at is not None
+                and now >= ended_at + settings.result_grace_s
+            ):
+                run.finish_navigation(self._result_from_status(run, ended))
+                return
+            if not stalled and not navigator_lost and now - heard >= settings.stall_timeout_s:
+                stalled = True
+                run.notice(
+                    f"The robot has not reported for {settings.stall_timeout_s:g} s: it may be "
+                    "stuck, or its link may be down"
+                )
+            if now >= deadline:
+                self._timed_out(link, run, inbox, goal_id)
+                return
+
+    def _stop(
+        self,
+        link: RobotLink,
+        run: RequestRun,
+        inbox: queue.SimpleQueue[NavMessage],
+        goal_id: bytes | None,
+        *,
+        why: str,
+    ) -> None:
+        """Stop the robot for a cancel; the request ends once the robot confirms it stopped."""
+        outcome = self._halt(link, run, inbox, goal_id)
+        if outcome is not None:
+            run.finish_navigation(outcome)
+            return
+        run.fail(
+            ErrorInfo(
+                code=ErrorCode.STOP_UNCONFIRMED,
+                message=f"Tried to stop the robot ({why}), but nothing confirmed that it "
+                f"stopped within {self._settings.cancel_wait_s:g} s: it may still be moving",
+            )
+        )
+
+    def _timed_out(
+        self,
+        link: RobotLink,
+        run: RequestRun,
+        inbox: queue.SimpleQueue[NavMessage],
+        goal_id: bytes | None,
+    ) -> None:
+        limit = f"{self._settings.navigation_timeout_s:g} s"
+        outcome = self._halt(link, run, inbox, goal_id)
+        if outcome is not None and outcome.outcome is NavOutcome.SUCCEEDED:
+            run.finish_navigation(outcome)
+        elif outcome is not None:
+            run.fail(
+                ErrorInfo(
+                    code=ErrorCode.TIMEOUT,
+                    message=f"The robot did not arrive within {limit}; it was stopped",
+                ),
+                result=outcome,
+            )
+        else:
+            run.fail(
+                ErrorInfo(
+                    code=ErrorCode.STOP_UNCONFIRMED,
+                    message=f"The robot did not arrive within {limit}, and nothing confirmed "
+                    "that it stopped: it may still be moving",
+                )
+            )
+
+    def _halt(
+        self,
+        link: RobotLink,
+        run: RequestRun,
+        inbox: queue.SimpleQueue[NavMessage],
+        goal_id: bytes | None,
+    ) -> NavResult | None:
+        """Cancel the goal and wait (bounded) until the robot says it ended; its result, or
+        None when nothing confirmed that the robot stopped."""
+        settings = self._settings
+        if not self._cancel_navigation(link, run) and goal_id is not None:
+            # The navigator is gone or does not know the goal: ask the robot itself.
+            said = link.cancel_at_robot(goal_id, timeout=settings.nav_cancel_timeout_s)
+            log.info("%s: direct cancel of %s: %s", link.name, run.request_id, said)
+        deadline = time.monotonic() + settings.cancel_wait_s
         while (remaining := deadline - time.monotonic()) > 0:
             try:
                 item = inbox.get(timeout=remaining)
             except queue.Empty:
-                continue
-            if item is None:
-                if run.terminal:
-                    return  # ended elsewhere (shutdown): nothing left to wait for
-                if not canceling:
-                    canceling = True
-                    self._cancel_navigation(link, run)
-                    deadline = time.monotonic() + settings.cancel_wait_s
-            elif isinstance(item, NavProgress):
+                break
+            if isinstance(item, NavResult):
+                return item
+            if (
+                isinstance(item, RobotGoalStatus)
+                and item.status is not None
+                and item.status.terminal
+            ):
+                return self._result_from_status(run, item.status)
+            if isinstance(item, NavProgress):
                 run.progress(item)
-            else:
-                run.finish_navigation(item)
-                return
-        if canceling:
-            run.end_canceled(
-                f"Canceled: {run.cancel_reason}; the navigator did not confirm within "
-                f"{settings.cancel_wait_s:g} s"
+        if goal_id is None:
+            return None
+        # Nothing came: ask the robot's action server for its status list once more.
+        status = link.refresh_goal_status(goal_id, timeout=settings.nav_cancel_timeout_s)
+        if status is not None and status.terminal:
+            return self._result_from_status(run, status)
+        return None
+
+    @staticmethod
+    def _result_from_status(run: RequestRun, status: GoalStatus) -> NavResult:
+        """The result the robot's own status list gives a goal (it carries no error code)."""
+        outcomes = {
+            GoalStatus.SUCCEEDED: NavOutcome.SUCCEEDED,
+            GoalStatus.CANCELED: NavOutcome.CANCELED,
+        }
+        return NavResult(
+            request_id=run.request_id,
+            outcome=outcomes.get(status, NavOutcome.ABORTED),
+            error_msg=""
+            if status is GoalStatus.SUCCEEDED
+            else f"the robot's action server reports the goal {status.name}",
+        )
+
+    def _navigator_error(self, exc: BusError) -> ErrorInfo:
+        """Say why the navigator did not take the goal, and whether the robot may have it."""
+        if exc.error.code is not ErrorCode.SERVICE_UNAVAILABLE:
+            return exc.error
+        if exc.timed_out or self._bus.alive(keys.alive("navigator"), timeout=0.5):
+            # It was there and did not answer: it may have sent the goal before it stalled.
+            return ErrorInfo(
+                code=ErrorCode.STOP_UNCONFIRMED,
+                message="The navigator did not answer: the robot may have been given the goal "
+                "and may be moving",
             )
-            return
-        self._cancel_navigation(link, run)
-        run.fail(
-            ErrorInfo(
-                code=ErrorCode.TIMEOUT,
-                message=f"The robot did not arrive within {settings.navigation_timeout_s:g} s",
-            )
+        return ErrorInfo(
+            code=ErrorCode.NAVIGATION_UNAVAILABLE,
+            message="No navigator is running: the robot was not given the goal",
         )
 
     def _not_navigating(self, run: RequestRun, error: ErrorInfo) -> None:
         reason = run.cancel_reason
-        if reason is not None:
+        if reason is not None and error.code is not ErrorCode.STOP_UNCONFIRMED:
             run.end_canceled(f"Canceled: {reason}")
         else:
             run.fail(error)
 
-    def _cancel_navigation(self, link: RobotLink, run: RequestRun) -> None:
+    def _cancel_navigation(self, link: RobotLink, run: RequestRun) -> bool:
+        """Ask the navigator to cancel the request's goal; whether Nav2 took the cancel."""
         try:
             reply = query_model(
                 self._bus,
@@ -264,5 +532,10 @@ class RequestPipeline:
                 run.request_id,
                 exc.error.message,
             )
-            return
+            return False
         log.info("%s: cancel of navigation %s: %s", link.name, run.request_id, reply.message)
+        return reply.accepted
+
+
+class _Nothing:
+    """Nothing arrived before the follow loop's next deadline."""

@@ -16,6 +16,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 
 from pydantic import ValidationError
 
@@ -30,30 +31,59 @@ from coordinator.core.frames import (
 from coordinator.core.lifecycle import RequestBook
 from coordinator.core.tf import TfBuffer, TfError
 from shared import keys
+from shared.action import cancel_goal_values, status_of
 from shared.bus import Bus, Closeable, Sample, fetch_latched
 from shared.messages import NavProgress, NavResult, Pose2D, Quaternion, RobotStatus, decode
 from shared.ros import (
     CAMERA_INFO,
+    CANCEL_GOAL_REQUEST,
+    CANCEL_GOAL_RESPONSE,
+    GoalStatus,
+    GoalStatusRecord,
     RosCodec,
     intrinsics_from_camera_info,
     quaternion_to_yaw,
+    read_goal_statuses,
     read_tf,
 )
 from shared.settings import RobotConfig
 
 log = logging.getLogger(__name__)
 
-NavMessage = NavProgress | NavResult | None
-"""What a navigation waits on: the navigator's messages, or None on a cancel or its end."""
+
+@dataclass(frozen=True)
+class RobotGoalStatus:
+    """The robot's own action server on a goal: its status (None: the server does not list it)."""
+
+    status: GoalStatus | None
+
+
+@dataclass(frozen=True)
+class NavigatorChange:
+    """A navigator instance appeared (``alive``) or went away."""
+
+    alive: bool
+
+
+NavMessage = NavProgress | NavResult | RobotGoalStatus | NavigatorChange | None
+"""What a navigation waits on: the navigator's messages, the robot's status of the goal, news
+of the navigators, or None on a cancel or the request's end."""
 
 
 class NavMailbox:
-    """The navigator's progress and result messages of one robot, sorted by request."""
+    """A robot's navigation news, sorted by request: the navigator's progress and results, and
+    the robot's own action status of each followed goal (the truth when the navigator is gone)."""
 
     def __init__(self, robot: str) -> None:
         self.robot = robot
         self._lock = threading.Lock()
         self._inboxes: dict[str, queue.SimpleQueue[NavMessage]] = {}
+        self._goals: dict[bytes, str] = {}
+        """Goal id -> the request following it."""
+        self._seen: dict[bytes, GoalStatus | None] = {}
+        """The last status of each followed goal handed to its request."""
+        self._statuses: list[GoalStatusRecord] | None = None
+        """The robot's latest GoalStatusArray (None: none received yet)."""
 
     @contextmanager
     def inbox(self, request_id: str) -> Iterator[queue.SimpleQueue[NavMessage]]:
@@ -66,6 +96,55 @@ class NavMailbox:
         finally:
             with self._lock:
                 self._inboxes.pop(request_id, None)
+                for goal in [g for g, rid in self._goals.items() if rid == request_id]:
+                    del self._goals[goal]
+                    self._seen.pop(goal, None)
+
+    def watch_goal(self, request_id: str, goal_id: bytes) -> None:
+        """Hand ``request_id`` the robot's status of ``goal_id`` on each change (and now)."""
+        with self._lock:
+            self._goals[goal_id] = request_id
+            self._seen.pop(goal_id, None)
+            known = self._statuses
+        if known is not None:
+            self._route(known)
+
+    def goal_status(self, goal_id: bytes) -> GoalStatus | None:
+        """Return the latest status the robot published for ``goal_id`` (None: unknown)."""
+        with self._lock:
+            statuses = self._statuses
+        return None if statuses is None else status_of(statuses, goal_id)
+
+    def on_status(self, sample: Sample) -> None:
+        """Take the robot's ``GoalStatusArray`` (the action's ``status`` publication)."""
+        try:
+            statuses = read_goal_statuses(sample.payload)
+        except ValueError as exc:
+            log.warning("%s: unreadable action status on %s: %s", self.robot, sample.key, exc)
+            return
+        self._route(statuses)
+
+    def on_navigator(self, alive: bool) -> None:
+        """Tell every followed navigation that a navigator came or went."""
+        with self._lock:
+            boxes = list(self._inboxes.values())
+        for box in boxes:
+            box.put(NavigatorChange(alive=alive))
+
+    def _route(self, statuses: list[GoalStatusRecord]) -> None:
+        deliveries: list[tuple[queue.SimpleQueue[NavMessage], GoalStatus | None]] = []
+        with self._lock:
+            self._statuses = statuses
+            for goal, request_id in self._goals.items():
+                status = status_of(statuses, goal)
+                if goal in self._seen and self._seen[goal] == status:
+                    continue
+                self._seen[goal] = status
+                box = self._inboxes.get(request_id)
+                if box is not None:
+                    deliveries.append((box, status))
+        for box, status in deliveries:
+            box.put(RobotGoalStatus(status=status))
 
     def on_progress(self, sample: Sample) -> None:
         """Deliver a ``nav_progress`` sample."""
@@ -110,6 +189,8 @@ class RobotLink:
         self._bus = bus
         self._settings = settings
         self.nav = NavMailbox(config.name)
+        self.action = keys.action_keys(config.bridge_namespace, config.topics.navigate_to_pose)
+        """The robot's NavigateToPose action keys: the coordinator cancels and reads status."""
         self._handles: list[Closeable] = []
         self._failing: set[str] = set()
 
@@ -132,12 +213,13 @@ class RobotLink:
         self._handles += [
             self._bus.subscribe(keys.nav_progress(self.name, keys.ANY), self.nav.on_progress),
             self._bus.subscribe(keys.nav_result(self.name, keys.ANY), self.nav.on_result),
+            self._bus.subscribe(self.action.status, self.nav.on_status),
         ]
-        for name, callback in (
-            (topics.tf_static, self._on_tf_static),
-            (topics.camera_info, self._on_camera_info),
+        for key, callback in (
+            (self.key(topics.tf_static), self._on_tf_static),
+            (self.key(topics.camera_info), self._on_camera_info),
+            (self.action.status, self.nav.on_status),
         ):
-            key = self.key(name)
             replies = fetch_latched(self._bus, key, timeout=self._settings.startup_query_timeout_s)
             for reply in replies:
                 callback(Sample(key=reply.key, payload=reply.payload))
@@ -145,6 +227,30 @@ class RobotLink:
                 log.info(
                     "%s: no latched sample on %s yet; waiting for its publication", self.name, key
                 )
+
+    def refresh_goal_status(self, goal_id: bytes, *, timeout: float) -> GoalStatus | None:
+        """Ask the robot's action server for its latest status list; return ``goal_id``'s."""
+        for reply in fetch_latched(self._bus, self.action.status, timeout=timeout):
+            self.nav.on_status(Sample(key=reply.key, payload=reply.payload))
+        return self.nav.goal_status(goal_id)
+
+    def cancel_at_robot(self, goal_id: bytes, *, timeout: float) -> str:
+        """Ask the robot's action server itself to cancel ``goal_id``; return what it said.
+
+        For when the navigator cannot: a cancel only ever stops the robot.
+        """
+        request = self.codec.encode(
+            self.codec.build(CANCEL_GOAL_REQUEST, cancel_goal_values(goal_id))
+        )
+        replies = self._bus.query(self.action.cancel_goal, request, timeout=timeout)
+        reply = next((r for r in replies if r.ok), None)
+        if reply is None:
+            return f"the robot's action server did not answer the cancel within {timeout:g} s"
+        try:
+            code = int(self.codec.decode(reply.payload, CANCEL_GOAL_RESPONSE).return_code)
+        except ValueError as exc:
+            return f"unreadable cancel answer from the robot: {exc}"
+        return "the robot is canceling the goal" if code == 0 else f"the robot answered {code}"
 
     def close(self) -> None:
         """Undeclare the subscriptions."""

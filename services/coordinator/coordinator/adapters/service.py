@@ -1,7 +1,9 @@
 """The coordinator's public keys: submit, record, cancel and status per robot.
 
-Each accepted request runs its pipeline on a worker thread; its events are published on
-``requests/<id>/events`` as they happen, in order, by the :class:`EventPublisher`.
+Each accepted request runs its pipeline on a worker thread; its events are journaled and
+published on ``requests/<id>/events`` as they happen, in order, by the :class:`EventPublisher`.
+At start the journal's requests come back: their records answer again, and each unfinished one
+is followed on the robot (its goal is there) or ended ``interrupted``.
 """
 
 from __future__ import annotations
@@ -11,10 +13,12 @@ import queue
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from typing import Any
 
 from pydantic import ValidationError
 
+from coordinator.adapters.journal import JournalError, RequestJournal
 from coordinator.adapters.pipeline import RequestPipeline
 from coordinator.adapters.robot import RobotLink
 from coordinator.config import CoordinatorSettings
@@ -23,6 +27,7 @@ from coordinator.core.lifecycle import (
     DuplicateRequest,
     RequestRun,
     RobotBusy,
+    after_restart,
     new_request_id,
 )
 from shared import keys
@@ -57,8 +62,13 @@ def _request_id(key: str, prefix: str, suffix: str = "") -> str | None:
     return rest
 
 
+EVENT_BATCH = 64
+"""Most events journaled in one transaction by the publisher (those queued meanwhile)."""
+
+
 class EventPublisher:
-    """Publishes request events reliably, in the order handed over, on a thread of its own.
+    """Journals, then publishes, request events reliably, in the order handed over, on a
+    thread of its own.
 
     A request's thread only queues its event: a put releases the GIL and, with ten requests
     in flight, waited ~0.75 ms to take it back (its own CPU ~0.08 ms), five times on each
@@ -66,10 +76,15 @@ class EventPublisher:
     may wait on a congested link. One thread keeps every event in the order emitted. The
     queue is unbounded: a congested link holds up this thread, not the requests, and the
     router closes a link that stays stuck (``wait_before_close``), which ends the wait.
+
+    An event is in the journal before it is on the bus: what a client saw, a restarted
+    coordinator still knows. The events queued while a batch was on its way are journaled
+    together, in one commit.
     """
 
     def __init__(self, bus: Bus) -> None:
         self._bus = bus
+        self._journal: RequestJournal | None = None
         self._queue: queue.SimpleQueue[tuple[str, RequestEvent] | None] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._closed = False
@@ -77,8 +92,9 @@ class EventPublisher:
         """close() stopped waiting: the session is about to go."""
         self._thread = threading.Thread(target=self._run, name="coordinator-events", daemon=True)
 
-    def start(self) -> None:
-        """Start the publishing thread."""
+    def start(self, journal: RequestJournal | None = None) -> None:
+        """Start the publishing thread; with ``journal``, each event is journaled first."""
+        self._journal = journal
         self._thread.start()
 
     def publish(self, key: str, event: RequestEvent) -> None:
@@ -107,30 +123,58 @@ class EventPublisher:
             log.warning("request events still unpublished after %.1f s at close", timeout_s)
 
     def _run(self) -> None:
-        while (item := self._queue.get()) is not None:
-            key, event = item
-            try:
-                # A line per request at its start and end; the stages between are in its record.
-                quiet = event.stage is not RequestStage.ACCEPTED and not event.stage.terminal
-                log.log(
-                    logging.DEBUG if quiet else logging.INFO,
-                    "%s %s #%d %s: %s",
-                    event.robot,
-                    event.request_id,
-                    event.seq,
-                    event.stage,
-                    event.message,
-                )
-                publish_model(self._bus, key, event)
-            except Exception:
-                if self._gave_up:
-                    # Past close()'s wait the session goes: one line, not one per event.
-                    log.warning("request events left unpublished: the session closed")
+        done = False
+        while not done:
+            batch: list[tuple[str, RequestEvent]] = []
+            item = self._queue.get()
+            while item is not None:
+                batch.append(item)
+                if len(batch) >= EVENT_BATCH:
+                    break
+                try:
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+            done = item is None
+            self._keep(batch)
+            for key, event in batch:
+                if not self._send(key, event):
                     return
-                # The link or session is broken: the event stays in the request's record.
-                log.exception(
-                    "publishing event #%d of request %s failed", event.seq, event.request_id
-                )
+            if self._journal is not None:
+                self._journal.maintain()
+
+    def _keep(self, batch: list[tuple[str, RequestEvent]]) -> None:
+        if self._journal is None or not batch:
+            return
+        try:
+            self._journal.append([event for _, event in batch])
+        except JournalError as exc:
+            # Publishing them still tells the clients; their records are in memory.
+            log.error("%s; publishing them anyway", exc)
+
+    def _send(self, key: str, event: RequestEvent) -> bool:
+        """Publish one event; False once close() gave up on the session."""
+        try:
+            # A line per request at its start and end; the stages between are in its record.
+            quiet = event.stage is not RequestStage.ACCEPTED and not event.stage.terminal
+            log.log(
+                logging.DEBUG if quiet else logging.INFO,
+                "%s %s #%d %s: %s",
+                event.robot,
+                event.request_id,
+                event.seq,
+                event.stage,
+                event.message,
+            )
+            publish_model(self._bus, key, event)
+        except Exception:
+            if self._gave_up:
+                # Past close()'s wait the session goes: one line, not one per event.
+                log.warning("request events left unpublished: the session closed")
+                return False
+            # The link or session is broken: the event stays in the request's record.
+            log.exception("publishing event #%d of request %s failed", event.seq, event.request_id)
+        return True
 
 
 class CoordinatorService:
@@ -145,17 +189,36 @@ class CoordinatorService:
         self.links = {robot.name: RobotLink(bus, robot, settings) for robot in settings.robots}
         self._pipeline = RequestPipeline(bus, settings)
         self._events = EventPublisher(bus)
+        self._journal: RequestJournal | None = None
         self._handles: list[Closeable] = []
-        self._threads: set[threading.Thread] = set()
-        self._threads_lock = threading.Lock()
+        # Bounded: a flood of requests waits for a worker (and a preempted one that waited
+        # ends at once) instead of a thread each.
+        self._workers = ThreadPoolExecutor(
+            max_workers=settings.workers, thread_name_prefix="coordinator-request"
+        )
+        self._running: set[Future[None]] = set()
+        self._running_lock = threading.Lock()
         self._closing = threading.Event()
         self._open_lock = threading.Lock()
 
     def start(self) -> None:
-        """Connect to each robot's sensors, serve the public keys, then declare liveliness."""
-        self._events.start()
+        """Open the journal, connect to each robot's sensors, take back its journaled requests,
+        serve the public keys, deal with the requests left unfinished, declare liveliness.
+
+        Raises :class:`JournalError` when the journal file cannot be opened or created.
+        """
+        settings = self._settings
+        self._journal = RequestJournal(
+            settings.journal_path,
+            max_per_robot=settings.journal_size,
+            max_age_s=settings.journal_max_age_s,
+            fsync=settings.journal_fsync,
+        )
+        self._events.start(self._journal)
+        unfinished: list[tuple[RobotLink, RequestRun]] = []
         for link in self.links.values():
             link.start()
+            unfinished += [(link, run) for run in self._restore(link, self._journal)]
             name = link.name
             self._handles += [
                 self._bus.serve(keys.requests(name), self._bind(self._on_submit, link)),
@@ -165,6 +228,20 @@ class CoordinatorService:
                 ),
                 self._bus.serve(keys.robot_status(name), self._bind(self._on_status, link)),
             ]
+        # A navigation whose navigator vanishes follows the robot's own status instead.
+        self._handles.append(self._bus.watch_tokens(keys.alive("navigator"), self._on_navigator))
+        for link, run in unfinished:
+            error = after_restart(run)
+            if error is None:
+                log.info(
+                    "%s: following request %s on the robot after a restart (goal %s)",
+                    link.name,
+                    run.request_id,
+                    run.goal_id,
+                )
+                self._spawn(f"resume-{run.request_id}", self._pipeline.resume, link, run)
+            else:
+                run.fail(error)
         self._handles.append(self._bus.declare_token(keys.alive(SERVICE, self._settings.instance)))
         log.info("coordinator serving robots %s", list(self.links))
 
@@ -179,14 +256,16 @@ class CoordinatorService:
         for run in open_runs:
             run.request_cancel(reason)
         deadline = time.monotonic() + join_timeout_s
-        with self._threads_lock:
-            threads = list(self._threads)
-        for thread in threads:
-            thread.join(timeout=max(0.0, deadline - time.monotonic()))
+        with self._running_lock:
+            running = list(self._running)
+        wait(running, timeout=max(0.0, deadline - time.monotonic()))
+        self._workers.shutdown(wait=False, cancel_futures=True)
         for run in open_runs:
             # A navigation whose cancel is still unconfirmed must end anyway: nobody will wait.
             run.end_canceled(f"Canceled: {reason}")
         self._events.close(max(0.5, deadline - time.monotonic()))
+        if self._journal is not None:
+            self._journal.close()
         for handle in reversed(self._handles):
             handle.close()
         self._handles.clear()
@@ -243,6 +322,11 @@ class CoordinatorService:
                     ),
                 )
                 return
+            except JournalError as exc:
+                # Accepted means journaled: a request that could be lost is refused.
+                error = ErrorInfo(code=ErrorCode.INTERNAL, message=str(exc))
+                reply_model(query, SubmitReply(request_id=request_id, accepted=False, error=error))
+                return
             if displaced is not None:
                 displaced.request_cancel(f"superseded by request {request_id}")
             self._spawn(f"request-{request_id}", self._pipeline.run, link, run)
@@ -289,10 +373,43 @@ class CoordinatorService:
             ),
         )
 
+    def _on_navigator(self, token: str, alive: bool) -> None:
+        log.log(
+            logging.INFO if alive else logging.WARNING,
+            "navigator %s %s",
+            token,
+            "is alive" if alive else "is gone",
+        )
+        for link in self.links.values():
+            link.nav.on_navigator(alive)
+
     def _on_status(self, link: RobotLink, query: Query) -> None:
         reply_model(query, link.status())
 
     # ------------------------------------------------------------ plumbing
+
+    def _restore(self, link: RobotLink, journal: RequestJournal) -> list[RequestRun]:
+        """Put the robot's journaled requests back in its book; return the unfinished ones."""
+        runs = [
+            RequestRun.restore(
+                kept.record,
+                navigate=kept.navigate,
+                cancel_reason=kept.cancel_reason,
+                publish=self._publisher(link.name, kept.record.request_id),
+                progress_interval_s=self._settings.progress_interval_s,
+            )
+            for kept in journal.restore(link.name)
+        ]
+        link.book.restore(runs, journal)
+        unfinished = [run for run in runs if not run.terminal]
+        if runs:
+            log.info(
+                "%s: %d requests back from the journal, %d of them unfinished",
+                link.name,
+                len(runs),
+                len(unfinished),
+            )
+        return unfinished
 
     def _publisher(self, robot: str, request_id: str) -> Callable[[RequestEvent], None]:
         key = keys.request_events(robot, request_id)
@@ -302,11 +419,14 @@ class CoordinatorService:
         def run() -> None:
             try:
                 target(*args)
-            finally:
-                with self._threads_lock:
-                    self._threads.discard(threading.current_thread())
+            except Exception:
+                log.exception("%s failed", name)
 
-        thread = threading.Thread(target=run, name=name, daemon=True)
-        with self._threads_lock:
-            self._threads.add(thread)
-        thread.start()
+        future = self._workers.submit(run)
+        with self._running_lock:
+            self._running.add(future)
+        future.add_done_callback(self._finished)
+
+    def _finished(self, future: Future[None]) -> None:
+        with self._running_lock:
+            self._running.discard(future)

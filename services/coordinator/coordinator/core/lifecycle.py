@@ -291,6 +291,17 @@ class RequestRun:
             )
             return True
 
+    def notice(self, message: str, *, progress: NavProgress | None = None) -> bool:
+        """Tell the user something about a navigation as it happens (a recovery, a stall).
+
+        Not rate-limited like :meth:`progress`: each notice is worth an event of its own.
+        """
+        with self._lock:
+            if self.terminal or self._stage is not RequestStage.NAVIGATING:
+                return False
+            self._emit(RequestStage.NAVIGATING, message, progress=progress)
+            return True
+
     def succeed(
         self,
         message: str,
@@ -465,13 +476,20 @@ class RequestBook:
         """Accept ``run`` as the robot's active request; return the active one it displaces.
 
         Raises :class:`DuplicateRequest` or, under the ``reject`` policy, :class:`RobotBusy`.
-        The caller cancels the displaced request (``preempt`` policy).
+        The caller cancels the displaced request (``preempt`` policy). An estimate-only request
+        (``navigate`` false) never moves the robot, so it neither waits for nor displaces the
+        active one: it is journaled beside it.
         """
         with self._lock:
             if run.request_id in self._runs:
                 raise DuplicateRequest(f"request id {run.request_id} is already in use")
             if self._journal is not None:
                 run.keep_in(self._journal)
+            if not run.navigate:
+                run.accept()
+                self._runs[run.request_id] = run
+                self._evict()
+                return None
             active = self._active_run()
             if active is not None and self.policy is BusyPolicy.REJECT:
                 raise RobotBusy(active.request_id)
