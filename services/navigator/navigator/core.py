@@ -162,13 +162,30 @@ def result_from_response(
 
 
 def timeout_result(
-    request_id: str, timeout_s: float, *, final_pose: Pose2D | None = None
+    request_id: str,
+    timeout_s: float,
+    *,
+    cancel: CancelReply | None = None,
+    final_pose: Pose2D | None = None,
 ) -> NavResult:
-    """Return the result of a navigation that outlived ``timeout_s`` (and was canceled)."""
+    """Return the result of a navigation that outlived ``timeout_s``; ``cancel``: its cancel's.
+
+    Only a cancel Nav2 accepted is called one; otherwise the robot may still be moving.
+    """
+    said = f"Nav2 gave no result within {timeout_s:g} s"
+    if cancel is not None and cancel.accepted:
+        error_msg = f"{said}; Nav2 accepted a cancel of the goal (CANCELING)"
+    elif cancel is not None:
+        error_msg = (
+            f"{said}; the goal's cancel was not accepted ({cancel.message}): the robot may "
+            "still be moving"
+        )
+    else:
+        error_msg = said
     return NavResult(
         request_id=request_id,
         outcome=NavOutcome.TIMEOUT,
-        error_msg=f"Nav2 gave no result within {timeout_s:g} s; the goal was canceled",
+        error_msg=error_msg,
         final_pose=final_pose,
     )
 

@@ -26,7 +26,15 @@ from navigator.core import (
     unknown_goal_result,
 )
 from shared.action import cancel_goal_values, goal_id_text, new_goal_id
-from shared.messages import NavGoal, NavigateCommand, NavOutcome, NavProgress, Point3, Pose2D
+from shared.messages import (
+    CancelReply,
+    NavGoal,
+    NavigateCommand,
+    NavOutcome,
+    NavProgress,
+    Point3,
+    Pose2D,
+)
 from shared.ros import (
     CANCEL_GOAL_REQUEST,
     CANCEL_GOAL_RESPONSE,
@@ -223,6 +231,11 @@ def test_preempted_goal_ends_canceled_naming_the_new_request() -> None:
 def test_timeout_and_failed_results() -> None:
     timeout = timeout_result("r1", 30.0)
     assert timeout.outcome is NavOutcome.TIMEOUT and "30 s" in timeout.error_msg
+    canceling = CancelReply(request_id="r1", accepted=True, message="ok")
+    assert "accepted a cancel" in timeout_result("r1", 30.0, cancel=canceling).error_msg
+    refused = CancelReply(request_id="r1", accepted=False, message="Nav2 did not answer")
+    text = timeout_result("r1", 30.0, cancel=refused).error_msg
+    assert "(Nav2 did not answer): the robot may still be moving" in text
     failed = failed_result("r1", "garbled")
     assert failed.outcome is NavOutcome.ABORTED and failed.error_msg == "garbled"
 

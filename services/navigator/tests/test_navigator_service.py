@@ -334,6 +334,7 @@ def test_result_timeout_cancels_the_goal(bus: InMemoryBus, nav2, outputs: Output
         goal_id = nav2.wait_goal()
         result = outputs.wait_result("r1")
         assert result.outcome is NavOutcome.TIMEOUT
+        assert "Nav2 accepted a cancel of the goal" in result.error_msg
         assert nav2.cancels == [goal_id]
         assert nav2.goals[goal_id].status == GoalStatus.CANCELED
     finally:

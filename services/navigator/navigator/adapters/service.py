@@ -556,7 +556,10 @@ class NavigatorService:
                     "%s: %s timed out; cancel: %s", robot.name, run.request_id, canceled.message
                 )
                 return timeout_result(
-                    run.request_id, settings.result_timeout_s, final_pose=run.final_pose
+                    run.request_id,
+                    settings.result_timeout_s,
+                    cancel=canceled,
+                    final_pose=run.final_pose,
                 )
             replies = self._bus.query(robot.action.get_result, request, timeout=remaining)
             reply = _first_ok(replies)
