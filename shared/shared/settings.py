@@ -87,9 +87,28 @@ def default_instance() -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "-", f"{socket.gethostname()}-{os.getpid()}")
 
 
+_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\ud800-\udfff]")
+
+
+def escape_control(text: str) -> str:
+    """Return ``text`` with control characters, line separators and lone surrogates escaped.
+
+    Log lines carry users' words: a newline in them must not forge a line of its own, nor an
+    ESC sequence repaint an operator's terminal.
+    """
+    return _UNPRINTABLE.sub(lambda m: ascii(m.group())[1:-1], text)
+
+
+class EscapingFormatter(logging.Formatter):
+    """Formats a record with its message escaped (tracebacks keep their own lines)."""
+
+    def formatMessage(self, record: logging.LogRecord) -> str:  # noqa: N802 - logging's name
+        record.message = escape_control(record.message)
+        return super().formatMessage(record)
+
+
 def configure_logging(level: str) -> None:
-    """Set up structured-enough logging for a service process."""
-    logging.basicConfig(
-        level=level.upper(),
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-    )
+    """Set up structured-enough logging for a service process, user text escaped."""
+    handler = logging.StreamHandler()
+    handler.setFormatter(EscapingFormatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    logging.basicConfig(level=level.upper(), handlers=[handler])

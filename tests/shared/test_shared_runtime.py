@@ -91,3 +91,33 @@ def test_wait_for_stop_sees_a_signal_another_thread_received(signum: int) -> Non
         out, _ = service.communicate(timeout=10)
     assert out.strip() == "stopped"
     assert service.returncode == 0
+
+
+def test_logged_user_text_cannot_forge_lines_or_control_the_terminal() -> None:
+    import io
+    import logging
+
+    from shared.settings import EscapingFormatter, escape_control
+
+    assert escape_control("go\nINFO forged line") == "go\\nINFO forged line"
+    assert escape_control("\x1b[2J\x07\x00 \u2028 \ud800 ok é") == (
+        "\\x1b[2J\\x07\\x00 \\u2028 \\ud800 ok é"
+    )
+    stream = io.StringIO()
+    handler = logging.StreamHandler(stream)
+    handler.setFormatter(EscapingFormatter("%(levelname)s %(message)s"))
+    logger = logging.getLogger("test.escape")
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        logger.warning("request: %s", "a\nERROR fake\r\x1b]0;pwned\x07")
+        try:
+            raise ValueError("boom")
+        except ValueError:
+            logger.exception("failed")
+    finally:
+        logger.removeHandler(handler)
+    lines = stream.getvalue().splitlines()
+    assert lines[0] == "WARNING request: a\\nERROR fake\\r\\x1b]0;pwned\\x07"
+    assert lines[1] == "ERROR failed"
+    assert lines[2].startswith("Traceback")  # the traceback keeps its lines
