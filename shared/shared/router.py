@@ -1,8 +1,15 @@
-"""A Zenoh router in a Python process, for ``make run`` and tests (compose runs ``zenohd``)."""
+"""A Zenoh router in a Python process, for ``make run`` and tests (compose runs ``zenohd``).
+
+With ``LANGNAV_ROUTER_CONFIG`` (a file ``python -m shared.access generate`` writes) it
+authenticates every client against the file's user dictionary and enforces its access control:
+the same Rust engine and the same file as zenohd. Without it the router is open, as the unit and
+integration tests' router fixture wants; it says so at start.
+"""
 
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import zenoh
 from pydantic import Field
@@ -22,7 +29,16 @@ class RouterSettings(ZenohSettings):
 
     mode: str = "router"
     listen: list[str] = Field(default_factory=lambda: [DEFAULT_ROUTER])
+    config: Path | None = None
+    """Zenoh configuration file whose authentication and access control the router enforces;
+    mode and endpoints come from these settings. Unset: an open router."""
     log_level: str = "INFO"
+
+
+def router_config(settings: RouterSettings) -> zenoh.Config:
+    """Return the router's Zenoh configuration: the file's, with these settings on top."""
+    base = zenoh.Config.from_file(str(settings.config)) if settings.config is not None else None
+    return zenoh_config(settings, base)
 
 
 def main() -> None:
@@ -30,7 +46,16 @@ def main() -> None:
     settings = RouterSettings()
     configure_logging(settings.log_level)
     zenoh.init_log_from_env_or("error")
-    with zenoh.open(zenoh_config(settings)):
+    try:
+        conf = router_config(settings)
+        session = zenoh.open(conf)
+    except (zenoh.ZError, ValueError) as exc:
+        raise SystemExit(f"cannot start the Zenoh router ({settings.config}): {exc}") from None
+    with session:
+        if settings.config is None:
+            log.warning("no LANGNAV_ROUTER_CONFIG: no authentication, no access control")
+        else:
+            log.info("access control and authentication from %s", settings.config)
         log.info("zenoh router listening on %s", ", ".join(settings.listen))
         wait_for_stop()
     log.info("router stopped")

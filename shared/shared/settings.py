@@ -7,8 +7,9 @@ import os
 import re
 import socket
 from enum import StrEnum
+from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
@@ -25,6 +26,34 @@ class ZenohSettings(BaseSettings):
     """Zenoh mode of the service's session ("client" or "peer")."""
     listen: list[str] = Field(default_factory=list)
     """Endpoints to listen on (used by the router, or a peer)."""
+    user: str | None = None
+    """Identity to authenticate as (Zenoh's ``transport/auth/usrpwd``); the router's access
+    control grants each identity its keys (``shared.access``). Unset: no authentication, which
+    a router with access control refuses."""
+    password_file: Path | None = None
+    """File whose first line is ``user``'s password (made by ``python -m shared.access``)."""
+
+    @model_validator(mode="after")
+    def _user_and_password_together(self) -> ZenohSettings:
+        if (self.user is None) != (self.password_file is None):
+            raise ValueError("set both user and password_file, or neither")
+        return self
+
+    def password(self) -> str | None:
+        """Return the password ``password_file`` holds (None without one)."""
+        return read_password(self.password_file) if self.password_file is not None else None
+
+
+def read_password(path: Path) -> str:
+    """Return the password a password file holds (its first line); ValueError if none."""
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise ValueError(f"cannot read the Zenoh password file: {exc}") from exc
+    password = lines[0].strip() if lines else ""
+    if not password:
+        raise ValueError(f"the Zenoh password file {path} is empty")
+    return password
 
 
 class RosDistro(StrEnum):

@@ -17,10 +17,12 @@ import argparse
 import json
 import logging
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 import urllib.error
@@ -33,15 +35,25 @@ from functools import partial
 from pathlib import Path
 from typing import IO
 
-from shared import keys
+from shared import access, keys
 from shared.bus import Bus
 from shared.messages import RobotStatus, decode
-from shared.settings import ZenohSettings, configure_logging
+from shared.settings import RobotConfig, ZenohSettings, configure_logging
 
 log = logging.getLogger("langnav.stack")
 
 SERVICES = ("sim_robot", "vlm", "grounding", "navigator", "coordinator", "gateway")
 """Start order: the robot side first, the public face last."""
+
+IDENTITIES = {
+    "sim_robot": access.SIMULATOR,
+    "vlm": access.VLM,
+    "grounding": access.GROUNDING,
+    "navigator": access.NAVIGATOR,
+    "coordinator": access.COORDINATOR,
+    "gateway": access.GATEWAY,
+}
+"""The Zenoh identity each process authenticates as (``shared.access``)."""
 
 
 def free_port() -> int:
@@ -142,6 +154,10 @@ class StackConfig:
     restart: RestartPolicy | None = field(default_factory=RestartPolicy)
     """How exited processes are restarted once the stack is up; None: never (each exit is
     still reaped and logged)."""
+    secrets_dir: Path | None = None
+    """Where the run's Zenoh credentials and router configuration go (``access.ROUTER_CONFIG``,
+    one ``<identity>.password`` each; passwords already there are kept). None: a private
+    temporary folder, removed at stop."""
 
     @property
     def router_endpoint(self) -> str:
@@ -181,12 +197,25 @@ class Stack:
         """Processes whose exit was seen and handled (a restart due, held or given up)."""
         self._due: dict[str, float] = {}
         self._exits: dict[str, deque[float]] = {}
+        self.secrets_dir: Path | None = None
+        """The run's credentials folder, once :meth:`start` wrote it."""
+        self._own_secrets = False
+
+    def robot_configs(self) -> list[RobotConfig]:
+        """Return the robots of this stack as the services are told them."""
+        c = self.config
+        return [RobotConfig(name=r, color_compressed=c.color_compressed) for r in c.robots]
 
     def environment(self) -> dict[str, str]:
-        """Return the environment every process of this stack gets."""
+        """Return the environment every process of this stack gets (identities aside)."""
         c = self.config
         robots = json.dumps([{"name": r, "color_compressed": c.color_compressed} for r in c.robots])
         env = dict(os.environ)
+        # Never inherit an identity: each process gets its own (identity_environment).
+        for name in ("LANGNAV_ZENOH_USER", "LANGNAV_ZENOH_PASSWORD_FILE"):
+            env.pop(name, None)
+        if self.secrets_dir is not None:
+            env["LANGNAV_ROUTER_CONFIG"] = str(self.secrets_dir / access.ROUTER_CONFIG)
         env.update(
             {
                 "LANGNAV_ZENOH_CONNECT": json.dumps([c.router_endpoint]),
@@ -205,9 +234,48 @@ class Stack:
         env.update(c.env)
         return env
 
+    def identity_environment(self, name: str) -> dict[str, str]:
+        """Return the Zenoh credentials process ``name`` gets (none for the router and extras)."""
+        identity = IDENTITIES.get(name)
+        if identity is None or self.secrets_dir is None:
+            return {}
+        return {
+            "LANGNAV_ZENOH_USER": identity,
+            "LANGNAV_ZENOH_PASSWORD_FILE": str(access.password_file(self.secrets_dir, identity)),
+        }
+
+    def session_settings(self, identity: str = access.CLIENT) -> ZenohSettings:
+        """Return how a process of ours (a test, a benchmark, the evaluator) joins this stack's
+        router as ``identity`` (``access.CLIENT``: the public API; ``access.TOOLS``: also the
+        simulator's keys); only once :meth:`start` wrote the credentials."""
+        if self.secrets_dir is None:
+            raise RuntimeError("the stack has no credentials yet: start() writes them")
+        return ZenohSettings(
+            connect=[self.config.router_endpoint],
+            mode="client",
+            listen=[],
+            user=identity,
+            password_file=access.password_file(self.secrets_dir, identity),
+        )
+
+    def _write_access(self) -> None:
+        """Write the run's credentials and the router's access control (every process's)."""
+        folder = self.config.secrets_dir
+        if folder is None:
+            folder = Path(tempfile.mkdtemp(prefix="langnav-zenoh-"))
+            self._own_secrets = True
+        access.write_deployment(
+            folder,
+            self.robot_configs(),
+            simulator=True,
+            listen=[self.config.router_endpoint],
+        )
+        self.secrets_dir = folder
+
     def start(self, *, timeout: float = 60.0) -> None:
         """Start everything and return once the system answers requests; stop all on failure."""
         try:
+            self._write_access()
             if self.config.router_command is not None:
                 self._spawn_command("router", list(self.config.router_command))
             else:
@@ -246,7 +314,7 @@ class Stack:
             self._environment = self.environment()  # once: a restart gets what the start got
         proc = subprocess.Popen(
             command,
-            env=self._environment,
+            env={**self._environment, **self.identity_environment(name)},
             stdout=out,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
@@ -283,7 +351,7 @@ class Stack:
             timeout=remaining(),
             what="the simulated VLM server",
         )
-        with open_session(ZenohSettings(connect=[c.router_endpoint])) as session:
+        with open_session(self.session_settings()) as session:
             bus = ZenohBus(session)
             try:
                 for service in ("vlm", "grounding", "navigator", "coordinator"):
@@ -433,6 +501,10 @@ class Stack:
             handle.close()
         self._logs.clear()
         self.processes.clear()
+        if self._own_secrets and self.secrets_dir is not None:
+            shutil.rmtree(self.secrets_dir, ignore_errors=True)
+            self.secrets_dir = None
+            self._own_secrets = False
 
     def __enter__(self) -> Stack:
         self.start()

@@ -16,9 +16,10 @@ from shared.settings import ZenohSettings
 log = logging.getLogger(__name__)
 
 
-def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
-    """Build a session config: mode and endpoints from settings, multicast scouting off."""
-    conf = zenoh.Config()
+def zenoh_config(settings: ZenohSettings, base: zenoh.Config | None = None) -> zenoh.Config:
+    """Build a session config (on ``base``): mode, endpoints and credentials from settings,
+    multicast scouting off."""
+    conf = base if base is not None else zenoh.Config()
     conf.insert_json5("mode", json.dumps(settings.mode))
     if settings.mode == "router":
         conf.insert_json5("listen/endpoints", json.dumps(settings.listen))
@@ -27,12 +28,29 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
         if settings.listen:
             conf.insert_json5("listen/endpoints", json.dumps(settings.listen))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    password = settings.password()
+    if settings.user is not None and password is not None:
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(settings.user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
     return conf
 
 
 def open_session(settings: ZenohSettings) -> zenoh.Session:
-    """Open a Zenoh session as configured (client of the router by default)."""
-    return zenoh.open(zenoh_config(settings))
+    """Open a Zenoh session as configured (client of the router by default).
+
+    Raises ``zenoh.ZError`` naming the router and the identity when it cannot join: a router
+    with access control closes the link of an unknown user or a wrong password, which Zenoh
+    reports as an endpoint it could not connect to.
+    """
+    conf = zenoh_config(settings)
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        who = f"as {settings.user!r}" if settings.user else "without credentials"
+        raise zenoh.ZError(
+            f"cannot join the Zenoh router at {', '.join(settings.connect)} {who} "
+            f"(is it up, and are LANGNAV_ZENOH_USER / LANGNAV_ZENOH_PASSWORD_FILE right?): {exc}"
+        ) from exc
 
 
 class _Declared:

@@ -1,0 +1,502 @@
+"""Who may do what on the bus: identities, their grants, and the routers' access control.
+
+Every process authenticates to the router with a user name and password (Zenoh's
+``transport/auth/usrpwd``); the router's ``access_control`` then allows each identity exactly
+the grants below and denies everything else (``default_permission: deny``). One table, built
+here from the robot list, feeds both routers: ``python -m shared.router`` (``make run``, the
+end-to-end tests) and zenohd (compose), through :func:`router_config`.
+
+Zenoh checks a message twice, from the router's side: as it comes in from its sender
+(``ingress``) and as it goes out to each receiver (``egress``). A grant names the role and
+:data:`VERB_MESSAGES` turns it into both halves, so a forged message is refused at the sender,
+and a receiver hears only what it may: a put from the coordinator reaches the gateway because
+the coordinator may publish the key *and* the gateway may subscribe to it. Rule keys must
+*include* a message's key (``robots/*/status`` includes ``robots/bot1/status``, not ``**``), and
+wildcards never match verbatim chunks such as ``@adv`` (the bridge's latched caches), which are
+therefore granted by name.
+
+``python -m shared.access generate`` writes a deployment's folder: ``router.json5``,
+``users.txt`` (the router's ``user:password`` dictionary) and one ``<identity>.password`` per
+identity (made once, kept on later runs). ``python -m shared.access table`` prints the README's
+permission table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import secrets
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from shared import keys
+from shared.bus import latched_cache_key
+from shared.settings import RobotConfig, default_robots, read_password
+
+COORDINATOR = "coordinator"
+NAVIGATOR = "navigator"
+GROUNDING = "grounding"
+VLM = "vlm"
+GATEWAY = "gateway"
+CLIENT = "client"
+"""Any other app: the public API of the README (submit, record, cancel, status, events)."""
+TOOLS = "tools"
+"""The evaluator and the benchmarks on a simulator: the public API, the simulator's keys and
+the robots' action status (read only)."""
+SIMULATOR = "sim_robot"
+"""The simulator, standing in for every simulated robot and its bridge."""
+
+SERVICES = (COORDINATOR, NAVIGATOR, GROUNDING, VLM, GATEWAY)
+ROUTER_CONFIG = "router.json5"
+DICTIONARY = "users.txt"
+
+
+def bridge_identity(robot: str) -> str:
+    """Return the identity of a robot's zenoh-bridge-ros2dds (``bridge-<robot>``)."""
+    return f"bridge-{keys.chunk(robot)}"
+
+
+def password_file(folder: Path, identity: str) -> Path:
+    """Return where ``identity``'s password is kept in a credentials folder."""
+    return folder / f"{keys.chunk(identity)}.password"
+
+
+class Verb(StrEnum):
+    """What an identity may do on a key."""
+
+    PUT = "put"
+    SUBSCRIBE = "subscribe"
+    QUERY = "query"
+    ANSWER = "answer"
+    TOKEN = "token"
+    """Declare a liveliness token."""
+    WATCH = "watch"
+    """Ask for or subscribe to liveliness tokens."""
+
+
+VERB_MESSAGES: dict[Verb, tuple[tuple[str, tuple[str, ...]], ...]] = {
+    # A declared publisher only sends once it hears of a subscriber (the bridge's do).
+    Verb.PUT: (("ingress", ("put",)), ("egress", ("declare_subscriber",))),
+    Verb.SUBSCRIBE: (("ingress", ("declare_subscriber",)), ("egress", ("put",))),
+    Verb.QUERY: (("ingress", ("query",)), ("egress", ("reply", "declare_queryable"))),
+    Verb.ANSWER: (("ingress", ("declare_queryable", "reply")), ("egress", ("query",))),
+    Verb.TOKEN: (("ingress", ("liveliness_token",)),),
+    Verb.WATCH: (
+        ("ingress", ("liveliness_query", "declare_liveliness_subscriber")),
+        ("egress", ("liveliness_token",)),
+    ),
+}
+"""The Zenoh ACL messages and flows each verb needs, seen from the router."""
+
+
+@dataclass(frozen=True)
+class Grant:
+    """One permission: ``identity`` may ``verb`` on each of ``keys``."""
+
+    identity: str
+    verb: Verb
+    keys: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class RobotKeys:
+    """The bridge keys of one robot, grouped by how langnav uses them."""
+
+    images: tuple[str, ...]
+    """Colour (raw, and the JPEG one when the robot is read compressed) and depth."""
+    camera_info: str
+    tf: str
+    tf_static: str
+    map: str
+    action: keys.ActionKeys
+
+    @property
+    def published(self) -> tuple[str, ...]:
+        """Every key the robot side publishes."""
+        a = self.action
+        return (
+            *self.images,
+            self.camera_info,
+            self.tf,
+            self.tf_static,
+            self.map,
+            a.feedback,
+            a.status,
+        )
+
+    @property
+    def latched(self) -> tuple[str, ...]:
+        """The transient-local topics, also served to late joiners."""
+        return (self.camera_info, self.tf_static, self.map, self.action.status)
+
+
+def robot_keys(robot: RobotConfig) -> RobotKeys:
+    """Return the bridge keys of ``robot``."""
+    ns, topics = robot.bridge_namespace, robot.topics
+    colors = dict.fromkeys([topics.color_image, robot.color_topic])
+    return RobotKeys(
+        images=tuple(keys.ros_key(ns, t) for t in (*colors, topics.depth_image)),
+        camera_info=keys.ros_key(ns, topics.camera_info),
+        tf=keys.ros_key(ns, topics.tf),
+        tf_static=keys.ros_key(ns, topics.tf_static),
+        map=keys.ros_key(ns, topics.map),
+        action=keys.action_keys(ns, topics.navigate_to_pose),
+    )
+
+
+def latched_read(key: str) -> tuple[str, str]:
+    """Return the keys a reader of a latched topic queries: the key, and the bridge's cache."""
+    return key, latched_cache_key(key)
+
+
+def public_api(identity: str) -> list[Grant]:
+    """Return the README's public API: submit, record, cancel, status, events, liveliness."""
+    any_robot = keys.ANY
+    return [
+        Grant(
+            identity,
+            Verb.QUERY,
+            (
+                keys.requests(any_robot),
+                keys.request(any_robot, keys.ANY),
+                keys.request_cancel(any_robot, keys.ANY),
+                keys.robot_status(any_robot),
+            ),
+        ),
+        Grant(identity, Verb.SUBSCRIBE, (keys.request_events(any_robot),)),
+        Grant(identity, Verb.WATCH, (keys.alive(keys.ANY),)),
+    ]
+
+
+def own_token(identity: str, service: str) -> Grant:
+    """Return the grant of a service's own liveliness tokens (``alive/<service>/*``)."""
+    return Grant(identity, Verb.TOKEN, (keys.alive(service),))
+
+
+def robot_side(identity: str, robot: RobotConfig) -> list[Grant]:
+    """Return what a robot's bridge does: publish its topics, serve its latches and action."""
+    rk = robot_keys(robot)
+    a = rk.action
+    latches = [k for key in rk.latched for k in latched_read(key)]
+    return [
+        Grant(identity, Verb.PUT, rk.published),
+        Grant(identity, Verb.ANSWER, (*latches, a.send_goal, a.cancel_goal, a.get_result)),
+    ]
+
+
+def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
+    """Return every grant of a deployment serving ``robots`` (``simulator``: on the simulator)."""
+    any_robot = keys.ANY
+    out = [
+        # coordinator: the public queryables and events; asks vlm, grounding and the navigator.
+        Grant(
+            COORDINATOR,
+            Verb.ANSWER,
+            (
+                keys.requests(any_robot),
+                keys.request(any_robot, keys.ANY),
+                keys.request_cancel(any_robot, keys.ANY),
+                keys.robot_status(any_robot),
+            ),
+        ),
+        Grant(COORDINATOR, Verb.PUT, (keys.request_events(any_robot), keys.vlm_cancel())),
+        Grant(
+            COORDINATOR,
+            Verb.QUERY,
+            (
+                keys.vlm_locate(),
+                keys.grounding_goal(),
+                keys.navigate(any_robot),
+                keys.nav_cancel(any_robot, keys.ANY),
+            ),
+        ),
+        Grant(
+            COORDINATOR,
+            Verb.SUBSCRIBE,
+            (keys.nav_progress(any_robot, keys.ANY), keys.nav_result(any_robot, keys.ANY)),
+        ),
+        own_token(COORDINATOR, COORDINATOR),
+        Grant(COORDINATOR, Verb.WATCH, (keys.alive(keys.ANY),)),
+        # navigator: the only one that sends goals (and reads their results).
+        Grant(
+            NAVIGATOR, Verb.ANSWER, (keys.navigate(any_robot), keys.nav_cancel(any_robot, keys.ANY))
+        ),
+        Grant(
+            NAVIGATOR,
+            Verb.PUT,
+            (keys.nav_progress(any_robot, keys.ANY), keys.nav_result(any_robot, keys.ANY)),
+        ),
+        own_token(NAVIGATOR, NAVIGATOR),
+        Grant(NAVIGATOR, Verb.WATCH, (keys.alive(keys.ANY),)),
+        # grounding and vlm: one queryable each.
+        Grant(GROUNDING, Verb.ANSWER, (keys.grounding_goal(),)),
+        own_token(GROUNDING, GROUNDING),
+        Grant(GROUNDING, Verb.WATCH, (keys.alive(keys.ANY),)),
+        Grant(VLM, Verb.ANSWER, (keys.vlm_locate(),)),
+        Grant(VLM, Verb.SUBSCRIBE, (keys.vlm_cancel(),)),
+        own_token(VLM, VLM),
+        Grant(VLM, Verb.WATCH, (keys.alive(keys.ANY),)),
+        # other apps.
+        *public_api(GATEWAY),
+        own_token(GATEWAY, GATEWAY),
+        *public_api(CLIENT),
+    ]
+    for robot in robots:
+        rk = robot_keys(robot)
+        a = rk.action
+        status = latched_read(a.status)
+        out += [
+            Grant(
+                COORDINATOR,
+                Verb.SUBSCRIBE,
+                (*rk.images, rk.camera_info, rk.tf, rk.tf_static, a.status),
+            ),
+            Grant(
+                COORDINATOR,
+                Verb.QUERY,
+                (
+                    *latched_read(rk.tf_static),
+                    *latched_read(rk.camera_info),
+                    *status,
+                    a.cancel_goal,
+                ),
+            ),
+            Grant(NAVIGATOR, Verb.SUBSCRIBE, (a.feedback, a.status)),
+            Grant(NAVIGATOR, Verb.QUERY, (a.send_goal, a.get_result, a.cancel_goal, *status)),
+            Grant(GROUNDING, Verb.SUBSCRIBE, (rk.map,)),
+            Grant(GROUNDING, Verb.QUERY, latched_read(rk.map)),
+            *robot_side(bridge_identity(robot.name), robot),
+        ]
+    if simulator:
+        out += [
+            *(g for robot in robots for g in robot_side(SIMULATOR, robot)),
+            Grant(SIMULATOR, Verb.ANSWER, tuple(keys.sim_pose(r.name) for r in robots)),
+            Grant(SIMULATOR, Verb.PUT, tuple(keys.sim_robot_state(r.name) for r in robots)),
+            Grant(SIMULATOR, Verb.SUBSCRIBE, (keys.sim_robot_state(),)),
+            own_token(SIMULATOR, SIMULATOR),
+            *public_api(TOOLS),
+            Grant(TOOLS, Verb.QUERY, (keys.sim_pose(any_robot),)),
+            Grant(TOOLS, Verb.SUBSCRIBE, (keys.sim_robot_state(),)),
+            Grant(TOOLS, Verb.QUERY, tuple(k for r in robots for k in _status_of(r))),
+        ]
+    return out
+
+
+def _status_of(robot: RobotConfig) -> tuple[str, str]:
+    return latched_read(robot_keys(robot).action.status)
+
+
+def identities(robots: Sequence[RobotConfig], *, simulator: bool) -> list[str]:
+    """Return every identity of a deployment, in a stable order."""
+    return list(dict.fromkeys(g.identity for g in grants(robots, simulator=simulator)))
+
+
+def access_control(robots: Sequence[RobotConfig], *, simulator: bool) -> dict[str, Any]:
+    """Return the router's ``access_control`` section: deny all but the grants."""
+    merged: dict[tuple[str, str, str], dict[str, None]] = {}
+    for grant in grants(robots, simulator=simulator):
+        for flow, messages in VERB_MESSAGES[grant.verb]:
+            for message in messages:
+                merged.setdefault((grant.identity, flow, message), {}).update(
+                    dict.fromkeys(grant.keys)
+                )
+    rules: list[dict[str, Any]] = []
+    owned: dict[str, list[str]] = {}
+    for (identity, flow, message), key_exprs in merged.items():
+        rule_id = f"{identity}.{flow}.{message}"
+        owned.setdefault(identity, []).append(rule_id)
+        rules.append(
+            {
+                "id": rule_id,
+                "messages": [message],
+                "flows": [flow],
+                "permission": "allow",
+                "key_exprs": list(key_exprs),
+            }
+        )
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": [{"id": name, "usernames": [name]} for name in owned],
+        "policies": [
+            {"id": name, "subjects": [name], "rules": rule_ids} for name, rule_ids in owned.items()
+        ],
+    }
+
+
+def router_config(
+    robots: Sequence[RobotConfig],
+    *,
+    simulator: bool,
+    listen: Sequence[str],
+    dictionary_file: str,
+) -> dict[str, Any]:
+    """Return a whole router configuration: endpoints, authentication and access control."""
+    return {
+        "mode": "router",
+        "listen": {"endpoints": list(listen)},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {"auth": {"usrpwd": {"dictionary_file": dictionary_file}}},
+        "access_control": access_control(robots, simulator=simulator),
+    }
+
+
+def write_credentials(folder: Path, names: Iterable[str]) -> Path:
+    """Give every identity a password in ``folder`` (kept if it has one); write the dictionary.
+
+    The folder is private to its owner (0700): it is the boundary. The files in it are
+    readable (0644) because compose bind-mounts each one into a container whose unprivileged
+    user is not the host user that made it. Returns the dictionary's path.
+    """
+    folder.mkdir(parents=True, exist_ok=True)
+    folder.chmod(0o700)
+    lines = []
+    for name in names:
+        path = password_file(folder, name)
+        if not path.is_file() or not path.read_text().strip():
+            _write(path, secrets.token_urlsafe(32) + "\n")
+        lines.append(f"{name}:{read_password(path)}\n")
+    dictionary = folder / DICTIONARY
+    _write(dictionary, "".join(lines))
+    return dictionary
+
+
+def _write(path: Path, text: str) -> None:
+    # Written aside and renamed: a reader never sees half a file.
+    partial = path.with_name(path.name + ".partial")
+    fd = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.chmod(partial, 0o644)
+    partial.replace(path)
+
+
+def write_deployment(
+    folder: Path,
+    robots: Sequence[RobotConfig],
+    *,
+    simulator: bool,
+    listen: Sequence[str],
+    dictionary_file: str | None = None,
+) -> Path:
+    """Write credentials and the router configuration into ``folder``; return the config's path.
+
+    ``dictionary_file``: the dictionary's path as the router sees it (inside its container);
+    the file written here by default.
+    """
+    dictionary = write_credentials(folder, identities(robots, simulator=simulator))
+    config = router_config(
+        robots,
+        simulator=simulator,
+        listen=listen,
+        dictionary_file=dictionary_file or str(dictionary.resolve()),
+    )
+    path = folder / ROUTER_CONFIG
+    _write(path, json.dumps(config, indent=2) + "\n")
+    return path
+
+
+# ---------------------------------------------------------------- the README's table
+
+_COLUMNS = (
+    ("put / token", (Verb.PUT, Verb.TOKEN)),
+    ("subscribe / watch", (Verb.SUBSCRIBE, Verb.WATCH)),
+    ("query", (Verb.QUERY,)),
+    ("answer", (Verb.ANSWER,)),
+)
+
+
+def permission_table(robots: Sequence[RobotConfig], *, simulator: bool = True) -> str:
+    """Return the permission table as Markdown: one row per key, who may do what on it."""
+    cells: dict[str, dict[str, list[str]]] = {}
+    for grant in grants(robots, simulator=simulator):
+        for key in grant.keys:
+            row = cells.setdefault(key, {title: [] for title, _ in _COLUMNS})
+            for title, verbs in _COLUMNS:
+                if grant.verb in verbs and grant.identity not in row[title]:
+                    row[title].append(grant.identity)
+    order = sorted(cells, key=lambda key: _section(key))
+    header = "| key | " + " | ".join(title for title, _ in _COLUMNS) + " |"
+    lines = [header, "|" + " --- |" * (len(_COLUMNS) + 1)]
+    for key in order:
+        row = cells[key]
+        who = (", ".join(row[title]) for title, _ in _COLUMNS)
+        lines.append(f"| `{key}` | " + " | ".join(who) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _section(key: str) -> int:
+    """Order the table: public API, internal keys, liveliness, simulator, robot side."""
+    if not key.startswith(keys.ROOT + "/"):
+        return 4
+    rest = key.removeprefix(keys.ROOT + "/")
+    if rest.startswith("alive/"):
+        return 2
+    if rest.startswith("sim/"):
+        return 3
+    return 0 if "/requests" in rest or rest.endswith("/status") else 1
+
+
+# ---------------------------------------------------------------- command line
+
+
+class EdgeSettings(BaseSettings):
+    """The robot list of an edge box, as compose reads it (``.env``; the shell's env wins)."""
+
+    model_config = SettingsConfigDict(env_prefix="LANGNAV_EDGE_", extra="ignore")
+
+    robots: list[RobotConfig] = Field(default_factory=default_robots)
+
+
+def _robots(text: str | None, env_file: Path | None) -> list[RobotConfig]:
+    if text is not None:
+        return EdgeSettings.model_validate({"robots": json.loads(text)}).robots
+    return EdgeSettings(_env_file=env_file).robots
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Write a deployment's credentials and router configuration, or print the table."""
+    parser = argparse.ArgumentParser(prog="python -m shared.access", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    gen = sub.add_parser("generate", help="write router.json5, users.txt and the passwords")
+    gen.add_argument("--out", type=Path, required=True, help="the credentials folder")
+    robots = gen.add_mutually_exclusive_group()
+    robots.add_argument("--robots", help="JSON list of RobotConfig (default: LANGNAV_EDGE_ROBOTS)")
+    robots.add_argument("--env-file", type=Path, help="read LANGNAV_EDGE_ROBOTS from this file")
+    gen.add_argument("--simulator", action="store_true", help="add the sim_robot and tools users")
+    gen.add_argument("--listen", action="append", help="router endpoint (repeatable)")
+    gen.add_argument("--dictionary", help="users.txt's path as the router sees it")
+    table = sub.add_parser("table", help="print the README's permission table")
+    table.add_argument("--robots", help="JSON list of RobotConfig (default: bot1)")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "table":
+            print(permission_table(_robots(args.robots, None)), end="")  # noqa: T201 - CLI output
+            return
+        if args.env_file is not None and not args.env_file.is_file():
+            parser.error(f"no such env file: {args.env_file}")
+        robot_list = _robots(args.robots, args.env_file)
+        simulator = bool(args.simulator)
+        path = write_deployment(
+            args.out,
+            robot_list,
+            simulator=simulator,
+            listen=args.listen or ["tcp/0.0.0.0:7447"],
+            dictionary_file=args.dictionary,
+        )
+    except ValueError as exc:  # bad JSON or robot list (pydantic's errors are ValueErrors)
+        parser.error(str(exc))
+    names = "\n".join(f"  {name}" for name in identities(robot_list, simulator=simulator))
+    print(f"wrote {path} and the passwords of:\n{names}")  # noqa: T201 - CLI output
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,428 @@
+"""The bus is least-privilege: each forged path of issue 14 is refused, the allowed ones work.
+
+Both routers run the configuration ``shared.access`` generates (user/password authentication
+and access control): the real zenohd 1.10 that compose runs (``make zenohd`` builds it; skipped
+without it) and the Python router of ``make run`` (the same Rust engine inside eclipse-zenoh).
+Every attempt is made by a session that authenticated as the identity named, against a real
+subscriber or queryable of the identity that owns the key, so a refusal is the router's doing.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from shared import access, keys
+from shared.bus import Query, Sample
+from shared.settings import RobotConfig, ZenohSettings
+from shared.stack import free_port, port_open, wait_until
+from shared.zenoh_bus import ZenohBus, open_session
+
+ROBOTS = [RobotConfig(name="bot1"), RobotConfig(name="bot2")]
+BOT1 = access.robot_keys(ROBOTS[0])
+REFUSED_WAIT_S = 0.6
+"""How long a refused put is waited for once an allowed one on the same key has arrived."""
+QUERY_TIMEOUT_S = 1.5
+
+
+@dataclass
+class Deployment:
+    """A router with access control, and one bus per identity (opened on first use)."""
+
+    endpoint: str
+    secrets: Path
+    buses: dict[str, ZenohBus] = field(default_factory=dict)
+    sessions: list[zenoh.Session] = field(default_factory=list)
+
+    def settings(self, identity: str) -> ZenohSettings:
+        return ZenohSettings(
+            connect=[self.endpoint],
+            user=identity,
+            password_file=access.password_file(self.secrets, identity),
+        )
+
+    def bus(self, identity: str) -> ZenohBus:
+        if identity not in self.buses:
+            session = open_session(self.settings(identity))
+            self.sessions.append(session)
+            self.buses[identity] = ZenohBus(session, workers=2)
+        return self.buses[identity]
+
+    def close(self) -> None:
+        for bus in self.buses.values():
+            bus.close()
+        for session in self.sessions:
+            session.close()  # type: ignore[no-untyped-call]  # zenoh's stub lacks the type
+
+
+def _run_router(command: list[str], port: int, env: dict[str, str]) -> subprocess.Popen[bytes]:
+    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def listening() -> bool:
+        if proc.poll() is not None:
+            raise RuntimeError(f"{command[0]} exited with code {proc.returncode}")
+        return port_open(port)
+
+    wait_until(listening, timeout=15, what=f"the router ({command[0]})")
+    return proc
+
+
+@pytest.fixture(scope="module", params=["zenohd", "python"])
+def deployment(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Deployment]:
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    secrets = tmp_path_factory.mktemp("zenoh-secrets")
+    config = access.write_deployment(secrets, ROBOTS, simulator=True, listen=[endpoint])
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LANGNAV_")}
+    if request.param == "zenohd":
+        zenohd = request.getfixturevalue("zenohd_binary")
+        proc = _run_router([zenohd, "-c", str(config)], port, env)
+    else:
+        env |= {"LANGNAV_ROUTER_CONFIG": str(config), "LANGNAV_ROUTER_LISTEN": f'["{endpoint}"]'}
+        proc = _run_router([sys.executable, "-m", "shared.router"], port, env)
+    deployed = Deployment(endpoint, secrets)
+    try:
+        yield deployed
+    finally:
+        deployed.close()
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+# ---------------------------------------------------------------- helpers
+
+
+def _settle() -> None:
+    # Declarations travel through the router before they take effect.
+    time.sleep(0.3)
+
+
+def delivered(
+    d: Deployment, *, sender: str, receiver: str, key: str, owner: str, sub_key: str | None = None
+) -> bool:
+    """Whether ``sender``'s put on ``key`` reaches ``receiver``'s subscriber on ``sub_key``.
+
+    ``owner``, who may put on ``key``, puts first: once that arrives the path is proven up, and
+    ``sender``'s put gets :data:`REFUSED_WAIT_S` more to arrive.
+    """
+    assert sender != receiver, "a session hears its own puts without the router"
+    got: list[bytes] = []
+    arrived = threading.Event()
+
+    def on_sample(sample: Sample) -> None:
+        got.append(sample.payload)
+        arrived.set()
+
+    handle = d.bus(receiver).subscribe(sub_key or key, on_sample)
+    try:
+        _settle()
+        if owner != sender:
+            d.bus(owner).publish(key, b"owner", reliable=True)
+            assert arrived.wait(5), f"{owner}'s own put on {key} never reached {receiver}"
+        d.bus(sender).publish(key, b"sender", reliable=True)
+        deadline = time.monotonic() + (REFUSED_WAIT_S if owner != sender else 5)
+        while b"sender" not in got and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return b"sender" in got
+    finally:
+        handle.close()
+
+
+def answered(
+    d: Deployment, *, querier: str, server: str, serve_key: str, query_key: str | None = None
+) -> tuple[bool, int]:
+    """Whether ``querier``'s query on ``query_key`` gets ``server``'s answer on ``serve_key``;
+    also how many queries reached the server."""
+    assert querier != server, "a session answers its own queries without the router"
+    reached: list[str] = []
+
+    def on_query(query: Query) -> None:
+        reached.append(query.key)
+        query.reply(b"answer")
+
+    handle = d.bus(server).serve(serve_key, on_query)
+    try:
+        _settle()
+        replies = d.bus(querier).query(query_key or serve_key, b"x", timeout=QUERY_TIMEOUT_S)
+        return any(r.ok and r.payload == b"answer" for r in replies), len(reached)
+    finally:
+        handle.close()
+
+
+def token_seen(d: Deployment, *, declarer: str, watcher: str, key: str) -> bool:
+    """Whether ``declarer``'s liveliness token on ``key`` is seen by ``watcher``."""
+    assert declarer != watcher, "a session sees its own tokens without the router"
+    token = d.bus(declarer).declare_token(key)
+    try:
+        _settle()
+        return key in d.bus(watcher).alive(key, timeout=QUERY_TIMEOUT_S)
+    finally:
+        token.close()
+
+
+# ---------------------------------------------------------------- authentication
+
+
+@pytest.mark.parametrize(
+    "user, password",
+    [(None, None), ("client", "not-the-password"), ("mallory", "anything"), ("client", "")],
+    ids=["no-credentials", "wrong-password", "unknown-user", "empty-password"],
+)
+def test_a_client_without_the_right_credentials_is_refused(
+    deployment: Deployment, tmp_path: Path, user: str | None, password: str | None
+) -> None:
+    settings = ZenohSettings(connect=[deployment.endpoint])
+    if user is not None:
+        path = tmp_path / "password"
+        path.write_text(f"{password}\n")
+        settings = ZenohSettings(connect=[deployment.endpoint], user=user, password_file=path)
+        if not password:
+            with pytest.raises(ValueError, match="is empty"):
+                open_session(settings)
+            return
+    with pytest.raises(zenoh.ZError, match="cannot join the Zenoh router"):
+        open_session(settings)
+
+
+def test_the_right_credentials_get_in(deployment: Deployment) -> None:
+    assert deployment.bus(access.CLIENT).alive(keys.alive(keys.ANY), timeout=0.5) == []
+
+
+# ---------------------------------------------------------------- the probes of issue 14
+
+
+@pytest.mark.parametrize("querier", [access.CLIENT, access.GATEWAY, access.TOOLS, access.VLM])
+def test_only_the_coordinator_asks_the_navigator_to_drive(
+    deployment: Deployment, querier: str
+) -> None:
+    navigate = keys.navigate("bot1")
+    ok, reached = answered(deployment, querier=querier, server=access.NAVIGATOR, serve_key=navigate)
+    assert (ok, reached) == (False, 0)
+    ok, reached = answered(
+        deployment, querier=access.COORDINATOR, server=access.NAVIGATOR, serve_key=navigate
+    )
+    assert (ok, reached) == (True, 1)
+
+
+@pytest.mark.parametrize(
+    "querier",
+    [access.CLIENT, access.GATEWAY, access.TOOLS, access.COORDINATOR, "bridge-bot2"],
+)
+def test_only_the_navigator_sends_goals_to_the_robot(deployment: Deployment, querier: str) -> None:
+    for robot_side in (access.SIMULATOR, "bridge-bot1"):
+        for key in (BOT1.action.send_goal, BOT1.action.get_result):
+            ok, reached = answered(deployment, querier=querier, server=robot_side, serve_key=key)
+            assert (ok, reached) == (False, 0), (robot_side, key)
+    ok, reached = answered(
+        deployment,
+        querier=access.NAVIGATOR,
+        server="bridge-bot1",
+        serve_key=BOT1.action.send_goal,
+    )
+    assert (ok, reached) == (True, 1)
+
+
+@pytest.mark.parametrize(
+    "querier, allowed",
+    [(access.NAVIGATOR, True), (access.COORDINATOR, True), (access.CLIENT, False)],
+)
+def test_navigator_and_coordinator_may_cancel_and_read_the_goal_status(
+    deployment: Deployment, querier: str, allowed: bool
+) -> None:
+    cancel = answered(
+        deployment, querier=querier, server=access.SIMULATOR, serve_key=BOT1.action.cancel_goal
+    )
+    status = answered(
+        deployment, querier=querier, server=access.SIMULATOR, serve_key=BOT1.action.status
+    )
+    assert cancel == (allowed, int(allowed))
+    assert status == (allowed, int(allowed))
+
+
+@pytest.mark.parametrize(
+    "forger", [access.CLIENT, access.GATEWAY, access.GROUNDING, access.VLM, "bridge-bot1"]
+)
+def test_a_forged_navigation_result_is_refused(deployment: Deployment, forger: str) -> None:
+    key = keys.nav_result("bot1", "r1")
+    assert not delivered(
+        deployment, sender=forger, receiver=access.COORDINATOR, key=key, owner=access.NAVIGATOR
+    )
+
+
+@pytest.mark.parametrize(
+    "forger", [access.CLIENT, access.GATEWAY, access.NAVIGATOR, access.TOOLS, access.SIMULATOR]
+)
+def test_a_forged_request_event_is_refused(deployment: Deployment, forger: str) -> None:
+    key = keys.request_events("bot1", "r1")
+    assert not delivered(
+        deployment,
+        sender=forger,
+        receiver=access.CLIENT if forger != access.CLIENT else access.GATEWAY,
+        key=key,
+        owner=access.COORDINATOR,
+        sub_key=keys.request_events("bot1"),
+    )
+
+
+# ---------------------------------------------------------------- each service its own keys
+
+IMPOSTORS: dict[str, tuple[str, str, str]] = {
+    # name: (impostor, the key's querier, key)
+    "vlm answers grounding": (access.VLM, access.COORDINATOR, keys.grounding_goal()),
+    "grounding answers vlm": (access.GROUNDING, access.COORDINATOR, keys.vlm_locate()),
+    "gateway answers submit": (access.GATEWAY, access.CLIENT, keys.requests("bot1")),
+    "client answers status": (access.CLIENT, access.GATEWAY, keys.robot_status("bot1")),
+    "navigator answers record": (access.NAVIGATOR, access.GATEWAY, keys.request("bot1", "r1")),
+    "coordinator answers bot1 goals": (access.COORDINATOR, access.NAVIGATOR, BOT1.action.send_goal),
+    "bridge-bot2 answers bot1 goals": ("bridge-bot2", access.NAVIGATOR, BOT1.action.send_goal),
+    "client answers sim pose": (access.CLIENT, access.TOOLS, keys.sim_pose("bot1")),
+}
+
+
+@pytest.mark.parametrize("case", sorted(IMPOSTORS))
+def test_nobody_answers_a_queryable_of_another(deployment: Deployment, case: str) -> None:
+    impostor, querier, key = IMPOSTORS[case]
+    assert answered(deployment, querier=querier, server=impostor, serve_key=key) == (False, 0)
+
+
+OWNERS: dict[str, tuple[str, str, str]] = {
+    # name: (owner, querier, key): the same keys, answered by their owner
+    "grounding": (access.GROUNDING, access.COORDINATOR, keys.grounding_goal()),
+    "vlm": (access.VLM, access.COORDINATOR, keys.vlm_locate()),
+    "submit": (access.COORDINATOR, access.CLIENT, keys.requests("bot1")),
+    "status of all": (access.COORDINATOR, access.GATEWAY, keys.robot_status("bot1")),
+    "record": (access.COORDINATOR, access.TOOLS, keys.request("bot1", "r1")),
+    "cancel": (access.COORDINATOR, access.CLIENT, keys.request_cancel("bot1", "r1")),
+    "sim pose": (access.SIMULATOR, access.TOOLS, keys.sim_pose("bot1")),
+    "latched map": ("bridge-bot1", access.GROUNDING, BOT1.map),
+}
+
+
+@pytest.mark.parametrize("case", sorted(OWNERS))
+def test_owners_answer_their_queryables(deployment: Deployment, case: str) -> None:
+    owner, querier, key = OWNERS[case]
+    assert answered(deployment, querier=querier, server=owner, serve_key=key) == (True, 1)
+
+
+def test_listing_every_robot_status_reaches_the_coordinator(deployment: Deployment) -> None:
+    ok, reached = answered(
+        deployment,
+        querier=access.GATEWAY,
+        server=access.COORDINATOR,
+        serve_key=keys.robot_status("bot1"),
+        query_key=keys.robot_status(),
+    )
+    assert (ok, reached) == (True, 1)
+
+
+def test_a_bridge_publishes_only_its_own_robot(deployment: Deployment) -> None:
+    for key in BOT1.images:
+        assert not delivered(
+            deployment,
+            sender="bridge-bot2",
+            receiver=access.COORDINATOR,
+            key=key,
+            owner="bridge-bot1",
+        )
+    assert delivered(
+        deployment,
+        sender="bridge-bot1",
+        receiver=access.COORDINATOR,
+        key=BOT1.images[0],
+        owner="bridge-bot1",
+    )
+
+
+@pytest.mark.parametrize("forger", [access.CLIENT, access.GATEWAY, access.NAVIGATOR])
+def test_only_the_coordinator_tells_vlm_to_give_up(deployment: Deployment, forger: str) -> None:
+    key = keys.vlm_cancel("r1")
+    assert not delivered(
+        deployment,
+        sender=forger,
+        receiver=access.VLM,
+        key=key,
+        owner=access.COORDINATOR,
+        sub_key=keys.vlm_cancel(),
+    )
+
+
+def test_events_and_progress_still_flow_to_who_may_hear_them(deployment: Deployment) -> None:
+    events = keys.request_events("bot1", "r2")
+    for receiver in (access.GATEWAY, access.CLIENT, access.TOOLS):
+        assert delivered(
+            deployment, sender=access.COORDINATOR, receiver=receiver, key=events,
+            owner=access.COORDINATOR,
+        )  # fmt: skip
+    progress = keys.nav_progress("bot1", "r2")
+    assert delivered(
+        deployment, sender=access.NAVIGATOR, receiver=access.COORDINATOR, key=progress,
+        owner=access.NAVIGATOR,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "declarer, service",
+    [
+        (access.CLIENT, "coordinator"),
+        (access.VLM, "navigator"),
+        (access.GATEWAY, "coordinator"),
+        (access.SIMULATOR, "grounding"),
+    ],
+)
+def test_a_service_declares_only_its_own_liveliness(
+    deployment: Deployment, declarer: str, service: str
+) -> None:
+    key = keys.alive(service, "impostor-1")
+    assert not token_seen(deployment, declarer=declarer, watcher=access.TOOLS, key=key)
+    assert token_seen(deployment, declarer=service, watcher=access.TOOLS, key=key)
+
+
+def overheard(d: Deployment, *, listener: str, publisher: str, witness: str, key: str) -> bool:
+    """Whether ``listener`` hears ``publisher``'s put on ``key`` that ``witness`` (who may
+    subscribe) receives."""
+    heard: dict[str, threading.Event] = {listener: threading.Event(), witness: threading.Event()}
+
+    def setter(seen: threading.Event) -> Callable[[Sample], None]:
+        return lambda _sample: seen.set()
+
+    handles = [d.bus(who).subscribe(key, setter(seen)) for who, seen in heard.items()]
+    try:
+        _settle()
+        d.bus(publisher).publish(key, b"frame", reliable=True)
+        assert heard[witness].wait(5), f"{witness} never heard {publisher} on {key}"
+        return heard[listener].wait(REFUSED_WAIT_S)
+    finally:
+        for handle in handles:
+            handle.close()
+
+
+@pytest.mark.parametrize("identity", [access.CLIENT, access.GATEWAY, access.TOOLS, access.VLM])
+def test_other_apps_see_no_camera_and_no_router_internals(
+    deployment: Deployment, identity: str
+) -> None:
+    # The camera images are an asset: the coordinator hears them, nobody else.
+    for key in BOT1.images:
+        assert not overheard(
+            deployment,
+            listener=identity,
+            publisher=access.SIMULATOR,
+            witness=access.COORDINATOR,
+            key=key,
+        )
+    # Nor the router's admin space (its sessions and configuration); a session answers for
+    # its own admin space itself.
+    bus = deployment.bus(identity)
+    own = f"@/{bus.session.info.zid()}/"
+    replies = bus.query("@/**", timeout=QUERY_TIMEOUT_S)
+    assert [r.key for r in replies if not r.key.startswith(own)] == []
