@@ -466,8 +466,9 @@ class LangnavClient:
     """Submit requests over Zenoh and time them; robots' goal arrivals from their action status
     (:meth:`match_goals`, once the requests are done)."""
 
-    def __init__(self, endpoint: str, robots: Sequence[str]) -> None:
-        self._session = open_session(ZenohSettings(connect=[endpoint], mode="client", listen=[]))
+    def __init__(self, zenoh: ZenohSettings, robots: Sequence[str]) -> None:
+        """Join the router as ``zenoh`` says (``Stack.session_settings(access.TOOLS)``)."""
+        self._session = open_session(zenoh)
         self.bus = ZenohBus(self._session)
         self._lock = threading.Lock()
         self._inboxes: dict[str, queue.SimpleQueue[RequestEvent | None]] = {}

@@ -28,6 +28,8 @@ from _common import (
     verdict,
 )
 
+from shared import access
+
 SERVICE_TARGET_MIB = 150.0
 STACK_TARGET_MIB = 1024.0
 SAMPLE_PERIOD_S = 0.1
@@ -96,7 +98,7 @@ def main() -> None:
         pids = {name: proc.pid for name, proc in stack.processes.items()}
         time.sleep(args.settle)  # what is measured here is the idle state itself
         rest = Sampler(pids).snapshot()
-        with LangnavClient(stack.config.router_endpoint, stack.config.robots) as client:
+        with LangnavClient(stack.session_settings(access.TOOLS), stack.config.robots) as client:
             with Sampler(pids) as load:
                 timings = [client.run_request("bot1") for _ in range(args.requests)]
         time.sleep(args.settle)

@@ -32,6 +32,8 @@ from _common import (
     stack_cpu,
 )
 
+from shared import access
+
 TARGET_P95_MS = 50.0
 
 
@@ -51,7 +53,7 @@ def main() -> None:
     with instant_vlm(sim_vlm_port) as vlm:
         env = {"LANGNAV_VLM_BASE_URL": vlm.base_url, **STILL_ROBOTS}
         with running_stack(env=env, vlm_server_port=sim_vlm_port) as stack:
-            with LangnavClient(stack.config.router_endpoint, stack.config.robots) as client:
+            with LangnavClient(stack.session_settings(access.TOOLS), stack.config.robots) as client:
                 warmup = [client.run_request("bot1") for _ in range(args.warmup)]
                 failed = [t for t in warmup if t.error is not None]
                 if failed:

@@ -46,6 +46,8 @@ from _common import (
     running_stack,
 )
 
+from shared import access
+
 TARGET_P95_MS = 50.0
 DEFAULT_FRAME_RATE_HZ = 5.0
 RENDER_BUDGET_FRAMES_PER_S = 10.0
@@ -170,7 +172,7 @@ def run_robots(
         # The client closes first: on Ctrl-C that wakes the workers the pool then waits for.
         with (
             ThreadPoolExecutor(max_workers=count, thread_name_prefix="robot") as pool,
-            LangnavClient(stack.config.router_endpoint, robots) as client,
+            LangnavClient(stack.session_settings(access.TOOLS), robots) as client,
         ):
             warmup = list(pool.map(client.run_request, robots))
             failed = [t for t in warmup if t.error is not None]

@@ -19,8 +19,9 @@ from evaluator.cases import load_cases
 from evaluator.cli import run_cases
 from evaluator.core import CaseResult, summarise
 from evaluator.report import markdown, plot, report_json
+from shared import access
 from shared.runtime import interrupt_on_signals
-from shared.settings import ZenohSettings, configure_logging
+from shared.settings import configure_logging
 from shared.stack import Stack, StackConfig, free_port
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.world import load_world
@@ -71,7 +72,7 @@ def run_experiment(
     stack.start(timeout=120)
     try:
         client = GatewayClient(stack.config.gateway_url, cases.robot)
-        with open_session(ZenohSettings(connect=[stack.config.router_endpoint])) as session:
+        with open_session(stack.session_settings(access.TOOLS)) as session:
             bus = ZenohBus(session)
             try:
                 results, _ = run_cases(client, experiment.cases, bus=bus, timeout=timeout)
