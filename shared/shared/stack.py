@@ -397,9 +397,14 @@ class Stack:
                 proc.send_signal(sig)
 
     def restart(self, name: str, *, timeout: float = 10.0) -> None:
-        """Start process ``name`` again now, once its last process has exited."""
+        """Start process ``name`` again now (one held down by :meth:`kill` once it has exited,
+        waiting up to ``timeout``); one that runs is left alone."""
         with self._lock:
-            self.processes[name].wait(timeout=timeout)
+            proc = self.processes[name]
+            if name in self._held:
+                proc.wait(timeout=timeout)
+            elif proc.poll() is None:
+                return
             self._held.discard(name)
             self._down.discard(name)
             self._due.pop(name, None)
