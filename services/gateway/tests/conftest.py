@@ -123,24 +123,35 @@ class CoordinatorDouble:
         self.requests: dict[str, _Request] = {}
         self._lock = threading.Lock()
         self._handles: list[Closeable] = []
-        for robot in robots:
-            self._handles += [
-                bus.serve(keys.requests(robot), self._on_submit),
-                bus.serve(keys.request(robot, keys.ANY), self._on_record),
-                bus.serve(keys.request_cancel(robot, keys.ANY), self._on_cancel),
-                # Bound to the robot: a wildcard status query carries "*" as its key.
-                bus.serve(keys.robot_status(robot), partial(self._on_status, robot)),
-            ]
-        self._handles.append(bus.declare_token(keys.alive("coordinator", "test")))
+        self.come_back()
         self.peer_tokens = {
             service: bus.declare_token(keys.alive(service, "test"))
             for service in (("vlm", "grounding", "navigator") if peers else ())
         }
 
+    def come_back(self) -> None:
+        """Serve the queryables and declare the token (again, after :meth:`go_away`)."""
+        for robot in self.robots:
+            self._handles += [
+                self.bus.serve(keys.requests(robot), self._on_submit),
+                self.bus.serve(keys.request(robot, keys.ANY), self._on_record),
+                self.bus.serve(keys.request_cancel(robot, keys.ANY), self._on_cancel),
+                # Bound to the robot: a wildcard status query carries "*" as its key.
+                self.bus.serve(keys.robot_status(robot), partial(self._on_status, robot)),
+            ]
+        self._handles.append(self.bus.declare_token(keys.alive("coordinator", "test")))
+
+    def go_away(self) -> None:
+        """Stop answering, as when the router between us is down (the requests are kept)."""
+        for handle in self._handles:
+            handle.close()
+        self._handles = []
+
     def close(self) -> None:
         self.stall.set()
-        for handle in [*self._handles, *self.peer_tokens.values()]:
-            handle.close()
+        self.go_away()
+        for token in self.peer_tokens.values():
+            token.close()
 
     # ------------------------------------------------------------ event production
 

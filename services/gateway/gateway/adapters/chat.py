@@ -12,7 +12,7 @@ import logging
 import re
 import time
 import uuid
-from collections.abc import AsyncIterator, Coroutine
+from collections.abc import Coroutine
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,7 +42,7 @@ from gateway.core import (
     parse_client_frame,
     quoted,
 )
-from shared.messages import ErrorCode, ErrorInfo, RequestEvent
+from shared.messages import ErrorCode, ErrorInfo
 
 log = logging.getLogger(__name__)
 
@@ -163,8 +163,9 @@ class ChatSession:
         self._identity = identity
         self._send_lock = asyncio.Lock()
         self._tasks: set[asyncio.Task[None]] = set()
-        self._following: set[str] = set()
-        """Requests whose events this socket streams (each once: one terminal event)."""
+        self._following: dict[str, object] = {}
+        """Requests whose events this socket streams, each by the task that claimed it (each
+        request once: one terminal event)."""
 
     async def send(self, frame: BaseModel) -> None:
         """Write one frame (JSON text)."""
@@ -252,12 +253,33 @@ class ChatSession:
             except (WebSocketDisconnect, WebSocketDisconnected):
                 pass
 
+    def _claim(self, request_id: str) -> object | None:
+        """Mark a request as streamed here; None if it is already."""
+        if request_id in self._following:
+            return None
+        claim = self._following[request_id] = object()
+        return claim
+
+    def _release(self, request_id: str, claim: object) -> None:
+        if self._following.get(request_id) is claim:
+            del self._following[request_id]
+
     async def _stream(
-        self, events: AsyncIterator[RequestEvent], request_id: str, ref: str | None
+        self, subscription: EventSubscription, claim: object, ref: str | None, after: int | None
     ) -> None:
         """Send a followed request's events; a request lost track of gets an error frame."""
+        request_id = subscription.request_id
+        events = self._client.follow(
+            subscription,
+            check_s=self._settings.event_check_s,
+            retry_s=self._settings.record_retry_s,
+            after=after,
+        )
         try:
             async for event in events:
+                if event.stage.terminal:
+                    # Released before it is sent: the client may resume it again once it has it.
+                    self._release(request_id, claim)
                 await self.send(EventFrame(event=event))
         except ApiError as exc:
             log.warning("lost track of request %s: %s", request_id, exc.info.message)
@@ -268,8 +290,8 @@ class ChatSession:
 
     async def _submit(self, frame: SubmitFrame) -> None:
         request_id = uuid.uuid4().hex
+        claim = self._claim(request_id)  # a fresh id: never claimed yet
         subscription = self._subscribe(request_id)
-        self._following.add(request_id)
         try:
             try:
                 await self._client.submit(
@@ -284,18 +306,14 @@ class ChatSession:
                     request_id=request_id, robot=self._robot, text=frame.text, ref=frame.ref
                 )
             )
-            events = self._client.follow(
-                subscription,
-                check_s=self._settings.event_check_s,
-                retry_s=self._settings.record_retry_s,
-            )
-            await self._stream(events, request_id, frame.ref)
+            await self._stream(subscription, claim, frame.ref, after=None)
         finally:
-            self._following.discard(request_id)
+            self._release(request_id, claim)
             subscription.close()
 
     async def _resume(self, frame: ResumeFrame) -> None:
-        if frame.request_id in self._following:
+        claim = self._claim(frame.request_id)
+        if claim is None:
             await self.send(
                 ErrorFrame(
                     error=ErrorInfo(
@@ -307,7 +325,6 @@ class ChatSession:
                 )
             )
             return
-        self._following.add(frame.request_id)
         # Subscribed before the record is read: nothing published in between is missed.
         subscription = self._subscribe(frame.request_id)
         try:
@@ -327,15 +344,9 @@ class ChatSession:
                     ref=frame.ref,
                 )
             )
-            events = self._client.follow(
-                subscription,
-                check_s=self._settings.event_check_s,
-                retry_s=self._settings.record_retry_s,
-                after=frame.seq,
-            )
-            await self._stream(events, frame.request_id, frame.ref)
+            await self._stream(subscription, claim, frame.ref, after=frame.seq)
         finally:
-            self._following.discard(frame.request_id)
+            self._release(frame.request_id, claim)
             subscription.close()
 
     async def _cancel(self, frame: CancelFrame) -> None:
