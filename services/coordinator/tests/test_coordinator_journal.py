@@ -26,6 +26,7 @@ from shared.messages import (
     RequestEvent,
     RequestStage,
 )
+from shared.stack import wait_until
 
 S = RequestStage
 ROBOT = "bot1"
@@ -176,16 +177,17 @@ def test_age_retention_forgets_finished_requests_after_max_age(path: Path) -> No
     journal.close()
 
 
-def test_finished_requests_trigger_retention_on_the_way(path: Path) -> None:
+def test_finished_requests_trigger_retention_in_the_background(path: Path) -> None:
     journal = open_journal(path, max_per_robot=2)
     kept = Journaled(journal)
     for i in range(PRUNE_EVERY):
         kept.open(f"r{i}", navigate=False).succeed("done")
-        journal.maintain()
-    assert [r.record.request_id for r in journal.restore(ROBOT)] == [
-        f"r{PRUNE_EVERY - 2}",
-        f"r{PRUNE_EVERY - 1}",
-    ]
+    expected = [f"r{PRUNE_EVERY - 2}", f"r{PRUNE_EVERY - 1}"]
+    wait_until(
+        lambda: [r.record.request_id for r in journal.restore(ROBOT)] == expected,
+        timeout=5.0,
+        what="the housekeeping thread's retention pass",
+    )
     journal.close()
 
 

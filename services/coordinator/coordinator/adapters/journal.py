@@ -1,20 +1,19 @@
 """The coordinator's durable request journal: an SQLite file in WAL mode.
 
-One row per request (``requests``: what is needed to take the request back after a restart:
-its text, creation time, ``navigate``, the robot's goal id, a pending cancel's reason, when it
-ended) and one per event (``events``: the ``RequestEvent`` JSON). A request is written with its
-``accepted`` event in one transaction before its submit is answered; each later event by the
-event publisher before it is published. Finished requests are forgotten beyond ``max_per_robot``
-per robot (oldest first, as the in-memory book does) or once older than ``max_age_s``; a running
-request never is.
+One row per request (``requests``: what a restart needs to take the request back: its text,
+creation time, ``navigate``, the robot's goal id, a pending cancel's reason, when it ended) and
+one per event (``events``: the ``RequestEvent`` JSON). A request is committed with its
+``accepted`` event before its submit is answered; each later event by the event publisher before
+it is published. Finished requests are forgotten beyond ``max_per_robot`` per robot (oldest
+first, as the in-memory book does) or once ``max_age_s`` old; a running request never is.
 
-One connection, shared by the writing threads under a lock; a commit in WAL mode with
-``synchronous=NORMAL`` is a write to the log (tens of µs), and survives the coordinator being
-killed; ``fsync`` makes it survive a power cut too, at a few ms per commit (``bench/journal.py``).
-Checkpoints (copying the log into the database file, and syncing it) take tens of ms: a thread
-of the journal's own runs them on a second connection, so no writer waits for one.
-What cannot be read back (a damaged file, a row that does not parse) is set aside with a
-warning, never fatal.
+Writers share one connection under a lock. A commit in WAL mode with ``synchronous=NORMAL`` is
+a write to the log (tens of µs) and survives the coordinator being killed; ``fsync`` makes it
+survive a power cut too, at milliseconds per commit (``bench/journal.py``). Requests opened at
+the same moment share a commit. The slow work — checkpoints (copying the log into the database
+file and syncing it: tens of ms) and the retention passes — runs on a housekeeping thread of the
+journal's own, never on a request's way. What cannot be read back (a damaged file, a row that
+does not parse) is set aside with a warning, never fatal.
 """
 
 from __future__ import annotations
@@ -24,7 +23,7 @@ import sqlite3
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -36,18 +35,19 @@ from shared.messages import RequestEvent, RequestRecord, RequestStage, decode, e
 log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
-"""``PRAGMA user_version`` of the journal's tables; another version is not read."""
+"""``PRAGMA user_version`` of the journal's tables; a file of another version is set aside."""
 
 PRUNE_EVERY = 16
-"""Finished requests between two retention passes (each robot overshoots by at most this)."""
+"""Finished requests between two retention passes (a robot overshoots its count by at most
+this)."""
 PRUNE_INTERVAL_S = 60.0
 """Longest time between two retention passes while requests finish (the age bound's slack)."""
-OPEN_WAIT_S = 10.0
-"""Longest wait of a new request for the commit that keeps it (a stuck disk refuses it)."""
 CHECKPOINT_EVERY = 250
 """Commits between two checkpoints (about SQLite's own 1000 pages of log)."""
 WAL_SIZE_LIMIT = 8 << 20
 """Bytes of log left on the disk after a checkpoint emptied it."""
+OPEN_WAIT_S = 10.0
+"""Longest wait of a new request for the commit that keeps it (a stuck disk refuses it)."""
 
 _SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS requests (
@@ -76,6 +76,16 @@ END;
 PRAGMA user_version = {SCHEMA_VERSION};
 """
 
+# A reused request id (it left the journal in memory) replaces the old request; with
+# recursive_triggers on, the replaced row's events go with it (requests_forget).
+_OPEN_REQUEST = (
+    "INSERT OR REPLACE INTO requests (robot, request_id, text, created, navigate) "
+    "VALUES (?, ?, ?, ?, ?)"
+)
+_EVENT = "INSERT OR REPLACE INTO events (robot, request_id, seq, event) VALUES (?, ?, ?, ?)"
+_ENDED = "UPDATE requests SET ended = ? WHERE robot = ? AND request_id = ?"
+_UPDATED = "UPDATE requests SET goal_id = ?, cancel_reason = ? WHERE robot = ? AND request_id = ?"
+
 # The oldest finished requests of each robot beyond `keep` requests in all, and every finished
 # one that ended before `before`.
 _PRUNE = """
@@ -90,6 +100,15 @@ DELETE FROM requests WHERE id IN (
 ) OR (ended IS NOT NULL AND ended < :before)
 """
 
+# Events whose request row is missing (a row lost to damage, say) belong to nobody.
+_ORPHANS = """
+DELETE FROM events WHERE NOT EXISTS (
+    SELECT 1 FROM requests r WHERE r.robot = events.robot AND r.request_id = events.request_id
+)
+"""
+
+_Rows = list[tuple[Any, ...]]
+
 
 class JournalError(RuntimeError):
     """The journal could not keep something it was asked to."""
@@ -97,11 +116,22 @@ class JournalError(RuntimeError):
 
 @dataclass
 class _Opening:
-    """A request waiting for the commit that keeps it."""
+    """A new request waiting for the commit that keeps it."""
 
-    statements: list[tuple[str, tuple[Any, ...]]]
+    request: tuple[Any, ...]
+    event: tuple[Any, ...]
     done: bool = False
     error: sqlite3.Error | None = None
+
+
+@dataclass
+class _Chores:
+    """Housekeeping owed: set by the writers, done by the housekeeping thread."""
+
+    commits: int = 0
+    ended: int = 0
+    last_prune: float = 0.0
+    wake: threading.Event = field(default_factory=threading.Event)
 
 
 @dataclass(frozen=True)
@@ -146,14 +176,12 @@ class RequestJournal:
         self.max_age_s = max_age_s
         self._clock = clock
         self._lock = threading.Lock()
+        """Serializes the writers (and readers) of the shared connection."""
         self._closed = False
-        self._ended_since_prune = 0
-        self._last_prune = clock()
-        self._commits = 0
-        self._checkpoint_due = threading.Event()
         self._group = threading.Condition()
         self._opening: list[_Opening] = []
         self._committing = False
+        self._chores = _Chores(last_prune=clock())
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -173,17 +201,18 @@ class RequestJournal:
                 raise JournalError(f"cannot open the journal {path}: {again}") from again
         try:
             checkpoints = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+            self._db.execute(_ORPHANS)
         except sqlite3.Error as exc:
             self._db.close()
             raise JournalError(f"cannot open the journal {path}: {exc}") from exc
-        self._checkpointer = threading.Thread(
-            target=self._checkpoint_loop,
+        self.prune()
+        self._housekeeper = threading.Thread(
+            target=self._housekeeping,
             args=(checkpoints,),
-            name="coordinator-journal-checkpoints",
+            name="coordinator-journal",
             daemon=True,
         )
-        self._checkpointer.start()
-        self.prune()
+        self._housekeeper.start()
 
     def _connect(self, fsync: bool) -> sqlite3.Connection:
         db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=5.0)
@@ -198,8 +227,9 @@ class RequestJournal:
             if mode != "wal":
                 raise sqlite3.OperationalError(f"WAL mode refused (journal_mode is {mode})")
             db.execute(f"PRAGMA synchronous={'FULL' if fsync else 'NORMAL'}")
-            db.execute("PRAGMA wal_autocheckpoint=0")  # the checkpoint thread's work
+            db.execute("PRAGMA wal_autocheckpoint=0")  # the housekeeping thread's work
             db.execute(f"PRAGMA journal_size_limit={WAL_SIZE_LIMIT}")
+            db.execute("PRAGMA recursive_triggers=ON")  # see _OPEN_REQUEST
             db.executescript(_SCHEMA)
         except BaseException:
             db.close()
@@ -229,26 +259,12 @@ class RequestJournal:
         """Keep a new request and its ``accepted`` event, durably (raises :class:`JournalError`).
 
         Requests opened at the same moment share a commit: while one caller commits, the
-        others wait, and the next of them commits every request that arrived meanwhile (ten
-        robots asked at once cost two commits, not ten in a row).
+        others wait, and the first of them to wake commits every request that arrived
+        meanwhile (ten robots asked at once cost two or three commits, not ten in a row).
         """
         mine = _Opening(
-            [
-                # A request id may be reused once it has left the journal in memory.
-                (
-                    "DELETE FROM requests WHERE robot = ? AND request_id = ?",
-                    (run.robot, run.request_id),
-                ),
-                (
-                    "INSERT INTO requests (robot, request_id, text, created, navigate) "
-                    "VALUES (?, ?, ?, ?, ?)",
-                    (run.robot, run.request_id, run.text, run.created, run.navigate),
-                ),
-                (
-                    "INSERT INTO events (robot, request_id, seq, event) VALUES (?, ?, ?, ?)",
-                    (run.robot, run.request_id, event.seq, encode(event).decode()),
-                ),
-            ]
+            request=(run.robot, run.request_id, run.text, run.created, run.navigate),
+            event=(run.robot, run.request_id, event.seq, encode(event).decode()),
         )
         deadline = time.monotonic() + OPEN_WAIT_S
         with self._group:
@@ -269,8 +285,10 @@ class RequestJournal:
         if batch:
             error: sqlite3.Error | None = None
             try:
-                with self._lock:
-                    self._transaction(*[s for opening in batch for s in opening.statements])
+                self._commit(
+                    (_OPEN_REQUEST, [o.request for o in batch]),
+                    (_EVENT, [o.event for o in batch]),
+                )
             except sqlite3.Error as exc:
                 error = exc
             with self._group:
@@ -285,68 +303,38 @@ class RequestJournal:
 
     def updated(self, run: RequestRun) -> None:
         """Keep the request's goal id and pending cancel (a failure is logged, not raised)."""
-        goal_id, reason = run.goal_id, run.cancel_reason  # read before taking the journal's lock
-        with self._lock:
-            try:
-                self._transaction(
-                    (
-                        "UPDATE requests SET goal_id = ?, cancel_reason = ? "
-                        "WHERE robot = ? AND request_id = ?",
-                        (goal_id, reason, run.robot, run.request_id),
-                    )
-                )
-            except sqlite3.Error as exc:
-                log.error(
-                    "the journal could not keep the goal and cancel of request %s: %s",
-                    run.request_id,
-                    exc,
-                )
+        row = (run.goal_id, run.cancel_reason, run.robot, run.request_id)
+        try:
+            self._commit((_UPDATED, [row]))
+        except sqlite3.Error as exc:
+            log.error(
+                "the journal could not keep the goal and cancel of request %s: %s",
+                run.request_id,
+                exc,
+            )
 
     def append(self, events: Sequence[RequestEvent]) -> None:
-        """Keep ``events`` in one transaction (raises :class:`JournalError`).
+        """Keep ``events`` in one commit (raises :class:`JournalError`).
 
         An ``accepted`` event (seq 0) is left out: :meth:`opened` kept it with its request.
         """
         now = self._clock()
-        statements: list[tuple[str, tuple[Any, ...]]] = []
-        ended = 0
-        for event in events:
-            if event.seq == 0:
-                continue
-            statements.append(
-                (
-                    "INSERT OR REPLACE INTO events (robot, request_id, seq, event) "
-                    "VALUES (?, ?, ?, ?)",
-                    (event.robot, event.request_id, event.seq, encode(event).decode()),
-                )
-            )
-            if event.stage.terminal:
-                ended += 1
-                statements.append(
-                    (
-                        "UPDATE requests SET ended = ? WHERE robot = ? AND request_id = ?",
-                        (now, event.robot, event.request_id),
-                    )
-                )
-        if not statements:
+        later = [e for e in events if e.seq != 0]
+        if not later:
             return
-        with self._lock:
-            try:
-                self._transaction(*statements)
-            except sqlite3.Error as exc:
-                raise JournalError(
-                    f"the journal could not keep {len(events)} events: {exc}"
-                ) from exc
-            self._ended_since_prune += ended
-
-    def maintain(self) -> None:
-        """Apply the retention bounds if enough requests finished, or time passed, since last."""
-        with self._lock:
-            due = self._ended_since_prune >= PRUNE_EVERY or (
-                self._ended_since_prune > 0 and self._clock() - self._last_prune >= PRUNE_INTERVAL_S
-            )
-        if due:
-            self.prune()
+        rows = [(e.robot, e.request_id, e.seq, encode(e).decode()) for e in later]
+        ended = [(now, e.robot, e.request_id) for e in later if e.stage.terminal]
+        try:
+            self._commit((_EVENT, rows), (_ENDED, ended))
+        except sqlite3.Error as exc:
+            raise JournalError(f"the journal could not keep {len(rows)} events: {exc}") from exc
+        if ended:
+            chores = self._chores
+            with self._lock:
+                chores.ended += len(ended)
+                due = chores.ended >= PRUNE_EVERY
+            if due:
+                chores.wake.set()
 
     def prune(self) -> int:
         """Forget the finished requests beyond the bounds; return how many (failures logged)."""
@@ -354,19 +342,14 @@ class RequestJournal:
             if self._closed:
                 return 0
             now = self._clock()
-            self._ended_since_prune = 0
-            self._last_prune = now
+            self._chores.ended = 0
+            self._chores.last_prune = now
             try:
                 self._db.execute(
                     _PRUNE, {"keep": self.max_per_robot, "before": now - self.max_age_s}
                 )
                 # Not cursor.rowcount: Python leaves it -1 for a statement opening with WITH.
                 (gone,) = self._db.execute("SELECT changes()").fetchone()
-                # Events whose request row is missing (never written, or lost) have no owner.
-                self._db.execute(
-                    "DELETE FROM events WHERE NOT EXISTS (SELECT 1 FROM requests r "
-                    "WHERE r.robot = events.robot AND r.request_id = events.request_id)"
-                )
             except sqlite3.Error as exc:
                 log.error("the journal could not apply its retention bounds: %s", exc)
                 return 0
@@ -374,38 +357,52 @@ class RequestJournal:
             log.debug("journal: forgot %d finished requests", gone)
         return int(gone)
 
-    def _transaction(self, *statements: tuple[str, tuple[Any, ...]]) -> None:
-        if self._closed:
-            raise sqlite3.ProgrammingError("the journal is closed")
-        self._db.execute("BEGIN IMMEDIATE")
-        try:
-            for sql, params in statements:
-                self._db.execute(sql, params)
-            self._db.execute("COMMIT")
-        except BaseException:
-            # SQLite rolls some failures back itself; the next transaction must start clean.
-            if self._db.in_transaction:
-                self._db.execute("ROLLBACK")
-            raise
-        self._commits += 1
-        if self._commits >= CHECKPOINT_EVERY:
-            self._commits = 0
-            self._checkpoint_due.set()
+    def _commit(self, *statements: tuple[str, _Rows]) -> None:
+        with self._lock:
+            if self._closed:
+                raise sqlite3.ProgrammingError("the journal is closed")
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                for sql, rows in statements:
+                    if rows:
+                        self._db.executemany(sql, rows)
+                self._db.execute("COMMIT")
+            except BaseException:
+                # SQLite rolls some failures back itself; the next commit must start clean.
+                if self._db.in_transaction:
+                    self._db.execute("ROLLBACK")
+                raise
+            self._chores.commits += 1
+            due = self._chores.commits >= CHECKPOINT_EVERY
+        if due:
+            self._chores.wake.set()
 
-    def _checkpoint_loop(self, db: sqlite3.Connection) -> None:
+    def _housekeeping(self, checkpoints: sqlite3.Connection) -> None:
+        chores = self._chores
         try:
             while True:
-                self._checkpoint_due.wait()
-                self._checkpoint_due.clear()
-                if self._closed:
-                    return
-                try:
-                    # PASSIVE: copies what it can without waiting for, or blocking, a writer.
-                    db.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchone()
-                except sqlite3.Error as exc:
-                    log.warning("journal checkpoint failed (the log grows meanwhile): %s", exc)
+                chores.wake.wait(timeout=PRUNE_INTERVAL_S)
+                chores.wake.clear()
+                with self._lock:
+                    if self._closed:
+                        return
+                    checkpoint = chores.commits >= CHECKPOINT_EVERY
+                    if checkpoint:
+                        chores.commits = 0
+                    prune = chores.ended >= PRUNE_EVERY or (
+                        chores.ended > 0 and self._clock() - chores.last_prune >= PRUNE_INTERVAL_S
+                    )
+                if prune:
+                    self.prune()
+                if checkpoint:
+                    try:
+                        # PASSIVE, on a connection of its own: copies what it can without
+                        # waiting for a writer or holding one up.
+                        checkpoints.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchone()
+                    except sqlite3.Error as exc:
+                        log.warning("journal checkpoint failed (the log grows meanwhile): %s", exc)
         finally:
-            db.close()
+            checkpoints.close()
 
     # ------------------------------------------------------------ reading
 
@@ -488,10 +485,10 @@ class RequestJournal:
             if self._closed:
                 return
             self._closed = True
-        self._checkpoint_due.set()
-        self._checkpointer.join(timeout_s)
-        if self._checkpointer.is_alive():
-            log.warning("the journal's checkpoint still runs after %.1f s at close", timeout_s)
+        self._chores.wake.set()
+        self._housekeeper.join(timeout_s)
+        if self._housekeeper.is_alive():
+            log.warning("the journal's housekeeping still runs after %.1f s at close", timeout_s)
         with self._lock:
             # The last connection to close checkpoints the whole log and removes it.
             self._db.close()

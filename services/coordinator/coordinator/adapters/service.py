@@ -140,8 +140,6 @@ class EventPublisher:
             for key, event in batch:
                 if not self._send(key, event):
                     return
-            if self._journal is not None:
-                self._journal.maintain()
 
     def _keep(self, batch: list[tuple[str, RequestEvent]]) -> None:
         if self._journal is None or not batch:
