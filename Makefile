@@ -26,7 +26,7 @@ export LANGNAV_BRIDGE ?= $(LANGNAV_CACHE)/bridge-$(ZENOH_VERSION)/bin/langnav-br
 export CARGO_BUILD_JOBS ?= 2
 
 .PHONY: setup run test lint typecheck unit e2e browser eval bench clean compose-cli compose-check zenohd bridge \
-	up down logs
+	zenoh-access up down logs
 
 $(UV):
 	$(PYTHON) -m venv $(TOOLS)
@@ -107,8 +107,19 @@ compose-check: $(LANGNAV_COMPOSE_CLI)
 # `make down`. Settings come from .env (copy .env.example first).
 PROFILE ?= sim
 DOCKER_COMPOSE ?= docker compose
-up:
+
+# The edge box's Zenoh credentials and access control (docs/security.md), from .env's robots:
+# the router's configuration, its user dictionary, one password per identity (made once and kept;
+# delete the folder to change them all) and each robot's bridge configuration. A private folder,
+# never committed; the simulator's identities are only let in with PROFILE=sim.
+ZENOH_SECRETS := deploy/zenoh/secrets
+zenoh-access: setup
 	@test -f .env || { echo "no .env: cp .env.example .env and set the secrets in it" >&2; exit 1; }
+	$(VENV)/bin/python -m shared.access generate --out $(ZENOH_SECRETS) --env-file .env \
+	  --listen tcp/0.0.0.0:7447 --dictionary /etc/zenoh/secrets/users.txt \
+	  --bridge-config deploy/bridge/bridge.json5 $(if $(filter sim,$(PROFILE)),--simulator)
+
+up: zenoh-access
 	$(DOCKER_COMPOSE) --profile $(PROFILE) up --detach --build --wait
 
 down:

@@ -6,6 +6,13 @@
 # pattern (deploy/Dockerfile, build arg SERVICE = the package) and get their settings as the
 # LANGNAV_<SERVICE>_* variables of their Settings classes; a setting left out of .env keeps the
 # service's own default. `make compose-check` validates this file with the real Compose CLI.
+#
+# The bus is least-privilege (docs/security.md): the router authenticates every container as
+# its own Zenoh user and allows each only its keys. `make up` first runs `make zenoh-access`,
+# which writes deploy/zenoh/secrets/ (never committed) from .env's robot list: the router's
+# configuration with its access control, its user dictionary, one password per identity (made
+# once, kept) and each robot's bridge configuration. Each container reads only its own password,
+# as a Compose secret mounted at /run/secrets/zenoh_password.
 name: langnav
 
 x-python-service: &python-service
@@ -24,14 +31,16 @@ x-python-service: &python-service
 
 x-zenoh-client: &zenoh-client
   LANGNAV_ZENOH_CONNECT: '["tcp/router:7447"]'
+  LANGNAV_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_password
 
 services:
   router:
     image: eclipse/zenoh:1.10.2
     # The REST plugin serves the admin space on the container's loopback only, for the healthcheck.
-    command: ["-c", "/etc/zenoh/router.json5", "--rest-http-port", "127.0.0.1:8000"]
+    # router.json5 (generated: shared.access) names /etc/zenoh/secrets/users.txt as its users.
+    command: ["-c", "/etc/zenoh/secrets/router.json5", "--rest-http-port", "127.0.0.1:8000"]
     volumes:
-      - ./deploy/zenoh/router.json5:/etc/zenoh/router.json5:ro
+      - ./deploy/zenoh/secrets:/etc/zenoh/secrets:ro
     ports:
       # Loopback by default (the bridge on this host, local apps); 0.0.0.0:7447 lets the bridges
       # of other robots and other apps on the network in.
@@ -49,8 +58,10 @@ services:
     <<: *python-service
     build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: vlm } }
     image: langnav/vlm:${LANGNAV_EDGE_TAG:-latest}
+    secrets: [{ source: zenoh_vlm, target: zenoh_password }]
     environment:
       <<: *zenoh-client
+      LANGNAV_ZENOH_USER: vlm
       LANGNAV_VLM_BASE_URL: ${LANGNAV_VLM_BASE_URL:-http://sim_robot:8001/v1}
       LANGNAV_VLM_API_KEY: ${LANGNAV_VLM_API_KEY:?set LANGNAV_VLM_API_KEY in .env (any value for a server without keys)}
       LANGNAV_VLM_MODEL:
@@ -68,8 +79,10 @@ services:
     <<: *python-service
     build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: grounding } }
     image: langnav/grounding:${LANGNAV_EDGE_TAG:-latest}
+    secrets: [{ source: zenoh_grounding, target: zenoh_password }]
     environment:
       <<: *zenoh-client
+      LANGNAV_ZENOH_USER: grounding
       LANGNAV_GROUNDING_ROBOTS: '${LANGNAV_EDGE_ROBOTS:-[{"name": "bot1"}]}'
       LANGNAV_GROUNDING_METHOD:
       LANGNAV_GROUNDING_STANDOFFS:
@@ -84,8 +97,10 @@ services:
     <<: *python-service
     build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: navigator } }
     image: langnav/navigator:${LANGNAV_EDGE_TAG:-latest}
+    secrets: [{ source: zenoh_navigator, target: zenoh_password }]
     environment:
       <<: *zenoh-client
+      LANGNAV_ZENOH_USER: navigator
       LANGNAV_NAVIGATOR_ROBOTS: '${LANGNAV_EDGE_ROBOTS:-[{"name": "bot1"}]}'
       LANGNAV_NAVIGATOR_SEND_GOAL_TIMEOUT_S:
       LANGNAV_NAVIGATOR_RESULT_TIMEOUT_S:
@@ -99,6 +114,7 @@ services:
     <<: *python-service
     build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: coordinator } }
     image: langnav/coordinator:${LANGNAV_EDGE_TAG:-latest}
+    secrets: [{ source: zenoh_coordinator, target: zenoh_password }]
     depends_on:
       router:
         condition: service_healthy
@@ -115,6 +131,7 @@ services:
         required: false
     environment:
       <<: *zenoh-client
+      LANGNAV_ZENOH_USER: coordinator
       LANGNAV_COORDINATOR_ROBOTS: '${LANGNAV_EDGE_ROBOTS:-[{"name": "bot1"}]}'
       LANGNAV_COORDINATOR_VLM_TIMEOUT_S:
       LANGNAV_COORDINATOR_NAVIGATION_TIMEOUT_S:
@@ -130,6 +147,7 @@ services:
     <<: *python-service
     build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: gateway } }
     image: langnav/gateway:${LANGNAV_EDGE_TAG:-latest}
+    secrets: [{ source: zenoh_gateway, target: zenoh_password }]
     depends_on:
       router:
         condition: service_healthy
@@ -137,6 +155,7 @@ services:
         condition: service_healthy
     environment:
       <<: *zenoh-client
+      LANGNAV_ZENOH_USER: gateway
       LANGNAV_GATEWAY_HOST: 0.0.0.0
       LANGNAV_GATEWAY_PORT: "8000"
       LANGNAV_GATEWAY_API_KEY: ${LANGNAV_GATEWAY_API_KEY:?set LANGNAV_GATEWAY_API_KEY in .env}
@@ -154,8 +173,10 @@ services:
     profiles: ["sim"]
     build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: sim_robot } }
     image: langnav/sim_robot:${LANGNAV_EDGE_TAG:-latest}
+    secrets: [{ source: zenoh_sim_robot, target: zenoh_password }]
     environment:
       <<: *zenoh-client
+      LANGNAV_ZENOH_USER: sim_robot
       LANGNAV_SIM_ROBOTS: '${LANGNAV_EDGE_ROBOTS:-[{"name": "bot1"}]}'
       LANGNAV_SIM_VLM_HOST: 0.0.0.0
       LANGNAV_SIM_VLM_PORT: "8001"
@@ -207,7 +228,12 @@ services:
       - --rest-http-port
       - 127.0.0.1:${LANGNAV_EDGE_BRIDGE_ADMIN_PORT:-8002}
     volumes:
-      - ./deploy/bridge/bridge.json5:/etc/zenoh/bridge.json5:ro
+      # deploy/bridge/bridge.json5 with this robot's Zenoh user and password (`make zenoh-access`).
+      - type: bind
+        source: ./deploy/zenoh/secrets/bridge-${LANGNAV_EDGE_ROBOT_NAMESPACE:-bot1}.json5
+        target: /etc/zenoh/bridge.json5
+        read_only: true
+        bind: { create_host_path: false }
     healthcheck:
       # The bridge's own view of the ROS graph, through its admin space.
       test:
@@ -222,3 +248,13 @@ services:
       retries: 3
       start_period: 20s
       start_interval: 1s
+
+# One password per identity, written by `make zenoh-access` (shared.access); each container
+# gets its own at /run/secrets/zenoh_password.
+secrets:
+  zenoh_vlm: { file: ./deploy/zenoh/secrets/vlm.password }
+  zenoh_grounding: { file: ./deploy/zenoh/secrets/grounding.password }
+  zenoh_navigator: { file: ./deploy/zenoh/secrets/navigator.password }
+  zenoh_coordinator: { file: ./deploy/zenoh/secrets/coordinator.password }
+  zenoh_gateway: { file: ./deploy/zenoh/secrets/gateway.password }
+  zenoh_sim_robot: { file: ./deploy/zenoh/secrets/sim_robot.password }

@@ -33,6 +33,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
+import zenoh
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -349,8 +350,9 @@ def router_config(
     }
 
 
-def write_credentials(folder: Path, names: Iterable[str]) -> Path:
-    """Give every identity a password in ``folder`` (kept if it has one); write the dictionary.
+def write_credentials(folder: Path, names: Iterable[str], spare: Iterable[str] = ()) -> Path:
+    """Give every identity a password in ``folder`` (kept if it has one); write the dictionary
+    of ``names`` (``spare`` ones get a password file only, for a file compose mounts anyway).
 
     The folder is private to its owner (0700): it is the boundary. The files in it are
     readable (0644) because compose bind-mounts each one into a container whose unprivileged
@@ -359,11 +361,12 @@ def write_credentials(folder: Path, names: Iterable[str]) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     folder.chmod(0o700)
     lines = []
-    for name in names:
+    for name in dict.fromkeys([*names, *spare]):
         path = password_file(folder, name)
         if not path.is_file() or not path.read_text().strip():
             _write(path, secrets.token_urlsafe(32) + "\n")
-        lines.append(f"{name}:{read_password(path)}\n")
+    for name in names:
+        lines.append(f"{name}:{read_password(password_file(folder, name))}\n")
     dictionary = folder / DICTIONARY
     _write(dictionary, "".join(lines))
     return dictionary
@@ -379,6 +382,37 @@ def _write(path: Path, text: str) -> None:
     partial.replace(path)
 
 
+def bridge_file(folder: Path, robot: RobotConfig) -> Path:
+    """Return where a robot's bridge configuration is written (named by its namespace, which
+    compose's bridge is told)."""
+    return folder / f"bridge-{keys.chunk(robot.bridge_namespace)}.json5"
+
+
+def bridge_config(base: Path, robot: RobotConfig, password: str) -> dict[str, Any]:
+    """Return the bridge configuration ``base`` with ``robot``'s bridge credentials added.
+
+    Zenoh reads ``base`` (JSON5) and the result keeps what differs from Zenoh's defaults, so
+    the bridge sees ``base`` exactly as written, plus ``transport/auth/usrpwd``.
+    """
+    conf = zenoh.Config.from_file(str(base))
+    conf.insert_json5("transport/auth/usrpwd/user", json.dumps(bridge_identity(robot.name)))
+    conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
+    changed = _changed(json.loads(str(conf)), json.loads(str(zenoh.Config())))
+    assert isinstance(changed, dict)  # the credentials at least
+    return changed
+
+
+_SAME = object()
+
+
+def _changed(value: Any, default: Any) -> Any:
+    """Return the parts of ``value`` that differ from ``default`` (``_SAME`` if none)."""
+    if isinstance(value, dict) and isinstance(default, dict):
+        parts = {k: c for k, v in value.items() if (c := _changed(v, default.get(k))) is not _SAME}
+        return parts or _SAME
+    return _SAME if value == default else value
+
+
 def write_deployment(
     folder: Path,
     robots: Sequence[RobotConfig],
@@ -386,13 +420,17 @@ def write_deployment(
     simulator: bool,
     listen: Sequence[str],
     dictionary_file: str | None = None,
+    bridge_base: Path | None = None,
 ) -> Path:
     """Write credentials and the router configuration into ``folder``; return the config's path.
 
     ``dictionary_file``: the dictionary's path as the router sees it (inside its container);
-    the file written here by default.
+    the file written here by default. ``bridge_base``: also write each robot's bridge
+    configuration (:func:`bridge_file`) from this one.
     """
-    dictionary = write_credentials(folder, identities(robots, simulator=simulator))
+    dictionary = write_credentials(
+        folder, identities(robots, simulator=simulator), identities(robots, simulator=True)
+    )
     config = router_config(
         robots,
         simulator=simulator,
@@ -401,6 +439,11 @@ def write_deployment(
     )
     path = folder / ROUTER_CONFIG
     _write(path, json.dumps(config, indent=2) + "\n")
+    if bridge_base is not None:
+        for robot in robots:
+            password = read_password(password_file(folder, bridge_identity(robot.name)))
+            bridge = bridge_config(bridge_base, robot, password)
+            _write(bridge_file(folder, robot), json.dumps(bridge, indent=2) + "\n")
     return path
 
 
@@ -474,6 +517,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     gen.add_argument("--simulator", action="store_true", help="add the sim_robot and tools users")
     gen.add_argument("--listen", action="append", help="router endpoint (repeatable)")
     gen.add_argument("--dictionary", help="users.txt's path as the router sees it")
+    gen.add_argument(
+        "--bridge-config", type=Path, help="write each robot's bridge-<namespace>.json5 from this"
+    )
     table = sub.add_parser("table", help="print the README's permission table")
     table.add_argument("--robots", help="JSON list of RobotConfig (default: bot1)")
     args = parser.parse_args(argv)
@@ -491,8 +537,12 @@ def main(argv: Sequence[str] | None = None) -> None:
             simulator=simulator,
             listen=args.listen or ["tcp/0.0.0.0:7447"],
             dictionary_file=args.dictionary,
+            bridge_base=args.bridge_config,
         )
-    except ValueError as exc:  # bad JSON or robot list (pydantic's errors are ValueErrors)
+    except (
+        ValueError,
+        zenoh.ZError,
+    ) as exc:  # bad JSON or robot list (pydantic's errors are ValueErrors)
         parser.error(str(exc))
     names = "\n".join(f"  {name}" for name in identities(robot_list, simulator=simulator))
     print(f"wrote {path} and the passwords of:\n{names}")  # noqa: T201 - CLI output

@@ -30,7 +30,9 @@ from pydantic.fields import FieldInfo
 from pydantic_settings import BaseSettings
 
 from navigator.config import NavigatorSettings
+from shared.access import ROUTER_CONFIG
 from shared.health import build_parser
+from shared.stack import IDENTITIES
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE_FILE = REPO / "compose.yaml"
@@ -393,3 +395,30 @@ def test_robots_and_bridge_agree(defaults: dict[str, Any], monkeypatch: pytest.M
     assert published["target"] == 7447
     for _, _, service in python_services(defaults):
         assert json.loads(service["environment"]["LANGNAV_ZENOH_CONNECT"]) == ["tcp/router:7447"]
+
+
+def test_each_container_joins_the_bus_as_its_own_identity(example: dict[str, Any]) -> None:
+    # Stack.IDENTITIES is how `make run` gives each process its identity: compose the same.
+    folder = REPO / "deploy" / "zenoh" / "secrets"
+    secrets = example["secrets"]
+    for name, package, service in python_services(example):
+        identity = IDENTITIES[package]
+        env = service["environment"]
+        assert env["LANGNAV_ZENOH_USER"] == identity, name
+        assert env["LANGNAV_ZENOH_PASSWORD_FILE"] == "/run/secrets/zenoh_password", name
+        [mount] = service["secrets"]
+        assert mount["target"] == "zenoh_password", name
+        assert Path(secrets[mount["source"]]["file"]) == folder / f"{identity}.password", name
+    router = example["services"]["router"]
+    assert router["command"][:2] == ["-c", f"/etc/zenoh/secrets/{ROUTER_CONFIG}"]
+    assert [(v["source"], v["target"]) for v in router["volumes"]] == [
+        (str(folder), "/etc/zenoh/secrets")
+    ]
+    bridge = example["services"]["bridge"]
+    namespace = bridge["command"][bridge["command"].index("--namespace") + 1].lstrip("/")
+    [volume] = bridge["volumes"]
+    assert (volume["source"], volume["target"]) == (
+        str(folder / f"bridge-{namespace}.json5"),
+        "/etc/zenoh/bridge.json5",
+    )
+    assert volume["bind"]["create_host_path"] is False

@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
 
+import pytest
 import yaml
 import zenoh
 
 from navigator.config import NavigatorSettings
+from shared import access
 from shared.settings import RobotConfig, RobotTopics
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
@@ -33,11 +37,67 @@ def _matches(patterns: list[str], name: str) -> bool:
     return any(re.fullmatch(p, name) for p in patterns)
 
 
-def test_router_listens_on_7447_without_multicast() -> None:
-    router = DEPLOY / "zenoh" / "router.json5"
+@pytest.fixture(scope="module")
+def compose_secrets(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Return a folder written as `make zenoh-access PROFILE=sim` writes deploy/zenoh/secrets."""
+    out = tmp_path_factory.mktemp("secrets")
+    access.main(
+        [
+            "generate",
+            "--out",
+            str(out),
+            "--env-file",
+            str(DEPLOY.parent / ".env.example"),
+            "--listen",
+            "tcp/0.0.0.0:7447",
+            "--dictionary",
+            "/etc/zenoh/secrets/users.txt",
+            "--bridge-config",
+            str(DEPLOY / "bridge" / "bridge.json5"),
+            "--simulator",
+        ]
+    )
+    return out
+
+
+def test_the_compose_router_listens_on_7447_with_access_control(compose_secrets: Path) -> None:
+    router = compose_secrets / access.ROUTER_CONFIG
     assert _get(router, "mode") == "router"
     assert _get(router, "listen/endpoints") == ["tcp/0.0.0.0:7447"]
     assert _get(router, "scouting/multicast/enabled") is False
+    # The folder is mounted at /etc/zenoh/secrets in the router's container (compose.yaml).
+    assert _get(router, "transport/auth/usrpwd/dictionary_file") == "/etc/zenoh/secrets/users.txt"
+    acl = _get(router, "access_control")
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    users = [line.split(":", 1)[0] for line in (compose_secrets / "users.txt").read_text().split()]
+    assert sorted(users) == sorted(s["id"] for s in acl["subjects"])
+    assert {access.SIMULATOR, access.TOOLS, "bridge-bot1"} <= set(users)
+
+
+def test_the_folder_keeps_its_passwords_and_hides_them(
+    compose_secrets: Path, tmp_path: Path
+) -> None:
+    folder = shutil.copytree(compose_secrets, tmp_path / "secrets")
+    before = {p.name: p.read_text() for p in folder.glob("*.password")}
+    access.main(["generate", "--out", str(folder), "--robots", '[{"name": "bot1"}]'])
+    after = {p.name: p.read_text() for p in folder.glob("*.password")}
+    assert before == after and len(set(before.values())) == len(before)
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+    users = (folder / "users.txt").read_text()
+    assert "sim_robot:" not in users  # no simulator asked for: its user is not let in
+    assert access.password_file(folder, access.SIMULATOR).is_file()
+
+
+def test_each_bridge_config_is_the_bridge_json5_with_its_robot_credentials(
+    compose_secrets: Path,
+) -> None:
+    base = DEPLOY / "bridge" / "bridge.json5"
+    bridge = compose_secrets / "bridge-bot1.json5"
+    for key in ("mode", "scouting", "plugins", "connect/endpoints", "listen/endpoints"):
+        assert _get(bridge, key) == _get(base, key), key
+    assert _get(bridge, "transport/auth/usrpwd/user") == "bridge-bot1"
+    password = (compose_secrets / "bridge-bot1.password").read_text().strip()
+    assert _get(bridge, "transport/auth/usrpwd/password") == password
 
 
 def test_bridge_routes_exactly_what_langnav_uses() -> None:

@@ -1,10 +1,11 @@
 """The real Zenoh router, zenohd 1.10 (the one compose runs), instead of the Python router.
 
 Opt-in: ``make zenohd`` builds zenohd from crates.io into the cache folder and ``make test``
-passes its path as LANGNAV_ZENOHD; without the binary these tests are skipped. zenohd runs with
-compose's own configuration (deploy/zenoh/router.json5), listening on a loopback port instead of
-0.0.0.0:7447. First the bus primitives langnav relies on, then the paper's letter request end to
-end through the public API, exactly as tests/e2e does with the Python router.
+passes its path as LANGNAV_ZENOHD; without the binary these tests are skipped. First the bus
+primitives langnav relies on (an open zenohd on a loopback port), then the paper's letter
+request end to end through the public API, exactly as tests/e2e does with the Python router:
+zenohd runs the configuration ``shared.access`` writes for the stack (authentication and access
+control, as compose's), so every service works through its own identity's grants.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from pathlib import Path
 import pytest
 import websockets
 
-from shared import keys
+from shared import access, keys
 from shared.bus import Query, Sample
 from shared.health import probe
 from shared.messages import RequestEvent, RequestStage
@@ -30,24 +31,17 @@ from shared.stack import Stack, StackConfig, free_port, port_open, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.world import load_world
 
-ROUTER_CONFIG = Path(__file__).resolve().parents[2] / "deploy" / "zenoh" / "router.json5"
 WORLD = "exp2_person_mailbox"
 PROMPT = "I need to send a letter. Can you give me a way to send it?"
 START = (-1.93, 1.95)  # the paper's initial pose of this case
 
 
-def zenohd_command(zenohd: str, port: int) -> list[str]:
-    """Return the command line of zenohd with compose's config, on loopback ``port``."""
-    return [zenohd, "-c", str(ROUTER_CONFIG), "-l", f"tcp/127.0.0.1:{port}"]
-
-
 @pytest.fixture(scope="module")
 def zenohd_router(zenohd_binary: str) -> Iterator[str]:
-    """Yield the endpoint of a running zenohd."""
+    """Yield the endpoint of a running zenohd without access control."""
     port = free_port()
-    proc = subprocess.Popen(
-        zenohd_command(zenohd_binary, port), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
+    command = [zenohd_binary, "-l", f"tcp/127.0.0.1:{port}", "--no-multicast-scouting"]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
 
         def listening() -> bool:
@@ -121,15 +115,16 @@ async def _chat(url: str, text: str, timeout: float) -> list[RequestEvent]:
 @pytest.mark.e2e
 @pytest.mark.timeout(240)
 def test_letter_request_through_zenohd(tmp_path: Path, zenohd_binary: str) -> None:
-    router_port = free_port()
+    secrets = tmp_path / "zenoh"
     start = {"bot1": {"x": START[0], "y": START[1], "yaw": 0.0}}
     stack = Stack(
         StackConfig(
-            router_port=router_port,
+            router_port=free_port(),
             gateway_port=free_port(),
             vlm_server_port=free_port(),
             log_dir=tmp_path,
-            router_command=zenohd_command(zenohd_binary, router_port),
+            secrets_dir=secrets,
+            router_command=[zenohd_binary, "-c", str(secrets / access.ROUTER_CONFIG)],
             env={"LANGNAV_SIM_START_POSES": json.dumps(start), "LANGNAV_SIM_SPEED": "4"},
         )
     )
