@@ -575,6 +575,7 @@ def test_an_end_get_result_cannot_report_is_told_by_the_status(
     bridge: str,
     status: GoalStatus,
     outcome: NavOutcome,
+    caplog: pytest.LogCaptureFixture,
 ) -> None:
     # "failing": every get_result fails (the bridge's own query timeout); "restarting": there
     # is no get_result queryable at all.
@@ -585,6 +586,12 @@ def test_an_end_get_result_cannot_report_is_told_by_the_status(
         goal_id = nav2.wait_goal()
         if bridge == "restarting":
             nav2.stop_results()
+            wait_until(
+                lambda: "nothing answered the result request" in caplog.text,
+                timeout=WAIT_S,
+                what="the log of a result request nobody answers",
+            )
+            assert "the robot's side is unreachable" in caplog.text
         nav2.feedback(goal_id, 1.0)
         nav2.finish(goal_id, status, 9000, "not read: get_result never answers")
         result = outputs.wait_result("r1")

@@ -80,6 +80,8 @@ from shared.settings import RobotConfig
 log = logging.getLogger(__name__)
 
 SERVICE = "navigator"
+EARLY_END_S = 0.5
+"""A query that ended this much before its timeout without a reply was not waited out."""
 WATCH_PERIOD_S = 1.0
 """Longest the status-ends thread sleeps without a due goal (it also wakes on each new end)."""
 
@@ -107,7 +109,15 @@ def _first_ok(replies: list[Reply]) -> Reply | None:
     return next((r for r in replies if r.ok), None)
 
 
-def _why_no_answer(replies: list[Reply], what: str, timeout_s: float) -> str:
+def _why_no_answer(
+    replies: list[Reply], what: str, timeout_s: float, elapsed_s: float | None = None
+) -> str:
+    if not replies and elapsed_s is not None and elapsed_s < timeout_s - EARLY_END_S:
+        # Zenoh ends a query early when no queryable matches or the one asked went away.
+        return (
+            f"nothing answered the {what} (after {elapsed_s:.1f} s): the robot's side is "
+            "unreachable (the bridge restarting, or the robot gone)"
+        )
     if not replies:
         return f"Nav2 did not answer the {what} within {timeout_s:g} s"
     text = replies[0].payload.decode(errors="replace")[:200]
@@ -561,6 +571,7 @@ class NavigatorService:
                     cancel=canceled,
                     final_pose=run.final_pose,
                 )
+            asked = time.monotonic()
             replies = self._bus.query(robot.action.get_result, request, timeout=remaining)
             reply = _first_ok(replies)
             if reply is not None:
@@ -595,7 +606,7 @@ class NavigatorService:
                 else:
                     why = f"Nav2 says the goal is still running (status {int(response.status)})"
             else:
-                why = _why_no_answer(replies, "result request", remaining)
+                why = _why_no_answer(replies, "result request", remaining, time.monotonic() - asked)
                 # The bridge may be restarting, and the subscription may have missed the end:
                 # read the status. An end there gets its grace (then the status answers).
                 self._status_now(robot, run)
