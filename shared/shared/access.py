@@ -55,6 +55,8 @@ SIMULATOR = "sim_robot"
 """The simulator, standing in for every simulated robot and its bridge."""
 
 SERVICES = (COORDINATOR, NAVIGATOR, GROUNDING, VLM, GATEWAY)
+BRIDGE_ROUTES = "@/*/@ros2_lv/**"
+"""zenoh-bridge-ros2dds's liveliness tokens, one per route (``@/<zid>/@ros2_lv/<kind>/<name>``)."""
 ROUTER_CONFIG = "router.json5"
 DICTIONARY = "users.txt"
 
@@ -274,6 +276,7 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
             Grant(GROUNDING, Verb.SUBSCRIBE, (rk.map,)),
             Grant(GROUNDING, Verb.QUERY, latched_read(rk.map)),
             *robot_side(bridge_identity(robot.name), robot),
+            Grant(bridge_identity(robot.name), Verb.TOKEN, (BRIDGE_ROUTES,)),
         ]
     if simulator:
         out += [
@@ -286,6 +289,8 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
             Grant(TOOLS, Verb.QUERY, (keys.sim_pose(any_robot),)),
             Grant(TOOLS, Verb.SUBSCRIBE, (keys.sim_robot_state(),)),
             Grant(TOOLS, Verb.QUERY, tuple(k for r in robots for k in _status_of(r))),
+            # Which ROS interfaces the bridges route (tests/integration/test_e2e_bridge_dds.py).
+            Grant(TOOLS, Verb.WATCH, (BRIDGE_ROUTES,)),
         ]
     return out
 

@@ -407,6 +407,13 @@ def overheard(d: Deployment, *, listener: str, publisher: str, witness: str, key
             handle.close()
 
 
+def test_the_bridges_routes_are_seen_by_the_tools_only(deployment: Deployment) -> None:
+    route = "@/0123456789abcdef/@ros2_lv/MP/bot1§tf/tf2_msgs::msg::dds_::TFMessage_"
+    assert token_seen(deployment, declarer="bridge-bot1", watcher=access.TOOLS, key=route)
+    assert not token_seen(deployment, declarer="bridge-bot1", watcher=access.CLIENT, key=route)
+    assert not token_seen(deployment, declarer=access.CLIENT, watcher=access.TOOLS, key=route)
+
+
 @pytest.mark.parametrize("identity", [access.CLIENT, access.GATEWAY, access.TOOLS, access.VLM])
 def test_other_apps_see_no_camera_and_no_router_internals(
     deployment: Deployment, identity: str

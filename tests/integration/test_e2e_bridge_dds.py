@@ -21,8 +21,8 @@ from pathlib import Path
 import httpx
 import pytest
 
+from shared import access
 from shared.messages import RequestEvent, RequestRecord, RequestStage
-from shared.settings import ZenohSettings
 from shared.stack import Stack, StackConfig, free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.dds import LOOPBACK_CONFIG
@@ -70,12 +70,19 @@ def test_a_chat_request_runs_over_dds_and_the_bridge(tmp_path: Path, bridge_bina
     domain = random.randrange(100, 200)
     router_port = free_port()
     router = f"tcp/127.0.0.1:{router_port}"
+    # The bridge joins the router's access control as bot1's bridge: its password is made
+    # before the stack starts (the stack keeps the passwords it finds in its folder).
+    secrets = tmp_path / "zenoh"
+    identity = access.bridge_identity("bot1")
+    access.write_credentials(secrets, [identity])
+    password = access.password_file(secrets, identity).read_text().strip()
     stack = Stack(
         StackConfig(
             router_port=router_port,
             gateway_port=free_port(),
             vlm_server_port=free_port(),
             log_dir=tmp_path,
+            secrets_dir=secrets,
             env={
                 # For the simulator's DDS participant and the bridge alike.
                 "CYCLONEDDS_URI": LOOPBACK_CONFIG,
@@ -99,6 +106,10 @@ def test_a_chat_request_runs_over_dds_and_the_bridge(tmp_path: Path, bridge_bina
                     router,
                     "--cfg",
                     "plugins/ros2dds/ros_localhost_only:true",
+                    "--cfg",
+                    f"transport/auth/usrpwd/user:{json.dumps(identity)}",
+                    "--cfg",
+                    f"transport/auth/usrpwd/password:{json.dumps(password)}",
                 ]  # fmt: skip
             },
         )
@@ -110,7 +121,7 @@ def test_a_chat_request_runs_over_dds_and_the_bridge(tmp_path: Path, bridge_bina
         print(stack.log_tails())  # noqa: T201 - test diagnostics
         raise
     try:
-        with open_session(ZenohSettings(connect=[router])) as session:
+        with open_session(stack.session_settings(access.TOOLS)) as session:
             bus = ZenohBus(session)
             try:
                 wait_until(lambda: ROUTES <= _routes(bus), timeout=10, what="the bridge's routes")
