@@ -138,7 +138,11 @@ services:
       LANGNAV_COORDINATOR_FRAME_MAX_AGE_S:
       LANGNAV_COORDINATOR_BUSY_POLICY:
       LANGNAV_COORDINATOR_GROUNDING_METHOD:
+      LANGNAV_COORDINATOR_JOURNAL_PATH: /var/lib/langnav/coordinator/journal.sqlite3
       LANGNAV_COORDINATOR_LOG_LEVEL: ${LANGNAV_EDGE_LOG_LEVEL:-INFO}
+    # The request journal outlives the container: records answer again after a restart.
+    volumes:
+      - coordinator-journal:/var/lib/langnav
     healthcheck:
       <<: *python-health
       test: ["CMD", "python", "-m", "shared.health", "coordinator"]
@@ -258,3 +262,7 @@ secrets:
   zenoh_coordinator: { file: ./deploy/zenoh/secrets/coordinator.password }
   zenoh_gateway: { file: ./deploy/zenoh/secrets/gateway.password }
   zenoh_sim_robot: { file: ./deploy/zenoh/secrets/sim_robot.password }
+
+volumes:
+  # The coordinator's request journal (SQLite); `docker compose down -v` forgets it.
+  coordinator-journal: {}

@@ -36,7 +36,10 @@ FROM ${PYTHON_IMAGE} AS runtime
 ARG SERVICE
 LABEL org.opencontainers.image.title="langnav-${SERVICE}"
 RUN useradd --system --uid 10001 --user-group --no-create-home --shell /usr/sbin/nologin langnav
-# Root-owned and read-only for the service: it writes nothing but its logs (stdout).
+# The one directory a service writes (the coordinator's journal, on a volume mounted there: a
+# new named volume takes this directory's owner).
+RUN install -d -o 10001 -g 10001 /var/lib/langnav
+# Root-owned and read-only for the service: it writes nothing else but its logs (stdout).
 COPY --from=build /app/.venv /app/.venv
 # Two malloc arenas: with one per thread (glibc's default, up to 8 per core) the per-request
 # threads grew the coordinator from 107 to 149 MiB under load in bench/memory.py; 134 with two.

@@ -142,7 +142,9 @@ class StackConfig:
     color_compressed: bool = False
     """Colour from each robot's ``…/compressed`` topic (``RobotConfig.color_compressed``)."""
     log_dir: Path | None = None
-    """Write each process's output to ``<log_dir>/<name>.log`` instead of this terminal."""
+    """Write each process's output to ``<log_dir>/<name>.log`` instead of this terminal, and
+    keep the coordinator's journal there (without: the coordinator's default, the user's
+    state directory)."""
     env: dict[str, str] = field(default_factory=dict)
     """Extra environment for every process (e.g. ``LANGNAV_SIM_WORLD``)."""
     router_command: Sequence[str] | None = None
@@ -231,6 +233,10 @@ class Stack:
                 "MALLOC_ARENA_MAX": "2",  # as in the containers (deploy/Dockerfile)
             }
         )
+        if c.log_dir is not None:
+            # A stack with logs of its own (tests, benchmarks) keeps its coordinator's journal
+            # beside them: one per stack, kept across its restarts, never the user's own.
+            env["LANGNAV_COORDINATOR_JOURNAL_PATH"] = str(c.log_dir / "coordinator-journal.sqlite3")
         env.update(c.env)
         return env
 
