@@ -23,6 +23,7 @@ from shared.messages import (
     decode,
 )
 from shared.settings import RobotConfig
+from shared.stack import wait_until
 
 S = RequestStage
 ROBOT = "bot1"
@@ -226,12 +227,12 @@ def test_shutdown_ends_requests_whose_cancel_is_never_confirmed(world) -> None:
     world.service = None
     events = world.events.of("r1")
     world.assert_well_formed(events)
-    assert events[-1].stage is S.CANCELED and "shutting down" in events[-1].message
+    # Nothing confirmed the stop: never "canceled" while the robot may drive.
+    assert events[-1].stage is S.FAILED
+    assert events[-1].error.code is ErrorCode.STOP_UNCONFIRMED
+    assert "shut down" in events[-1].message and "may still be moving" in events[-1].message
     # The end wakes the pipeline: it does not sit out the 60 s cancel wait.
-    for thread in threading.enumerate():
-        if thread.name == "request-r1":
-            thread.join(timeout=5.0)
-            assert not thread.is_alive()
+    wait_until(lambda: not service._running, timeout=5.0, what="the request's worker to end")
 
 
 def test_submissions_during_shutdown_are_refused(world) -> None:
@@ -251,7 +252,7 @@ def test_submissions_during_shutdown_are_refused(world) -> None:
         closing.join(timeout=10.0)
         world.service = None
     assert world.events.of("r2") == []
-    assert world.events.of("r1")[-1].stage is S.CANCELED
+    assert world.events.of("r1")[-1].error.code is ErrorCode.STOP_UNCONFIRMED
 
 
 def test_nav_mailbox_hands_messages_to_the_request_that_waits(caplog) -> None:

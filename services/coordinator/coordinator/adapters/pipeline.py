@@ -459,6 +459,8 @@ class RequestPipeline:
                 item = inbox.get(timeout=remaining)
             except queue.Empty:
                 break
+            if item is None and run.terminal:
+                return None  # ended elsewhere (shutdown): nobody waits for the answer
             if isinstance(item, NavResult):
                 return item
             if (

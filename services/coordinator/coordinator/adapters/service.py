@@ -259,8 +259,18 @@ class CoordinatorService:
         wait(running, timeout=max(0.0, deadline - time.monotonic()))
         self._workers.shutdown(wait=False, cancel_futures=True)
         for run in open_runs:
-            # A navigation whose cancel is still unconfirmed must end anyway: nobody will wait.
-            run.end_canceled(f"Canceled: {reason}")
+            # Nobody will wait any longer: end what is still open, and say so truthfully of a
+            # navigation whose stop the robot has not confirmed.
+            if run.stage is RequestStage.NAVIGATING:
+                run.fail(
+                    ErrorInfo(
+                        code=ErrorCode.STOP_UNCONFIRMED,
+                        message="The coordinator shut down before the robot confirmed that it "
+                        "stopped: it may still be moving",
+                    )
+                )
+            else:
+                run.end_canceled(f"Canceled: {reason}")
         self._events.close(max(0.5, deadline - time.monotonic()))
         if self._journal is not None:
             self._journal.close()
