@@ -15,7 +15,7 @@ PYPROJECTS := pyproject.toml shared/pyproject.toml $(wildcard services/*/pyproje
 
 # Tools built from package registries, cached outside the repository (a clone or CI run reuses
 # them): the Compose CLI (`make test` validates compose.yaml with it), the Zenoh router zenohd and
-# our zenoh-bridge-ros2dds build (both only for the opt-in tests and a local edge-box check).
+# our zenoh-bridge-ros2dds build (`make test` builds both when missing and runs their tests).
 # Heavy builds run at nice 19 on two jobs: this machine has two cores.
 LANGNAV_CACHE ?= $(or $(XDG_CACHE_HOME),$(HOME)/.cache)/langnav
 COMPOSE_VERSION := v5.6.0
@@ -61,7 +61,8 @@ browser:
 	  && (apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium) >/dev/null \
 	  || echo "chromium is not installed: the chat-page test will be skipped"; }
 
-test: lint typecheck browser compose-check
+# The real router and bridge are built (once, into the cache) so their tests always run.
+test: lint typecheck browser compose-check zenohd bridge
 	$(VENV)/bin/pytest
 
 # The paper's three experiments on the simulator, both grounding methods: writes docs/results.md.

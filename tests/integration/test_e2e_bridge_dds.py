@@ -1,6 +1,6 @@
 """A user request end to end over ROS 2 DDS and zenoh-bridge-ros2dds, on the simulator.
 
-Opt-in like test_bridge_ros2dds.py: needs our bridge build (LANGNAV_BRIDGE, ``make bridge``).
+Like test_bridge_ros2dds.py, needs our bridge build (LANGNAV_BRIDGE; ``make test`` builds it).
 The whole system runs as in tests/e2e (``shared.stack``: router, simulator, vlm, grounding,
 navigator, coordinator, gateway), except that the simulator is in ``dds`` mode: its robot is a
 ROS 2 node on a DDS domain of this test (loopback discovery only), and the bridge, run as on a

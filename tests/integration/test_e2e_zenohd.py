@@ -1,7 +1,7 @@
 """The real Zenoh router, zenohd 1.10 (the one compose runs), instead of the Python router.
 
-Opt-in: ``make zenohd`` builds zenohd from crates.io into the cache folder and ``make test``
-passes its path as LANGNAV_ZENOHD; without the binary these tests are skipped. First the bus
+``make test`` builds zenohd from crates.io into the cache folder when missing (``make zenohd``)
+and passes its path as LANGNAV_ZENOHD; a bare ``pytest`` without the binary skips these tests. First the bus
 primitives langnav relies on (an open zenohd on a loopback port), then the paper's letter
 request end to end through the public API, exactly as tests/e2e does with the Python router:
 zenohd runs the configuration ``shared.access`` writes for the stack (authentication and access
