@@ -388,9 +388,16 @@ def _write(path: Path, text: str) -> None:
 
 
 def bridge_file(folder: Path, robot: RobotConfig) -> Path:
-    """Return where a robot's bridge configuration is written (named by its namespace, which
-    compose's bridge is told)."""
-    return folder / f"bridge-{keys.chunk(robot.bridge_namespace)}.json5"
+    """Return where a robot's bridge configuration is written: ``bridge-<namespace>.json5``,
+    named by what compose's bridge is told (a namespace ``lab/tb3`` makes ``bridge-lab/tb3``)."""
+    namespace = robot.bridge_namespace.strip("/")
+    try:
+        parts = [keys.chunk(part) for part in namespace.split("/")]
+    except ValueError:
+        parts = []
+    if not parts or any(part in (".", "..") for part in parts):
+        raise ValueError(f"robot {robot.name}: no file name for namespace {namespace!r}")
+    return folder / f"bridge-{namespace}.json5"
 
 
 def bridge_config(base: Path, robot: RobotConfig, password: str) -> dict[str, Any]:
@@ -448,7 +455,9 @@ def write_deployment(
         for robot in robots:
             password = read_password(password_file(folder, bridge_identity(robot.name)))
             bridge = bridge_config(bridge_base, robot, password)
-            _write(bridge_file(folder, robot), json.dumps(bridge, indent=2) + "\n")
+            path = bridge_file(folder, robot)
+            path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+            _write(path, json.dumps(bridge, indent=2) + "\n")
     return path
 
 
