@@ -155,8 +155,9 @@ class FakeNav2:
             self.result_queries += 1
             self._cond.notify_all()
         if self.hold_results is not None:
-            # A result query stuck somewhere between the robot and the navigator.
-            assert self.hold_results.wait(WAIT_S)
+            # A result query stuck somewhere between the robot and the navigator (for longer
+            # than a test waits for anything).
+            assert self.hold_results.wait(3 * WAIT_S)
         with self._cond:
             if self.failed_result_queries > 0:
                 # What the bridge answers once its own queries_timeout expires.

@@ -618,6 +618,12 @@ def test_a_stuck_result_query_is_overtaken_by_the_status_once(
         nav2.finish(goal_id, GoalStatus.CANCELED, 0, "canceled by the operator")
         result = outputs.wait_result("r1")  # after the grace, from the status
         assert result.outcome is NavOutcome.CANCELED and "action status" in result.error_msg
+        # The follower stops waiting on its stuck query at once.
+        wait_until(
+            lambda: not any(t.name == "follow-r1" for t in threading.enumerate()),
+            timeout=WAIT_S,
+            what="the follower's thread to end",
+        )
     finally:
         release.set()  # the stuck query answers late: nothing more is published
         service.close()

@@ -43,6 +43,7 @@ from shared import keys
 from shared.action import cancel_goal_values, goal_id_text, new_goal_id, status_of
 from shared.bus import (
     Bus,
+    Cancellation,
     Closeable,
     Query,
     Reply,
@@ -142,6 +143,8 @@ class NavigatorService:
         self._tracker = GoalTracker()
         self._ends = StatusEnds(settings.status_grace_s)
         self._ends_wake = threading.Condition()
+        self._result_waits: dict[NavigationRun, Cancellation] = {}
+        self._result_waits_lock = threading.Lock()
         self._handles: list[Closeable] = []
         self._threads: set[threading.Thread] = set()
         self._threads_lock = threading.Lock()
@@ -485,7 +488,14 @@ class NavigatorService:
         result = result_from_status(
             run.request_id, status, final_pose=run.final_pose, preempted_by=run.preempted_by
         )
-        if run.emit_result(result, self._publisher(keys.nav_result(robot.name, run.request_id))):
+        published = run.emit_result(
+            result, self._publisher(keys.nav_result(robot.name, run.request_id))
+        )
+        with self._result_waits_lock:
+            waiting = self._result_waits.get(run)
+        if waiting is not None:
+            waiting.cancel()  # its result query may be stuck: free the follower's thread
+        if published:
             log.warning(
                 "%s: the robot's status says goal %s of %s ended %s, and Nav2 gave no result "
                 "within %g s: ended %s from the status",
@@ -553,6 +563,18 @@ class NavigatorService:
         self._tracker.remove(run)
 
     def _await_result(self, robot: _Robot, run: NavigationRun) -> NavResult:
+        stop_waiting = Cancellation()
+        with self._result_waits_lock:
+            self._result_waits[run] = stop_waiting
+        try:
+            return self._poll_result(robot, run, stop_waiting)
+        finally:
+            with self._result_waits_lock:
+                del self._result_waits[run]
+
+    def _poll_result(
+        self, robot: _Robot, run: NavigationRun, stop_waiting: Cancellation
+    ) -> NavResult:
         settings = self._settings
         request = robot.codec.encode(
             robot.codec.build(NTP_GET_RESULT_REQUEST, get_result_values(run.goal_id))
@@ -572,7 +594,9 @@ class NavigatorService:
                     final_pose=run.final_pose,
                 )
             asked = time.monotonic()
-            replies = self._bus.query(robot.action.get_result, request, timeout=remaining)
+            replies = self._bus.query(
+                robot.action.get_result, request, timeout=remaining, cancel=stop_waiting
+            )
             reply = _first_ok(replies)
             if reply is not None:
                 try:
