@@ -19,7 +19,6 @@ import httpx
 import pytest
 
 from shared import keys
-from shared.settings import ZenohSettings
 from shared.stack import RestartPolicy, Stack, StackConfig, free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 
@@ -71,7 +70,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
 
 @pytest.fixture(scope="module")
 def bus(stack: Stack) -> Iterator[ZenohBus]:
-    with open_session(ZenohSettings(connect=[stack.config.router_endpoint])) as session:
+    with open_session(stack.session_settings()) as session:
         client = ZenohBus(session)
         yield client
         client.close()
