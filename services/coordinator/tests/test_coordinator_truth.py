@@ -160,3 +160,24 @@ def test_an_estimate_only_request_leaves_the_navigation_alone(world, robot_actio
     assert world.events.wait_terminal("r2")[-1].stage is S.SUCCEEDED
     assert world.events.of("r1")[-1].stage is S.NAVIGATING
     assert world.navigator.cancels == []
+
+
+def test_a_goal_that_ended_while_the_coordinator_was_down_ends_as_the_robot_says(
+    world, robot_action
+) -> None:
+    # The first coordinator navigates, then dies without a word (its journal stays as it was).
+    goal = navigating(world)
+    robot_action.set(goal, GoalStatus.EXECUTING)
+    first = world.service
+    run = first.links["bot1"].book.get("r1")
+    wait_until(lambda: run.goal_id == goal, timeout=WAIT_S, what="the goal kept")
+    first._events.close(1.0)  # everything it emitted is journaled, nothing more will be
+    first._journal.close()
+    world.service = None
+    kill_navigator(world)
+    robot_action.set(goal, GoalStatus.SUCCEEDED)  # the robot arrives, nobody watching
+
+    world.start(result_grace_s=0.1)
+    events = world.events.wait_terminal("r1")
+    assert events[-1].stage is S.SUCCEEDED
+    assert events[-1].message == "Arrived at the mailbox"

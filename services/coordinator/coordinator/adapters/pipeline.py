@@ -242,17 +242,18 @@ class RequestPipeline:
         on a worker, as :meth:`run`). A navigator is asked to adopt the goal; without one the
         robot's own action status says how it ends."""
         try:
-            goal_id = self._goal_bytes(link, run, run.goal_id)
-            if goal_id is None:
-                run.fail(
-                    ErrorInfo(
-                        code=ErrorCode.STOP_UNCONFIRMED,
-                        message="The coordinator restarted and does not know the robot's goal: "
-                        "the robot may still be moving",
-                    )
-                )
-                return
+            # The inbox first: the robot's status of the goal is handed over once it is open.
             with link.nav.inbox(run.request_id) as inbox:
+                goal_id = self._goal_bytes(link, run, run.goal_id)
+                if goal_id is None:
+                    run.fail(
+                        ErrorInfo(
+                            code=ErrorCode.STOP_UNCONFIRMED,
+                            message="The coordinator restarted and does not know the robot's "
+                            "goal: the robot may still be moving",
+                        )
+                    )
+                    return
                 run.on_stop(lambda: inbox.put(None))
                 if not self._adopt(link, run):
                     run.notice("Following the robot's own status: no navigator took over the goal")
