@@ -7,7 +7,9 @@ otherwise. Instances are named ``<host>-<pid>`` by default (``settings.default_i
 probe of one container does not mistake another replica's token for its own. ``--instance``
 matches other names (``*``: any instance); ``--url`` adds HTTP endpoints that must answer 2xx
 (the gateway's ``/health``, the simulated VLM server's), and works without a service name.
-The router comes from ``LANGNAV_ZENOH_CONNECT``, as for the service itself.
+The router and the identity come from ``LANGNAV_ZENOH_CONNECT``, ``LANGNAV_ZENOH_USER`` and
+``LANGNAV_ZENOH_PASSWORD_FILE``, as for the service itself: in its container the probe joins as
+the service, whose grants include watching the liveliness tokens.
 """
 
 from __future__ import annotations

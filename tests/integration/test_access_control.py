@@ -23,6 +23,7 @@ import zenoh
 
 from shared import access, keys
 from shared.bus import Query, Sample
+from shared.health import host_instance_prefix, probe
 from shared.settings import RobotConfig, ZenohSettings
 from shared.stack import free_port, port_open, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
@@ -433,3 +434,18 @@ def test_other_apps_see_no_camera_and_no_router_internals(
     own = f"@/{bus.session.info.zid()}/"
     replies = bus.query("@/**", timeout=QUERY_TIMEOUT_S)
     assert [r.key for r in replies if not r.key.startswith(own)] == []
+
+
+@pytest.mark.parametrize("service", [access.VLM, access.COORDINATOR, access.GATEWAY])
+def test_a_container_healthcheck_works_as_its_own_service(
+    deployment: Deployment, service: str
+) -> None:
+    # As compose runs it: `python -m shared.health <service>`, this host's instances.
+    instance = f"{host_instance_prefix()}4242"
+    token = deployment.bus(service).declare_token(keys.alive(service, instance))
+    try:
+        _settle()
+        assert probe(service, zenoh_settings=deployment.settings(service), timeout=2) == []
+    finally:
+        token.close()
+    assert probe(service, zenoh_settings=deployment.settings(service), timeout=0.5) != []
