@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from coordinator.adapters.journal import PRUNE_EVERY, JournalError, RequestJournal
+from coordinator.adapters.service import EventPublisher
 from coordinator.core.lifecycle import (
     BusyPolicy,
     DuplicateRequest,
@@ -16,6 +17,8 @@ from coordinator.core.lifecycle import (
     RequestRun,
     after_restart,
 )
+from shared import keys
+from shared.bus import InMemoryBus, Sample
 from shared.messages import (
     BBox,
     Detection,
@@ -25,6 +28,7 @@ from shared.messages import (
     NavResult,
     RequestEvent,
     RequestStage,
+    decode,
 )
 from shared.stack import wait_until
 
@@ -348,6 +352,28 @@ def test_a_restored_pending_cancel_stops_rather_than_follows(path: Path) -> None
     assert stops == ["stop"]  # whoever follows it is told at once to stop the robot
 
 
+def test_a_request_whose_events_were_lost_still_ends_and_that_end_is_kept(path: Path) -> None:
+    journal = open_journal(path)
+    Journaled(journal).open("r1")
+    journal.close()
+    db = sqlite3.connect(path)
+    with db:
+        db.execute("DELETE FROM events")
+    db.close()
+
+    journal = open_journal(path)
+    (kept,) = journal.restore(ROBOT)
+    assert kept.record.events == [] and kept.record.stage is S.ACCEPTED
+    run = RequestRun.restore(
+        kept.record, navigate=True, cancel_reason=None, publish=lambda e: journal.append([e])
+    )
+    error = after_restart(run)
+    assert error is not None and run.fail(error)
+    (again,) = journal.restore(ROBOT)
+    assert [(e.seq, e.stage) for e in again.record.events] == [(0, S.FAILED)]
+    journal.close()
+
+
 @pytest.mark.parametrize(
     ("stage", "goal_id", "words"),
     [
@@ -398,3 +424,50 @@ def test_a_restored_book_refuses_journaled_ids_and_knows_its_active_request(
     book.open(RequestRun(robot=ROBOT, request_id="new", text="go", publish=kept.publish))
     assert journal.restore(ROBOT)[-1].record.request_id == "new"
     journal.close()
+
+
+# ---------------------------------------------------------------- the event publisher
+
+
+def test_the_publisher_journals_each_event_before_it_is_published(
+    path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    bus = InMemoryBus()
+    journal = open_journal(path)
+    publisher = EventPublisher(bus)
+    publisher.start(journal)
+    key = keys.request_events(ROBOT, "r1")
+    seen: list[tuple[int, list[int]]] = []
+
+    def on_event(sample: Sample) -> None:
+        event = decode(RequestEvent, sample.payload)
+        kept = [r for r in journal.restore(ROBOT) if r.record.request_id == "r1"]
+        seen.append((event.seq, [e.seq for k in kept for e in k.record.events]))
+
+    handle = bus.subscribe(key, on_event)
+    try:
+        book = RequestBook(ROBOT, journal_size=10, policy=BusyPolicy.PREEMPT)
+        book.restore([], journal)
+        run = RequestRun(
+            robot=ROBOT, request_id="r1", text="go", publish=lambda e: publisher.publish(key, e)
+        )
+        book.open(run)
+        navigating(run)
+        wait_until(lambda: len(seen) == 5, timeout=5.0, what="five published events")
+        # Each event was in the journal by the time it was published.
+        assert all(seq in journaled for seq, journaled in seen)
+
+        # A journal that fails does not stop the events: one error says so, not one per batch.
+        journal.close()
+        caplog.set_level(logging.ERROR)
+        assert run.notice("still going")
+        wait_until(lambda: len(seen) == 6, timeout=5.0, what="the notice")
+        assert run.end_canceled("Canceled: test")
+        wait_until(lambda: len(seen) == 7, timeout=5.0, what="the terminal event")
+        assert [seq for seq, _ in seen] == list(range(7))
+        errors = [r for r in caplog.records if "publishing them anyway" in r.getMessage()]
+        assert len(errors) == 1
+    finally:
+        publisher.close(2.0)
+        handle.close()
+        bus.close()

@@ -316,10 +316,10 @@ class RequestJournal:
     def append(self, events: Sequence[RequestEvent]) -> None:
         """Keep ``events`` in one commit (raises :class:`JournalError`).
 
-        An ``accepted`` event (seq 0) is left out: :meth:`opened` kept it with its request.
+        An ``accepted`` event is left out: :meth:`opened` kept it with its request.
         """
         now = self._clock()
-        later = [e for e in events if e.seq != 0]
+        later = [e for e in events if e.stage is not RequestStage.ACCEPTED]
         if not later:
             return
         rows = [(e.robot, e.request_id, e.seq, encode(e).decode()) for e in later]

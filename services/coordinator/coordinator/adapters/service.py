@@ -85,6 +85,7 @@ class EventPublisher:
     def __init__(self, bus: Bus) -> None:
         self._bus = bus
         self._journal: RequestJournal | None = None
+        self._journal_failing = False
         self._queue: queue.SimpleQueue[tuple[str, RequestEvent] | None] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._closed = False
@@ -147,8 +148,15 @@ class EventPublisher:
         try:
             self._journal.append([event for _, event in batch])
         except JournalError as exc:
-            # Publishing them still tells the clients; their records are in memory.
-            log.error("%s; publishing them anyway", exc)
+            # Publishing them still tells the clients; their records are in memory. One line
+            # while it lasts, not one per batch.
+            if not self._journal_failing:
+                log.error("%s; publishing them anyway (until it recovers)", exc)
+            self._journal_failing = True
+            return
+        if self._journal_failing:
+            self._journal_failing = False
+            log.info("the journal keeps events again")
 
     def _send(self, key: str, event: RequestEvent) -> bool:
         """Publish one event; False once close() gave up on the session."""
