@@ -10,8 +10,9 @@ A request's life in the journal, written as the coordinator writes it:
 - events: ``append`` — the eight later events of a request, by the event publisher, one commit
   per batch: one event per commit (an idle coordinator) and ten (ten robots' events queued
   while the previous batch was on its way);
-- submit under ten threads: ten submits at the same moment (ten robots asked at once), then
-  10 ms of rest, per call, wall time (they queue on the journal's lock and the GIL);
+- submit, 10 at once: ten submits at the same moment (ten robots asked at once), then 10 ms
+  of rest, per call, wall time (they take turns on the journal's lock, as the coordinator
+  opens requests one at a time anyway);
 
 each with ``synchronous=NORMAL`` (the default: durable across a crash of the coordinator) and
 with ``journal_fsync`` (durable across a power cut). The journal is a temporary file on the

@@ -9,11 +9,11 @@ first, as the in-memory book does) or once ``max_age_s`` old; a running request 
 
 Writers share one connection under a lock. A commit in WAL mode with ``synchronous=NORMAL`` is
 a write to the log (tens of µs) and survives the coordinator being killed; ``fsync`` makes it
-survive a power cut too, at milliseconds per commit (``bench/journal.py``). Requests opened at
-the same moment share a commit. The slow work — checkpoints (copying the log into the database
-file and syncing it: tens of ms) and the retention passes — runs on a housekeeping thread of the
-journal's own, never on a request's way. What cannot be read back (a damaged file, a row that
-does not parse) is set aside with a warning, never fatal.
+survive a power cut too, at milliseconds per commit (``bench/journal.py``). The slow work —
+checkpoints (copying the log into the database file and syncing it: tens of ms) and the
+retention passes — runs on a housekeeping thread of the journal's own, never on a request's
+way. What cannot be read back (a damaged file, a row that does not parse) is set aside with a
+warning, never fatal.
 """
 
 from __future__ import annotations
@@ -46,8 +46,6 @@ CHECKPOINT_EVERY = 250
 """Commits between two checkpoints (about SQLite's own 1000 pages of log)."""
 WAL_SIZE_LIMIT = 8 << 20
 """Bytes of log left on the disk after a checkpoint emptied it."""
-OPEN_WAIT_S = 10.0
-"""Longest wait of a new request for the commit that keeps it (a stuck disk refuses it)."""
 
 _SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS requests (
@@ -115,16 +113,6 @@ class JournalError(RuntimeError):
 
 
 @dataclass
-class _Opening:
-    """A new request waiting for the commit that keeps it."""
-
-    request: tuple[Any, ...]
-    event: tuple[Any, ...]
-    done: bool = False
-    error: sqlite3.Error | None = None
-
-
-@dataclass
 class _Chores:
     """Housekeeping owed: set by the writers, done by the housekeeping thread."""
 
@@ -178,9 +166,6 @@ class RequestJournal:
         self._lock = threading.Lock()
         """Serializes the writers (and readers) of the shared connection."""
         self._closed = False
-        self._group = threading.Condition()
-        self._opening: list[_Opening] = []
-        self._committing = False
         self._chores = _Chores(last_prune=clock())
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -256,50 +241,16 @@ class RequestJournal:
     # ------------------------------------------------------------ writing
 
     def opened(self, run: RequestRun, event: RequestEvent) -> None:
-        """Keep a new request and its ``accepted`` event, durably (raises :class:`JournalError`).
-
-        Requests opened at the same moment share a commit: while one caller commits, the
-        others wait, and the first of them to wake commits every request that arrived
-        meanwhile (ten robots asked at once cost two or three commits, not ten in a row).
-        """
-        mine = _Opening(
-            request=(run.robot, run.request_id, run.text, run.created, run.navigate),
-            event=(run.robot, run.request_id, event.seq, encode(event).decode()),
-        )
-        deadline = time.monotonic() + OPEN_WAIT_S
-        with self._group:
-            self._opening.append(mine)
-            while not mine.done and self._committing:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0 and mine in self._opening:
-                    self._opening.remove(mine)
-                    raise JournalError(
-                        f"the journal could not keep request {run.request_id}: "
-                        f"no commit within {OPEN_WAIT_S:g} s"
-                    )
-                self._group.wait(timeout=max(remaining, 0.05))
-            batch: list[_Opening] = []
-            if not mine.done:
-                batch, self._opening = self._opening, []
-                self._committing = True
-        if batch:
-            error: sqlite3.Error | None = None
-            try:
-                self._commit(
-                    (_OPEN_REQUEST, [o.request for o in batch]),
-                    (_EVENT, [o.event for o in batch]),
-                )
-            except sqlite3.Error as exc:
-                error = exc
-            with self._group:
-                for opening in batch:
-                    opening.done, opening.error = True, error
-                self._committing = False
-                self._group.notify_all()
-        if mine.error is not None:
+        """Keep a new request and its ``accepted`` event, durably (raises :class:`JournalError`)."""
+        try:
+            self._commit(
+                (_OPEN_REQUEST, [(run.robot, run.request_id, run.text, run.created, run.navigate)]),
+                (_EVENT, [(run.robot, run.request_id, event.seq, encode(event).decode())]),
+            )
+        except sqlite3.Error as exc:
             raise JournalError(
-                f"the journal could not keep request {run.request_id}: {mine.error}"
-            ) from mine.error
+                f"the journal could not keep request {run.request_id}: {exc}"
+            ) from exc
 
     def updated(self, run: RequestRun) -> None:
         """Keep the request's goal id and pending cancel (a failure is logged, not raised)."""
