@@ -31,9 +31,14 @@ from typing import Self
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""libyaml's safe loader where PyYAML has it: the pure-Python scanner's cost grows with the
+square of the nesting, libyaml stops at 1000 levels."""
+
 
 class _Spec(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # Every number is a length, pose or time: YAML's .nan or .inf would make each error NaN.
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class XY(_Spec):
@@ -105,8 +110,10 @@ class CaseFileError(ValueError):
 def load_cases(path: Path) -> CaseFile:
     """Read and validate a cases file."""
     try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=SAFE_LOADER)
+    except (OSError, yaml.YAMLError, ValueError, RecursionError) as exc:
+        # ValueError: not UTF-8, or a number of more digits than int() takes; RecursionError:
+        # nesting deeper than the pure-Python composer recurses.
         raise CaseFileError(f"{path}: cannot read: {exc}") from exc
     try:
         return CaseFile.model_validate(data)

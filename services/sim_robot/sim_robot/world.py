@@ -383,19 +383,31 @@ def load_world(spec: str) -> World:
     return parse_world(resource.read_text(encoding="utf-8"), source=spec)
 
 
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""libyaml's safe loader where PyYAML has it: the pure-Python scanner's cost grows with the
+square of the nesting ("[" * 5000 took seconds), libyaml stops at 1000 levels."""
+MAX_PROBLEMS = 20
+"""Problems a WorldError names; aliases can repeat one bad part thousands of times."""
+
+
 def parse_world(text: str, *, source: str = "<string>") -> World:
-    """Parse and validate world YAML; raise :class:`WorldError` naming every problem."""
+    """Parse and validate world YAML; raise :class:`WorldError` naming its problems."""
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
+        data = yaml.load(text, Loader=SAFE_LOADER)
+    except (yaml.YAMLError, ValueError, RecursionError) as exc:
+        # PyYAML lets through int()'s refusal of a 5000-digit number and the RecursionError of
+        # nesting deeper than its pure-Python composer recurses.
         raise WorldError(f"world {source}: not valid YAML: {exc}") from None
     if not isinstance(data, dict):
         raise WorldError(f"world {source}: the top level must be a mapping")
     try:
         return World.model_validate(data)
     except ValidationError as exc:
+        errors = exc.errors(include_url=False, include_input=False)
         problems = "; ".join(
             f"{'.'.join(str(p) for p in err['loc']) or '(top)'}: {err['msg']}"
-            for err in exc.errors()
+            for err in errors[:MAX_PROBLEMS]
         )
+        if len(errors) > MAX_PROBLEMS:
+            problems += f"; and {len(errors) - MAX_PROBLEMS} more"
         raise WorldError(f"world {source}: {problems}") from None

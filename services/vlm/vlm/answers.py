@@ -89,9 +89,17 @@ _CLOSERS = {"{": "}", "[": "]"}
 # A string literal (kept as is) or a JavaScript literal outside strings (made Python).
 _JS_LITERAL = re.compile(r"(\"(?:\\.|[^\"\\])*\"|'(?:\\.|[^'\\])*')|\b(true|false|null)\b")
 _PYTHON_OF = {"true": "True", "false": "False", "null": "None"}
-_REF_BOX = re.compile(r"(?:<ref>(.*?)</ref>\s*)?<box>(.*?)</box>", re.DOTALL | re.IGNORECASE)
-_TARGET_LINE = re.compile(r"^[\s*#-]*target\**\s*:\**\s*(.*?)\s*$", re.MULTILINE | re.IGNORECASE)
-_REPLY_LINE = re.compile(r"^[\s*#-]*reply\**\s*:\**\s*(.*?)\s*$", re.MULTILINE | re.IGNORECASE)
+# No part of these may scan past where its match must end (a tag's content has no "<", a line's
+# prefix no newline, a line's text is taken whole and stripped after): on a run of one
+# character (a model stuck on a token) a lazy scan to the end from every start cost the
+# square of the answer's length, ~30 s for 64 kB of newlines.
+_REF_BOX = re.compile(r"(?:<ref>([^<]*)</ref>\s*)?<box>([^<]*)</box>", re.IGNORECASE)
+_TARGET_LINE = re.compile(
+    r"^(?:[^\S\n]|[*#-])*target\**\s*:\**\s*(.*)$", re.MULTILINE | re.IGNORECASE
+)
+_REPLY_LINE = re.compile(
+    r"^(?:[^\S\n]|[*#-])*reply\**\s*:\**\s*(.*)$", re.MULTILINE | re.IGNORECASE
+)
 
 
 def normalize_label(label: str) -> str:
@@ -154,7 +162,7 @@ def _parse_ref_boxes(text: str) -> VlmAnswer:
     """Read InternVL's ``Target:``/``Reply:`` lines and ``<ref>…</ref><box>…</box>`` pairs."""
     target_line = _TARGET_LINE.search(text)
     reply_line = _REPLY_LINE.search(text)
-    target = _clean(target_line.group(1).strip("\"'")) if target_line else None
+    target = _clean(target_line.group(1).strip().strip("\"'")) if target_line else None
     objects: list[AnswerObject] = []
     for index, match in enumerate(_REF_BOX.finditer(text)):
         label = _clean(match.group(1)) or target
@@ -186,7 +194,11 @@ def _boxes_in(text: str) -> Iterator[tuple[float, float, float, float] | None]:
             and len(item) == 4
             and all(isinstance(v, int | float) and not isinstance(v, bool) for v in item)
         ):
-            yield (float(item[0]), float(item[1]), float(item[2]), float(item[3]))
+            try:
+                box = (float(item[0]), float(item[1]), float(item[2]), float(item[3]))
+            except OverflowError:  # an int beyond any float
+                box = None
+            yield box
         else:
             yield None
 
@@ -194,18 +206,30 @@ def _boxes_in(text: str) -> Iterator[tuple[float, float, float, float] | None]:
 def _find_answer_value(content: str) -> dict[Any, Any] | list[Any] | None:
     """Return the first JSON (or loose literal) value in ``content`` shaped like an answer."""
     fenced = [m.group(1) for m in _FENCE.finditer(content)]
+    budget = _LiteralBudget()
     for candidate in [*fenced, content]:
-        for value in _values_in(candidate.strip()):
+        for value in _values_in(candidate.strip(), budget):
             if isinstance(value, dict | list) and _is_answer_shaped(value):
                 return value
     return None
 
 
-def _values_in(text: str) -> Iterator[Any]:
+@dataclass
+class _LiteralBudget:
+    """Characters the loose-literal fallback may still parse for one answer.
+
+    ast costs ~1 ms per kB: tried from each of 64 openings of a 64 kB answer, seconds.
+    """
+
+    chars: int = 2 * MAX_ANSWER_CHARS
+
+
+def _values_in(text: str, budget: _LiteralBudget | None = None) -> Iterator[Any]:
     """Yield the values found in ``text``, the outermost (earliest opening bracket) first."""
+    budget = budget or _LiteralBudget()
     try:
         yield json.loads(text)
-    except ValueError:
+    except (ValueError, RecursionError):  # RecursionError: nested deeper than it recurses
         pass
     decoder = json.JSONDecoder()
     starts = [i for i, ch in enumerate(text) if ch in _CLOSERS][:_MAX_JSON_STARTS]
@@ -213,14 +237,15 @@ def _values_in(text: str) -> Iterator[Any]:
         try:
             yield decoder.raw_decode(text, start)[0]
             continue
-        except ValueError:
+        except (ValueError, RecursionError):
             pass
         # Loose literals (single quotes, trailing commas, true/True), from this opening bracket
         # to its last closer; tried before inner brackets so a nested box is not taken for
         # the whole answer.
         end = text.rfind(_CLOSERS[text[start]])
-        if end <= start:
+        if end <= start or end + 1 - start > budget.chars:
             continue
+        budget.chars -= end + 1 - start
         try:
             yield _literal(text[start : end + 1])
         except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):

@@ -1,0 +1,499 @@
+"""CDR from the robot side against every reader langnav has: a value or a ValueError.
+
+Valid payloads are built from random field values of each type (both byte orders) and must
+round-trip byte for byte; hypothesis then cuts, flips, lengthens, re-heads and mistypes them.
+The hand-written readers (``read_tf``, ``read_goal_statuses``, ``crop_image``) must agree with
+rosbags on whatever it reads. No reader may allocate much more than the payload it was given,
+whatever size the payload announces.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+import tracemalloc
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import event, example, given, settings
+from hypothesis import strategies as st
+from PIL import Image as PilImage
+
+from coordinator.core.frames import (
+    COLOR_ENCODINGS,
+    DEPTH_ENCODINGS,
+    read_compressed,
+    read_image,
+)
+from coordinator.core.tf import TfBuffer, TfError
+from grounding.adapters.maps import read_grid
+from shared import ros
+from shared.settings import RosDistro
+
+FUZZ = settings.get_profile("langnav-fuzz")
+
+CODECS = {distro: ros.RosCodec(distro) for distro in RosDistro}
+READ_TYPES = [
+    ros.IMAGE,
+    ros.COMPRESSED_IMAGE,
+    ros.CAMERA_INFO,
+    ros.TF_MESSAGE,
+    ros.OCCUPANCY_GRID,
+    ros.GOAL_STATUS_ARRAY,
+    ros.NTP_SEND_GOAL_REQUEST,
+    ros.NTP_SEND_GOAL_RESPONSE,
+    ros.NTP_GET_RESULT_REQUEST,
+    ros.NTP_GET_RESULT_RESPONSE,
+    ros.NTP_FEEDBACK_MESSAGE,
+    ros.CANCEL_GOAL_REQUEST,
+    ros.CANCEL_GOAL_RESPONSE,
+]
+"""Every type a langnav service or the simulated robot decodes."""
+
+_INT_RANGES = {
+    "bool": (0, 1),
+    "int8": (-(2**7), 2**7 - 1),
+    "uint8": (0, 2**8 - 1),
+    "byte": (0, 2**8 - 1),
+    "char": (0, 2**8 - 1),
+    "int16": (-(2**15), 2**15 - 1),
+    "uint16": (0, 2**16 - 1),
+    "int32": (-(2**31), 2**31 - 1),
+    "uint32": (0, 2**32 - 1),
+    "int64": (-(2**63), 2**63 - 1),
+    "uint64": (0, 2**64 - 1),
+}
+# A NUL ends a CDR string on the wire, so it cannot round-trip inside one.
+_strings = st.text(st.characters(exclude_characters="\x00", exclude_categories=["Cs"]), max_size=9)
+
+
+def _base(name: str) -> st.SearchStrategy[Any]:
+    if name == "string":
+        return _strings
+    if name == "bool":
+        return st.booleans()
+    if name == "float32":
+        return st.floats(width=32)
+    if name == "float64":
+        return st.floats()
+    low, high = _INT_RANGES[name]
+    return st.integers(low, high)
+
+
+def plain_values(store: Any, typename: str) -> st.SearchStrategy[dict[str, Any]]:
+    """Return a strategy of plain values (:meth:`ros.RosCodec.build` input) for ``typename``."""
+    fields: dict[str, st.SearchStrategy[Any]] = {}
+    for name, (kind, detail) in store.fielddefs[typename][1]:
+        if kind == 1:
+            fields[name] = _base(detail[0])
+        elif kind == 2:
+            fields[name] = st.deferred(lambda detail=detail: plain_values(store, detail))
+        else:
+            (inner_kind, inner), size = detail
+            if inner_kind == 2:
+                item = st.deferred(lambda inner=inner: plain_values(store, inner))
+            else:
+                item = _base(inner[0])
+            if kind == 3:
+                fields[name] = st.lists(item, min_size=size, max_size=size)
+            elif inner_kind == 1 and inner[0] in ("uint8", "byte", "char"):
+                fields[name] = st.binary(max_size=40).map(lambda b: np.frombuffer(b, np.uint8))
+            else:
+                fields[name] = st.lists(item, max_size=3)
+    return st.fixed_dictionaries(fields)
+
+
+@st.composite
+def valid_cdr(draw: st.DrawFn, typename: str, distro: RosDistro = RosDistro.JAZZY) -> bytes:
+    """Draw a payload of ``typename`` as a ROS 2 host in either byte order writes it."""
+    codec = CODECS[distro]
+    message = codec.build(typename, draw(plain_values(codec.store, typename)))
+    little = draw(st.booleans())
+    return bytes(codec.store.serialize_cdr(message, typename, little_endian=little))
+
+
+@st.composite
+def mangled(draw: st.DrawFn, cdr: bytes) -> bytes:
+    """Return ``cdr`` damaged as a lossy link, a buggy robot or an attacker would."""
+    data = bytearray(cdr)
+    for _ in range(draw(st.integers(1, 3))):
+        how = draw(st.sampled_from(["cut", "flip", "append", "length", "header", "splice"]))
+        at = draw(st.integers(0, max(len(data) - 1, 0)))
+        if how == "cut":
+            del data[at:]
+        elif how == "flip" and data:
+            data[at] ^= 1 << draw(st.integers(0, 7))
+        elif how == "append":
+            data += draw(st.binary(min_size=1, max_size=16))
+        elif how == "length" and len(data) >= 8:
+            # A length or count field claiming far more than the payload holds.
+            at = 4 + ((at - 4) // 4) * 4 if at >= 4 else 4
+            big = draw(st.sampled_from([0xFFFFFFFF, 0x7FFFFFFF, 0x01000000, 0x00010000, 255]))
+            data[at : at + 4] = struct.pack(draw(st.sampled_from(["<I", ">I"])), big)
+        elif how == "header":
+            data[:4] = draw(st.sampled_from([b"\x00\x00", b"\x00\x01", b"\x00\x02", b"\x01\x00"]))
+            data[2:4] = draw(st.binary(min_size=2, max_size=2))
+        elif how == "splice":
+            data[at:at] = draw(st.binary(min_size=1, max_size=8))
+    return bytes(data)
+
+
+def payloads(typename: str) -> st.SearchStrategy[bytes]:
+    """Valid payloads of ``typename``, damaged ones, other types' and plain noise."""
+    valid = valid_cdr(typename)
+    return st.one_of(
+        valid,
+        valid.flatmap(mangled),
+        st.sampled_from(READ_TYPES).flatmap(valid_cdr),
+        st.binary(max_size=64),
+        st.binary(max_size=12).map(lambda b: b"\x00\x01\x00\x00" + b),
+    )
+
+
+def within_memory(call: Callable[[], Any], data: bytes) -> Any:
+    """Run ``call``; fail if it allocated much more than ``data``'s size at any moment."""
+    tracemalloc.start()
+    try:
+        return call()
+    finally:
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        limit = 2**20 + 64 * len(data)
+        assert peak <= limit, f"{peak} bytes allocated for a {len(data)}-byte payload"
+
+
+def outcome(call: Callable[[], Any]) -> tuple[bool, Any]:
+    """Return (True, value) or (False, the ValueError's message); other exceptions propagate.
+
+    The split shows in ``pytest --hypothesis-show-statistics``.
+    """
+    try:
+        value = call()
+    except ValueError as exc:
+        assert str(exc), "a refusal says why"
+        event("refused")
+        return False, str(exc)
+    event("read")
+    return True, value
+
+
+# ---------------------------------------------------------------- rosbags, every type
+
+
+@pytest.mark.parametrize(
+    ("typename", "distro"),
+    [(t, RosDistro.JAZZY) for t in READ_TYPES]
+    # Humble's NavigateToPose differs (an empty result); the other types are the same.
+    + [(t, RosDistro.HUMBLE) for t in READ_TYPES if t.startswith(ros.NTP)],
+)
+@FUZZ
+@given(data=st.data())
+def test_valid_payloads_round_trip_byte_for_byte(
+    typename: str, distro: RosDistro, data: st.DataObject
+) -> None:
+    codec = CODECS[distro]
+    cdr = data.draw(valid_cdr(typename, distro))
+    message = codec.decode(cdr, typename)
+    little = bool(cdr[1])
+    assert bytes(codec.store.serialize_cdr(message, typename, little_endian=little)) == cdr
+
+
+@pytest.mark.parametrize("typename", READ_TYPES)
+@FUZZ
+@given(data=st.data())
+def test_any_payload_decodes_or_is_a_value_error(typename: str, data: st.DataObject) -> None:
+    cdr = data.draw(payloads(typename))
+    for codec in CODECS.values():
+        outcome(lambda codec=codec: within_memory(lambda: codec.decode(cdr, typename), cdr))
+
+
+# ---------------------------------------------------------------- hand-written readers
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal, NaN included (the readers copy floats bit for bit)."""
+    return repr(a) == repr(b)
+
+
+def _rosbags_tf(cdr: bytes) -> list[ros.TfRecord]:
+    message = CODECS[RosDistro.JAZZY].decode(cdr, ros.TF_MESSAGE)
+    out: list[ros.TfRecord] = []
+    for t in message.transforms:
+        tr, q = t.transform.translation, t.transform.rotation
+        out.append(
+            (
+                ros.stamp_to_seconds(t.header.stamp),
+                str(t.header.frame_id).lstrip("/"),
+                str(t.child_frame_id).lstrip("/"),
+                (tr.x, tr.y, tr.z),
+                (q.x, q.y, q.z, q.w),
+            )
+        )
+    return out
+
+
+@FUZZ
+@given(cdr=payloads(ros.TF_MESSAGE))
+def test_read_tf_reads_what_rosbags_reads(cdr: bytes) -> None:
+    ours = outcome(lambda: within_memory(lambda: ros.read_tf(cdr), cdr))
+    theirs = outcome(lambda: _rosbags_tf(cdr))
+    assert ours[0] == theirs[0], (ours, theirs)
+    if ours[0]:
+        assert _same(ours[1], theirs[1])
+    else:
+        assert "TFMessage" in ours[1]
+
+
+def _rosbags_statuses(cdr: bytes) -> list[ros.GoalStatusRecord]:
+    message = CODECS[RosDistro.JAZZY].decode(cdr, ros.GOAL_STATUS_ARRAY)
+    return [
+        (
+            bytes(s.goal_info.goal_id.uuid),
+            int(s.goal_info.stamp.sec),
+            int(s.goal_info.stamp.nanosec),
+            int(s.status),
+        )
+        for s in message.status_list
+    ]
+
+
+@FUZZ
+@given(cdr=payloads(ros.GOAL_STATUS_ARRAY))
+def test_read_goal_statuses_reads_what_rosbags_reads(cdr: bytes) -> None:
+    ours = outcome(lambda: within_memory(lambda: ros.read_goal_statuses(cdr), cdr))
+    theirs = outcome(lambda: _rosbags_statuses(cdr))
+    assert ours[0] == theirs[0], (ours, theirs)
+    if ours[0]:
+        assert ours[1] == theirs[1]
+        assert ros.read_goal_statuses(ros.goal_status_array(ours[1])) == ours[1]
+    else:
+        assert "GoalStatusArray" in ours[1]
+
+
+_ENCODINGS = ["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "16UC1", "32FC1", "yuv422", ""]
+
+
+@st.composite
+def images(draw: st.DrawFn) -> bytes:
+    """An Image whose size fields, encoding and data length mostly agree (and sometimes not)."""
+    width, height = draw(st.integers(0, 6)), draw(st.integers(0, 6))
+    encoding = draw(st.sampled_from(_ENCODINGS))
+    pixel = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "16UC1": 2, "32FC1": 4}.get(encoding, 1)
+    step = max(width * pixel + draw(st.sampled_from([0, 0, 0, 0, 1, 3, -1])), 0)
+    size = max(step * height + draw(st.sampled_from([0, 0, 0, 0, 2, -1, -5])), 0)
+    codec = CODECS[RosDistro.JAZZY]
+    message = codec.build(
+        ros.IMAGE,
+        {
+            "header": {"stamp": {"sec": 5, "nanosec": 6}, "frame_id": draw(_strings)},
+            "height": height,
+            "width": width,
+            "encoding": encoding,
+            "is_bigendian": draw(st.sampled_from([0, 1, 2])),
+            "step": step,
+            "data": np.frombuffer(draw(st.binary(min_size=size, max_size=size)), np.uint8),
+        },
+    )
+    little = draw(st.booleans())
+    return bytes(codec.store.serialize_cdr(message, ros.IMAGE, little_endian=little))
+
+
+_image_payloads = st.one_of(images(), images().flatmap(mangled), payloads(ros.IMAGE))
+
+
+@FUZZ
+@given(cdr=st.one_of(images(), _image_payloads), data=st.data())
+def test_a_crop_is_the_region_of_the_image_rosbags_reads(cdr: bytes, data: st.DataObject) -> None:
+    # Regions mostly inside the size the image claims, so that most crops could succeed.
+    read, claimed = outcome(lambda: CODECS[RosDistro.JAZZY].decode(cdr, ros.IMAGE))
+    width, height = (claimed.width, claimed.height) if read else (4, 4)
+    col0, row0 = data.draw(st.integers(-1, width)), data.draw(st.integers(-1, height))
+    col1 = data.draw(st.integers(col0 + 1, width + 1) | st.integers(-1, width + 1))
+    row1 = data.draw(st.integers(row0 + 1, height + 1) | st.integers(-1, height + 1))
+    region = (col0, row0, col1, row1)
+    ok, crop = outcome(lambda: within_memory(lambda: ros.crop_image(cdr, region), cdr))
+    if not ok:
+        return
+    codec = CODECS[RosDistro.JAZZY]
+    original = codec.decode(cdr, ros.IMAGE)
+    cropped = codec.decode(crop, ros.IMAGE)
+    col0, row0, col1, row1 = region
+    assert (cropped.width, cropped.height) == (col1 - col0, row1 - row0)
+    assert (cropped.encoding, cropped.is_bigendian) == (original.encoding, original.is_bigendian)
+    assert _same(cropped.header, original.header)
+    pixel = cropped.step // cropped.width
+    rows = np.asarray(original.data)[: original.step * original.height]
+    rows = rows.reshape(original.height, original.step)
+    expected = rows[row0:row1, col0 * pixel : col1 * pixel].reshape(-1)
+    assert np.array_equal(np.asarray(cropped.data), expected)
+
+
+@FUZZ
+@given(cdr=_image_payloads)
+def test_image_pixels_are_an_array_of_the_declared_size_or_a_value_error(cdr: bytes) -> None:
+    ok, message = outcome(lambda: CODECS[RosDistro.JAZZY].decode(cdr, ros.IMAGE))
+    if not ok:
+        return
+    ok, pixels = outcome(lambda: within_memory(lambda: ros.image_to_array(message), cdr))
+    if not ok:
+        return
+    if message.encoding in DEPTH_ENCODINGS:
+        assert pixels.shape == (message.height, message.width)
+        assert pixels.dtype == np.float32
+    else:
+        assert pixels.shape == (message.height, message.width, 3)
+        assert pixels.dtype == np.uint8
+
+
+@FUZZ
+@given(cdr=_image_payloads, stream=st.sampled_from([COLOR_ENCODINGS, DEPTH_ENCODINGS]))
+def test_the_coordinator_reads_an_image_header_or_refuses_it(
+    cdr: bytes, stream: frozenset[str]
+) -> None:
+    ok, image = outcome(
+        lambda: within_memory(lambda: read_image(CODECS[RosDistro.JAZZY], cdr, 1.0, stream), cdr)
+    )
+    if ok:
+        assert image.header.encoding in stream
+        assert image.header.width > 0 and image.header.height > 0 and image.header.frame_id
+
+
+# ---------------------------------------------------------------- compressed images
+
+
+def _encoded(fmt: str, width: int, height: int, seed: int, **options: Any) -> bytes:
+    pixels = np.random.default_rng(seed).integers(0, 255, (height, width, 3), dtype=np.uint8)
+    buffer = io.BytesIO()
+    PilImage.fromarray(pixels).save(buffer, format=fmt, **options)
+    return buffer.getvalue()
+
+
+@st.composite
+def encoded_images(draw: st.DrawFn) -> tuple[bytes, tuple[str, int, int]]:
+    """A JPEG (baseline or progressive, with or without EXIF) or PNG and its kind and size."""
+    width, height = draw(st.integers(1, 40)), draw(st.integers(1, 40))
+    seed = draw(st.integers(0, 9))
+    if draw(st.booleans()):
+        return _encoded("PNG", width, height, seed), ("png", width, height)
+    options: dict[str, Any] = {"progressive": draw(st.booleans())}
+    if draw(st.booleans()):
+        options["exif"] = b"Exif\x00\x00" + draw(st.binary(max_size=40))
+    return _encoded("JPEG", width, height, seed, **options), ("jpeg", width, height)
+
+
+@FUZZ
+@given(image=encoded_images())
+def test_an_encoded_image_tells_its_size(image: tuple[bytes, tuple[str, int, int]]) -> None:
+    data, expected = image
+    assert ros.encoded_size(data) == expected
+
+
+@FUZZ
+@given(
+    data=st.one_of(
+        encoded_images().map(lambda image: image[0]).flatmap(mangled),
+        st.binary(max_size=40).map(lambda b: b"\xff\xd8" + b),
+        st.binary(max_size=40).map(lambda b: b"\x89PNG\r\n\x1a\n" + b),
+        st.binary(max_size=40),
+    )
+)
+@example(data=b"\xff\xd8" + b"\xff\x01" * 3 + b"\xff\xc0\x00\x11\x08\x00\x07\x00\x05")
+def test_any_bytes_have_an_encoded_size_or_a_value_error(data: bytes) -> None:
+    ok, value = outcome(lambda: within_memory(lambda: ros.encoded_size(data), data))
+    if ok:
+        kind, width, height = value
+        assert kind in ("jpeg", "png") and width > 0 and height > 0
+
+
+@st.composite
+def compressed_payloads(draw: st.DrawFn) -> bytes:
+    """A CompressedImage holding an encoded image, noise, or a depth format."""
+    codec = CODECS[RosDistro.JAZZY]
+    image = draw(st.one_of(encoded_images().map(lambda i: i[0]), st.binary(max_size=30)))
+    fmt = draw(st.sampled_from(["rgb8; jpeg compressed bgr8", "png", "16UC1; compressedDepth"]))
+    message = ros.compressed_image(codec, image, fmt, {"sec": 1, "nanosec": 2}, draw(_strings))
+    return bytes(
+        codec.store.serialize_cdr(message, ros.COMPRESSED_IMAGE, little_endian=draw(st.booleans()))
+    )
+
+
+@FUZZ
+@given(cdr=st.one_of(compressed_payloads(), compressed_payloads().flatmap(mangled)))
+def test_the_coordinator_reads_a_compressed_header_or_refuses_it(cdr: bytes) -> None:
+    codec = CODECS[RosDistro.JAZZY]
+    ok, image = outcome(lambda: within_memory(lambda: read_compressed(codec, cdr, 1.0), cdr))
+    if not ok:
+        return
+    message = codec.decode(cdr, ros.COMPRESSED_IMAGE)
+    assert (image.header.encoding, image.header.width, image.header.height) == ros.encoded_size(
+        message.data
+    )
+    back = codec.decode(codec.encode(message), ros.COMPRESSED_IMAGE)
+    assert bytes(back.data) == bytes(message.data) and back.format == message.format
+
+
+# ---------------------------------------------------------------- TF, camera info, map intake
+
+
+@FUZZ
+@given(cdr=payloads(ros.TF_MESSAGE), static=st.booleans(), at=st.none() | st.floats())
+def test_the_coordinators_tf_intake_takes_a_transform_or_refuses_it(
+    cdr: bytes, static: bool, at: float | None
+) -> None:
+    buffer = TfBuffer()
+    ok, items = outcome(lambda: ros.read_tf(cdr))
+    if not ok:
+        return
+    frames = set()
+    for stamp, parent, child, translation, rotation in items:
+        try:
+            buffer.add_parts(stamp, parent, child, translation, rotation, static=static)
+        except ValueError as exc:
+            assert str(exc)
+            continue
+        frames |= {parent, child}
+    for target in sorted(frames):
+        for source in sorted(frames):
+            try:
+                transform = buffer.lookup(target, source, at)
+            except TfError as exc:
+                assert str(exc)
+                continue
+            assert len(transform.translation) == 3 and len(transform.rotation) == 4
+
+
+@FUZZ
+@given(cdr=payloads(ros.CAMERA_INFO))
+def test_camera_info_gives_intrinsics_or_a_value_error(cdr: bytes) -> None:
+    codec = CODECS[RosDistro.JAZZY]
+    ok, intrinsics = outcome(
+        lambda: ros.intrinsics_from_camera_info(codec.decode(cdr, ros.CAMERA_INFO))
+    )
+    if ok:
+        assert intrinsics.width > 0 and intrinsics.height > 0 and intrinsics.fx > 0
+
+
+@st.composite
+def grids(draw: st.DrawFn) -> bytes:
+    """An OccupancyGrid whose cell count may or may not match its size."""
+    codec = CODECS[RosDistro.JAZZY]
+    values = draw(plain_values(codec.store, ros.OCCUPANCY_GRID))
+    width, height = draw(st.integers(0, 5)), draw(st.integers(0, 5))
+    cells = width * height + draw(st.sampled_from([0, 0, 0, 1, -1]))
+    values["info"] = {**values["info"], "width": width, "height": height}
+    values["data"] = np.zeros(max(cells, 0), np.int8)
+    message = codec.build(ros.OCCUPANCY_GRID, values)
+    little = draw(st.booleans())
+    return bytes(codec.store.serialize_cdr(message, ros.OCCUPANCY_GRID, little_endian=little))
+
+
+@FUZZ
+@given(cdr=st.one_of(grids(), grids().flatmap(mangled), payloads(ros.OCCUPANCY_GRID)))
+def test_a_map_is_a_grid_or_a_value_error(cdr: bytes) -> None:
+    codec = CODECS[RosDistro.JAZZY]
+    ok, grid = outcome(lambda: read_grid(codec.decode(cdr, ros.OCCUPANCY_GRID)))
+    if ok:
+        assert grid.cells.shape == (grid.cells.shape[0], grid.cells.shape[1])
+        assert grid.cells.size > 0
