@@ -1,11 +1,12 @@
 """The real Zenoh router, zenohd 1.10 (the one compose runs), instead of the Python router.
 
-``make test`` builds zenohd from crates.io into the cache folder when missing (``make zenohd``)
-and passes its path as LANGNAV_ZENOHD; a bare ``pytest`` without the binary skips these tests. First the bus
-primitives langnav relies on (an open zenohd on a loopback port), then the paper's letter
-request end to end through the public API, exactly as tests/e2e does with the Python router:
-zenohd runs the configuration ``shared.access`` writes for the stack (authentication and access
-control, as compose's), so every service works through its own identity's grants.
+``make test`` builds zenohd from crates.io into the cache folder when missing (``make zenohd``) and
+passes its path as LANGNAV_ZENOHD; a bare ``pytest`` without the binary skips these tests. First
+the bus primitives langnav relies on (an open zenohd on a loopback port), then the paper's letter
+request end to end through the public API, exactly as tests/e2e does with the Python router: zenohd
+runs the configuration ``shared.access`` writes for the stack (authentication and access control,
+as compose's), so every service works through its own identity's grants; before it, issue 14's
+forged paths are tried on the running system and leave the robot where it is.
 """
 
 from __future__ import annotations
@@ -23,10 +24,20 @@ import pytest
 import websockets
 
 from shared import access, keys
-from shared.bus import Query, Sample
+from shared.bus import Query, Sample, query_model
 from shared.health import probe
-from shared.messages import RequestEvent, RequestStage
-from shared.settings import ZenohSettings
+from shared.messages import (
+    NavGoal,
+    NavigateCommand,
+    NavOutcome,
+    NavResult,
+    Point3,
+    RequestEvent,
+    RequestStage,
+    RobotStatus,
+    encode,
+)
+from shared.settings import RobotConfig, ZenohSettings
 from shared.stack import Stack, StackConfig, free_port, port_open, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.world import load_world
@@ -112,6 +123,52 @@ async def _chat(url: str, text: str, timeout: float) -> list[RequestEvent]:
     return events
 
 
+def _forged_paths_are_refused(stack: Stack) -> None:
+    """Issue 14's bus probes, as another app would try them on the running system."""
+    heard: list[Sample] = []
+    with (
+        open_session(stack.session_settings(access.CLIENT)) as client_session,
+        open_session(stack.session_settings(access.TOOLS)) as tools_session,
+    ):
+        client, tools = ZenohBus(client_session), ZenohBus(tools_session)
+        try:
+            sub = tools.subscribe(keys.request_events("bot1"), heard.append)
+            time.sleep(0.3)
+            before = query_model(
+                client, keys.robot_status("bot1"), RobotStatus, timeout=5, service="coordinator"
+            )
+            assert before.pose is not None and before.active_request is None
+            drive = NavigateCommand(
+                request_id="forged-1", goal=NavGoal(position=Point3(x=0.0, y=0.0, z=0.0))
+            )
+            # An allowed query would get at least an error reply: these get nothing at all.
+            assert client.query(keys.navigate("bot1"), encode(drive), timeout=2) == []
+            send_goal = access.robot_keys(RobotConfig(name="bot1")).action.send_goal
+            assert client.query(send_goal, b"\x00\x01\x00\x00", timeout=2) == []
+            result = NavResult(request_id="forged-1", outcome=NavOutcome.SUCCEEDED)
+            client.publish(keys.nav_result("bot1", "forged-1"), encode(result), reliable=True)
+            event = RequestEvent(
+                request_id="forged-1",
+                robot="bot1",
+                seq=0,
+                stage=RequestStage.SUCCEEDED,
+                message="Arrived at the mailbox",
+            )
+            client.publish(keys.request_events("bot1", "forged-1"), encode(event), reliable=True)
+            time.sleep(1.0)
+            assert heard == []
+            after = query_model(
+                client, keys.robot_status("bot1"), RobotStatus, timeout=5, service="coordinator"
+            )
+            assert after.active_request is None
+            assert after.pose is not None
+            assert math.dist((after.pose.x, after.pose.y), (before.pose.x, before.pose.y)) < 0.01
+            sub.close()
+        finally:
+            client.close()
+            tools.close()
+
+
 @pytest.mark.e2e
 @pytest.mark.timeout(240)
 def test_letter_request_through_zenohd(tmp_path: Path, zenohd_binary: str) -> None:
@@ -134,6 +191,7 @@ def test_letter_request_through_zenohd(tmp_path: Path, zenohd_binary: str) -> No
         print(stack.log_tails())  # noqa: T201 - test diagnostics
         raise
     try:
+        _forged_paths_are_refused(stack)
         url = stack.config.gateway_url.replace("http", "ws") + "/api/v1/robots/bot1/chat"
         events = asyncio.run(_chat(url, PROMPT, timeout=150))
     finally:
