@@ -25,7 +25,7 @@ export LANGNAV_ZENOHD ?= $(LANGNAV_CACHE)/zenohd-$(ZENOH_VERSION)/bin/zenohd
 export LANGNAV_BRIDGE ?= $(LANGNAV_CACHE)/bridge-$(ZENOH_VERSION)/bin/langnav-bridge-ros2dds
 export CARGO_BUILD_JOBS ?= 2
 
-.PHONY: setup run test lint typecheck unit e2e browser eval bench clean compose-cli compose-check zenohd bridge \
+.PHONY: setup run test lint typecheck unit e2e browser fuzz eval bench clean compose-cli compose-check zenohd bridge \
 	zenoh-access up down logs
 
 $(UV):
@@ -64,6 +64,14 @@ browser:
 # The real router and bridge are built (once, into the cache) so their tests always run.
 test: lint typecheck browser compose-check zenohd bridge
 	$(VENV)/bin/pytest
+
+# The fuzzers with a larger budget than make test's few seconds: LANGNAV_FUZZ_EXAMPLES examples
+# per property and per REST operation (the gateway's schemathesis and websocket fuzzers, and
+# tests/fuzz's parser properties). `make fuzz FUZZ_EXAMPLES=5000` for a longer run.
+FUZZ_EXAMPLES ?= 500
+fuzz: setup
+	LANGNAV_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) nice -n 10 $(VENV)/bin/pytest -p no:cacheprovider \
+	  services/gateway/tests/test_gateway_fuzz.py $(wildcard tests/fuzz)
 
 # The paper's three experiments on the simulator, both grounding methods: writes docs/results.md.
 eval: setup

@@ -32,6 +32,7 @@ from gateway.core import (
     SubmissionAccepted,
     SubmissionBody,
     bearer_token,
+    check_cancel_body,
     code_for_status,
     describe_validation_errors,
     is_json_media_type,
@@ -339,10 +340,20 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         tags=["requests"],
         name="cancel_request",
         dependencies=posting,
-        responses=_responses(404, 413, 415, 422, 502, 503, 504),
+        responses=_responses(400, 404, 413, 415, 422, 502, 503, 504),
+        openapi_extra={
+            "requestBody": {
+                "required": True,
+                "description": "No fields: `{}` (or an empty body with the JSON content type).",
+                "content": {"application/json": {"schema": {"type": "object", "maxProperties": 0}}},
+            }
+        },
     )
-    async def cancel_request(robot: RobotName, request_id: RequestIdPath) -> CancelReply:
+    async def cancel_request(
+        robot: RobotName, request_id: RequestIdPath, request: Request
+    ) -> CancelReply:
         """Ask the coordinator to cancel a request (``accepted`` says whether it will)."""
+        check_cancel_body(await request.body())
         return await client.cancel(robot, request_id)
 
     app.include_router(api)

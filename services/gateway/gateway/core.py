@@ -222,6 +222,17 @@ def request_text(
     return text
 
 
+def check_cancel_body(raw: bytes) -> None:
+    """A cancel takes no fields: its body is empty or ``{}`` (400/422 otherwise)."""
+    if not raw.strip():
+        return
+    data = parse_json(raw)
+    if data != {}:
+        raise ApiError(
+            ErrorCode.INVALID_REQUEST, "a cancel takes no fields: send an empty body or {}"
+        )
+
+
 class SubmissionBody(BaseModel):
     """What a client posts to submit a request (documents the raw-JSON body in OpenAPI)."""
 

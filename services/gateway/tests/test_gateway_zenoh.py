@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Iterator
+from contextlib import ExitStack
 
 import pytest
 from fastapi.testclient import TestClient
@@ -13,7 +15,10 @@ from gateway.config import GatewaySettings
 from shared import keys
 from shared.messages import RequestEvent
 from shared.settings import ZenohSettings
+from shared.stack import free_port, router_process
 from shared.zenoh_bus import ZenohBus, open_session
+
+from .conftest import CoordinatorDouble
 
 
 @pytest.fixture
@@ -56,3 +61,48 @@ def test_gateway_over_a_real_router(buses, make_coordinator, recv):
             while not events or not events[-1].stage.terminal:
                 events.append(RequestEvent.model_validate(recv(ws)["event"]))
             assert [e.seq for e in events] == [0, 1, 2, 3, 4]
+
+
+def wait_for_coordinator(bus: ZenohBus, timeout: float = 15.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not bus.alive(keys.alive("coordinator"), timeout=1.0):
+        assert time.monotonic() < deadline, "the coordinator's token never reached the gateway"
+        time.sleep(0.1)
+
+
+def test_a_router_restart_ends_in_one_terminal_event(recv):
+    """Kill the router mid-request, finish the request while it is down (its events published
+    into the void), bring it back: the socket gets the missing events from the record, once."""
+    port = free_port()
+    settings = ZenohSettings(connect=[f"tcp/127.0.0.1:{port}"])
+    with ExitStack() as stack:
+        first_router = ExitStack()
+        first_router.enter_context(router_process(port))
+        stack.callback(first_router.close)
+        gateway_bus = ZenohBus(stack.enter_context(open_session(settings)))
+        coordinator_bus = ZenohBus(stack.enter_context(open_session(settings)))
+        stack.callback(gateway_bus.close)
+        stack.callback(coordinator_bus.close)
+        coordinator = CoordinatorDouble(coordinator_bus, robots=("bot1",))
+        stack.callback(coordinator.close)
+        coordinator.hold = True
+        wait_for_coordinator(gateway_bus)
+        app = create_app(gateway_bus, GatewaySettings(event_check_s=0.3, record_retry_s=60))
+        client = stack.enter_context(TestClient(app))
+        ws = stack.enter_context(client.websocket_connect("/api/v1/robots/bot1/chat"))
+        ws.send_json({"text": "Reach the mailbox"})
+        request_id = recv(ws)["request_id"]
+        assert recv(ws)["event"]["seq"] == 0
+
+        first_router.close()
+        coordinator.run_script(request_id)
+        stack.enter_context(router_process(port))
+
+        seqs = []
+        while not seqs or seqs[-1] != 4:
+            frame = recv(ws, timeout=60)
+            assert frame["type"] == "event", frame
+            seqs.append(frame["event"]["seq"])
+        assert seqs == [1, 2, 3, 4]
+        ws.send_json({"type": "cancel", "request_id": "sentinel", "ref": "s"})
+        assert recv(ws, timeout=10)["ref"] == "s"  # no second terminal event before it

@@ -73,7 +73,8 @@ async def _first_frame_key(websocket: WebSocket, settings: GatewaySettings) -> s
     need = "send the API key in an 'Authorization: Bearer' header or as the first frame"
     example = '{"type": "auth", "api_key": "<key>"}'
     try:
-        message = await asyncio.wait_for(websocket.receive(), settings.auth_timeout_s)
+        async with asyncio.timeout(settings.auth_timeout_s):
+            message = await websocket.receive()
     except TimeoutError:
         raise ApiError(
             ErrorCode.UNAUTHORIZED,
@@ -177,9 +178,10 @@ class ChatSession:
         try:
             while True:
                 try:
-                    message = await asyncio.wait_for(
-                        self._ws.receive(), self._settings.ws_idle_timeout_s
-                    )
+                    # asyncio.timeout, not wait_for: Python 3.11's wait_for can swallow a
+                    # cancellation that arrives as the frame does, and the socket never ends.
+                    async with asyncio.timeout(self._settings.ws_idle_timeout_s):
+                        message = await self._ws.receive()
                 except TimeoutError:
                     if self._tasks:
                         continue

@@ -417,7 +417,8 @@ class EventSubscription:
         if not self._queue.empty():
             return self._queue.get_nowait()
         try:
-            return await asyncio.wait_for(self._queue.get(), timeout)
+            async with asyncio.timeout(timeout):  # not wait_for: see ChatSession.run
+                return await self._queue.get()
         except TimeoutError:
             return None
 
