@@ -143,8 +143,11 @@ class StackConfig:
     """Colour from each robot's ``…/compressed`` topic (``RobotConfig.color_compressed``)."""
     log_dir: Path | None = None
     """Write each process's output to ``<log_dir>/<name>.log`` instead of this terminal, and
-    keep the coordinator's journal there (without: the coordinator's default, the user's
-    state directory)."""
+    keep the coordinator's journal there."""
+    user_journal: bool = False
+    """Keep the coordinator's journal where it keeps it by default (the user's state directory,
+    across runs: ``make run``). False: one of this stack's own — beside its logs, or in its
+    private folder — so stacks never restore each other's requests."""
     env: dict[str, str] = field(default_factory=dict)
     """Extra environment for every process (e.g. ``LANGNAV_SIM_WORLD``)."""
     router_command: Sequence[str] | None = None
@@ -233,10 +236,13 @@ class Stack:
                 "MALLOC_ARENA_MAX": "2",  # as in the containers (deploy/Dockerfile)
             }
         )
-        if c.log_dir is not None:
-            # A stack with logs of its own (tests, benchmarks) keeps its coordinator's journal
-            # beside them: one per stack, kept across its restarts, never the user's own.
-            env["LANGNAV_COORDINATOR_JOURNAL_PATH"] = str(c.log_dir / "coordinator-journal.sqlite3")
+        if not c.user_journal:
+            # One journal per stack, kept across its processes' restarts, never the user's.
+            folder = c.log_dir if c.log_dir is not None else self.secrets_dir
+            if folder is not None:
+                env["LANGNAV_COORDINATOR_JOURNAL_PATH"] = str(
+                    folder / "coordinator-journal.sqlite3"
+                )
         env.update(c.env)
         return env
 
@@ -578,6 +584,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             gateway_port=args.gateway_port,
             vlm_server_port=args.vlm_server_port,
             robots=tuple(args.robots or ["bot1"]),
+            user_journal=True,
             restart=RestartPolicy(
                 max_restarts=args.max_restarts,
                 window_s=args.restart_window,
