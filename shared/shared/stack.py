@@ -611,11 +611,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     if stack.secrets_dir is not None:
         log.info(
             "other apps join Zenoh at %s with LANGNAV_ZENOH_USER=%s and "
-            "LANGNAV_ZENOH_PASSWORD_FILE=%s (tools: %s; made for this run only)",
+            "LANGNAV_ZENOH_PASSWORD_FILE=%s (the evaluator and benchmarks: user %s, %s; "
+            "made for this run only)",
             stack.config.router_endpoint,
             access.CLIENT,
             access.password_file(stack.secrets_dir, access.CLIENT),
             access.TOOLS,
+            access.password_file(stack.secrets_dir, access.TOOLS),
         )
     # Polled, not one unbounded wait: a signal may land on another thread (shared.runtime).
     while not (stop.wait(timeout=0.2) or stack.failed.is_set()):
