@@ -10,6 +10,7 @@ whatever size the payload announces.
 from __future__ import annotations
 
 import io
+import math
 import struct
 import tracemalloc
 from collections.abc import Callable
@@ -437,31 +438,85 @@ def test_the_coordinator_reads_a_compressed_header_or_refuses_it(cdr: bytes) -> 
 # ---------------------------------------------------------------- TF, camera info, map intake
 
 
+_FRAMES = ["map", "odom", "/base_link", "camera", ""]
+_coordinates = st.floats(allow_nan=False, allow_infinity=False) | st.sampled_from([1e308, -1e308])
+
+
+@st.composite
+def tf_trees(draw: st.DrawFn) -> bytes:
+    """A TFMessage linking a few frames (loops, re-parenting and huge offsets included)."""
+    transforms = []
+    for _ in range(draw(st.integers(1, 6))):
+        parent, child = draw(st.sampled_from(_FRAMES)), draw(st.sampled_from(_FRAMES))
+        translation = draw(st.tuples(_coordinates, _coordinates, _coordinates))
+        rotation = draw(st.tuples(*[st.floats(-2, 2) | st.floats()] * 4))
+        stamp = {"sec": draw(st.integers(0, 3)), "nanosec": draw(st.integers(0, 10**9 - 1))}
+        transforms.append(
+            {
+                "header": {"stamp": stamp, "frame_id": parent},
+                "child_frame_id": child,
+                "transform": {
+                    "translation": dict(zip("xyz", translation, strict=True)),
+                    "rotation": dict(zip("xyzw", rotation, strict=True)),
+                },
+            }
+        )
+    codec = CODECS[RosDistro.JAZZY]
+    message = codec.build(ros.TF_MESSAGE, {"transforms": transforms})
+    little = draw(st.booleans())
+    return bytes(codec.store.serialize_cdr(message, ros.TF_MESSAGE, little_endian=little))
+
+
+def _tf_cdr(*edges: tuple[str, str, float]) -> bytes:
+    codec = CODECS[RosDistro.JAZZY]
+    transforms = [
+        {
+            "header": {"stamp": {"sec": 1, "nanosec": 0}, "frame_id": parent},
+            "child_frame_id": child,
+            "transform": {"translation": {"x": x}, "rotation": {"w": 1.0}},
+        }
+        for parent, child, x in edges
+    ]
+    return codec.encode(codec.build(ros.TF_MESSAGE, {"transforms": transforms}))
+
+
 @FUZZ
-@given(cdr=payloads(ros.TF_MESSAGE), static=st.booleans(), at=st.none() | st.floats())
-def test_the_coordinators_tf_intake_takes_a_transform_or_refuses_it(
-    cdr: bytes, static: bool, at: float | None
+@given(
+    samples=st.lists(st.one_of(tf_trees(), payloads(ros.TF_MESSAGE)), min_size=1, max_size=3),
+    static=st.booleans(),
+    at=st.none() | st.floats(-1, 5) | st.floats(),
+)
+@example(
+    samples=[_tf_cdr(("map", "odom", 1e308), ("odom", "base_link", 1e308))], static=False, at=1.0
+).via("two finite offsets whose sum overflowed to a translation of inf and nan")
+def test_the_coordinators_tf_intake_gives_a_finite_transform_or_a_tf_error(
+    samples: list[bytes], static: bool, at: float | None
 ) -> None:
+    # As the coordinator's robot adapter: read_tf, then add_parts each (ValueError refuses).
     buffer = TfBuffer()
-    ok, items = outcome(lambda: ros.read_tf(cdr))
-    if not ok:
-        return
     frames = set()
-    for stamp, parent, child, translation, rotation in items:
-        try:
-            buffer.add_parts(stamp, parent, child, translation, rotation, static=static)
-        except ValueError as exc:
-            assert str(exc)
-            continue
-        frames |= {parent, child}
+    for cdr in samples:
+        ok, items = outcome(lambda cdr=cdr: ros.read_tf(cdr))
+        for stamp, parent, child, translation, rotation in items if ok else []:
+            try:
+                buffer.add_parts(stamp, parent, child, translation, rotation, static=static)
+            except ValueError as exc:
+                assert str(exc)
+                continue
+            frames |= {parent, child}
     for target in sorted(frames):
         for source in sorted(frames):
             try:
-                transform = buffer.lookup(target, source, at)
+                transform = buffer.lookup_message(target, source, at)
             except TfError as exc:
                 assert str(exc)
                 continue
-            assert len(transform.translation) == 3 and len(transform.rotation) == 4
+            # What the coordinator sends on (GoalQuery.camera_to_map, RobotStatus.pose) must
+            # be numbers JSON carries.
+            values = transform.translation.model_dump().values()
+            assert all(math.isfinite(v) for v in values), transform
+            q = transform.rotation
+            assert math.sqrt(q.x**2 + q.y**2 + q.z**2 + q.w**2) == pytest.approx(1.0)
 
 
 @FUZZ

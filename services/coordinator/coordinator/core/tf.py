@@ -234,7 +234,14 @@ class TfBuffer:
                 )
             from_source = self._to_ancestor(source_chain, common, at)
             from_target = self._to_ancestor(target_chain, common, at)
-        return from_target.inverse().compose(from_source)
+        result = from_target.inverse().compose(from_source)
+        if not all(math.isfinite(c) for c in result.translation):
+            # Each offset was finite, their sum overflowed: JSON would carry it as null.
+            raise TfError(
+                f"{target!r} <- {source!r} is out of range: its transforms add up to "
+                f"{result.translation}"
+            )
+        return result
 
     def lookup_message(self, target: str, source: str, at: float | None = None) -> Transform:
         """Return ``target <- source`` at ``at`` as a message transform."""
