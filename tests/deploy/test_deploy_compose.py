@@ -39,6 +39,8 @@ COMPOSE_FILE = REPO / "compose.yaml"
 ENV_EXAMPLE = REPO / ".env.example"
 PROFILES = ("sim", "robot")
 SECRETS = {"LANGNAV_GATEWAY_API_KEY": "gateway-key", "LANGNAV_VLM_API_KEY": "vlm-key"}
+OPTIONAL_SECRETS = {"LANGNAV_GATEWAY_API_KEYS"}
+"""Secret settings that may stay unset: more keys beside a required one (passed through)."""
 NON_PYTHON = {"router", "bridge"}
 NOT_DEPLOYED = {"evaluator"}
 """Workspace packages that are tools, not services (the evaluation harness)."""
@@ -254,6 +256,8 @@ def test_every_secret_setting_is_a_required_variable() -> None:
         for field_name, field in cls.model_fields.items():
             if SecretStr in getattr(field.annotation, "__args__", (field.annotation,)):
                 name = f"{prefix}{field_name}".upper()
+                if name in OPTIONAL_SECRETS:
+                    continue
                 assert name in SECRETS, f"{name} is a secret: make it required in compose.yaml"
                 assert re.search(rf"\$\{{{name}:\?", text), f"{name} must use ${{{name}:?...}}"
 
