@@ -16,9 +16,10 @@ wildcards never match verbatim chunks such as ``@adv`` (the bridge's latched cac
 therefore granted by name.
 
 ``python -m shared.access generate`` writes a deployment's folder: ``router.json5``,
-``users.txt`` (the router's ``user:password`` dictionary) and one ``<identity>.password`` per
-identity (made once, kept on later runs). ``python -m shared.access table`` prints the README's
-permission table.
+``users.txt`` (the router's ``user:password`` dictionary), one ``<identity>.password`` per
+identity (made once, kept on later runs) and, given the bridge's configuration, each robot's
+``bridge-<namespace>.json5`` with its credentials. ``python -m shared.access table`` prints the
+README's permission table.
 """
 
 from __future__ import annotations
@@ -54,7 +55,6 @@ the robots' action status (read only)."""
 SIMULATOR = "sim_robot"
 """The simulator, standing in for every simulated robot and its bridge."""
 
-SERVICES = (COORDINATOR, NAVIGATOR, GROUNDING, VLM, GATEWAY)
 BRIDGE_ROUTES = "@/*/@ros2_lv/**"
 """zenoh-bridge-ros2dds's liveliness tokens, one per route (``@/<zid>/@ros2_lv/<kind>/<name>``)."""
 ROUTER_CONFIG = "router.json5"
