@@ -379,7 +379,6 @@ def test_a_request_whose_events_were_lost_still_ends_and_that_end_is_kept(path: 
     [
         (S.ACCEPTED, None, "before the robot had a goal (while accepted)"),
         (S.LOCATING, None, "before the robot had a goal (while locating)"),
-        (S.NAVIGATING, None, "before the robot confirmed a goal"),
     ],
 )
 def test_unfinished_runs_without_a_goal_on_the_robot_are_interrupted(
@@ -397,6 +396,15 @@ def test_unfinished_runs_without_a_goal_on_the_robot_are_interrupted(
     assert "The coordinator restarted" in error.message and words in error.message
 
 
+def test_a_navigating_run_is_taken_on_even_without_its_goal_id() -> None:
+    # Killed while the navigator was sending: the robot may have the goal.
+    run = RequestRun(robot=ROBOT, request_id="r1", text="go", publish=lambda e: None)
+    run.accept()
+    for next_stage in (S.CAPTURING, S.LOCATING, S.GROUNDING, S.NAVIGATING):
+        run.advance(next_stage, str(next_stage))
+    assert after_restart(run) is None
+
+
 def test_a_restored_book_refuses_journaled_ids_and_knows_its_active_request(
     path: Path,
 ) -> None:
@@ -406,7 +414,7 @@ def test_a_restored_book_refuses_journaled_ids_and_knows_its_active_request(
     driving = kept.open("driving")
     navigating(driving)
     driving.attach_goal("goal-1")
-    navigating(kept.open("sending"))  # no goal on the robot: it will be ended, not followed
+    navigating(kept.open("sending"))  # its goal may be on the robot: it is taken on too
     kept.open("estimate", navigate=False)
     runs = [
         RequestRun.restore(r.record, navigate=r.navigate, cancel_reason=None, publish=kept.publish)
@@ -415,9 +423,9 @@ def test_a_restored_book_refuses_journaled_ids_and_knows_its_active_request(
     book = RequestBook(ROBOT, journal_size=10, policy=BusyPolicy.PREEMPT)
     book.restore(runs, journal)
     assert [r.request_id for r in book.runs()] == ["done", "driving", "sending", "estimate"]
-    # The robot's active request is the one it still drives for.
+    # The robot's active request is the newest it may still drive for.
     active = book.active()
-    assert active is not None and active.request_id == "driving"
+    assert active is not None and active.request_id == "sending"
     with pytest.raises(DuplicateRequest):
         book.open(RequestRun(robot=ROBOT, request_id="done", text="go", publish=kept.publish))
     # New requests of the restored book are journaled too.

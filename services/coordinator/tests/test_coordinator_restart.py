@@ -35,6 +35,7 @@ from shared.messages import (
     RequestStage,
     RobotStatus,
 )
+from shared.stack import wait_until
 
 S = RequestStage
 ROBOT = "bot1"
@@ -157,13 +158,15 @@ def test_a_restart_follows_the_robots_goal_and_interrupts_the_rest(
     world.start()
     (pipeline,) = ResumeRecorder.instances
     assert pipeline.called.wait(WAIT_S)
+    # Both navigating ones may have a goal on the robot: the pipeline takes them on.
+    wait_until(lambda: len(pipeline.resumed) == 2, timeout=WAIT_S, what="two resumed")
     assert [(robot, run.request_id, run.goal_id) for robot, run in pipeline.resumed] == [
-        (ROBOT, "driving", "goal-driving")
+        (ROBOT, "driving", "goal-driving"),
+        (ROBOT, "sending", None),
     ]
 
     # The others ended `interrupted`, numbered on from what the journal kept, and published.
     for request_id, words in (
-        ("sending", "before the robot confirmed a goal"),
         ("locating", "before the robot had a goal (while locating)"),
         ("estimating", "before the robot had a goal (while capturing)"),
     ):
@@ -178,15 +181,17 @@ def test_a_restart_follows_the_robots_goal_and_interrupts_the_rest(
 
     assert record(world, "done") == journaled["done"]
     assert record(world, "driving") == journaled["driving"]
+    assert record(world, "sending") == journaled["sending"]
     assert listing(world) == ["done", "driving", "sending", "locating", "estimating"]
     status = query_model(
         world.bus, keys.robot_status(ROBOT), RobotStatus, timeout=WAIT_S, service="c"
     )
-    assert status.active_request == "driving"
+    assert status.active_request == "sending"  # the newest the robot may drive for
 
     # The resumed run ends as its robot says; that end is journaled too.
-    (_, run) = pipeline.resumed[0]
+    (_, run), (_, sent) = pipeline.resumed
     assert run.finish_navigation(NavResult(request_id="driving", outcome=NavOutcome.SUCCEEDED))
+    assert sent.finish_navigation(NavResult(request_id="sending", outcome=NavOutcome.CANCELED))
     (arrived,) = world.events.wait_terminal("driving")
     assert arrived.seq == journaled["driving"].events[-1].seq + 1
     assert world.service is not None

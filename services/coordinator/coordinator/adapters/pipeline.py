@@ -246,13 +246,11 @@ class RequestPipeline:
             with link.nav.inbox(run.request_id) as inbox:
                 goal_id = self._goal_bytes(link, run, run.goal_id)
                 if goal_id is None:
-                    run.fail(
-                        ErrorInfo(
-                            code=ErrorCode.STOP_UNCONFIRMED,
-                            message="The coordinator restarted and does not know the robot's "
-                            "goal: the robot may still be moving",
-                        )
-                    )
+                    # Killed while the navigator was sending the goal: the robot may have it,
+                    # and nothing here can follow it. Stop it (the navigator knows the request)
+                    # and say whether that was confirmed.
+                    run.request_cancel("the coordinator restarted while the goal was being sent")
+                    self._stop(link, run, inbox, None, why=run.cancel_reason or "restart")
                     return
                 run.on_stop(lambda: inbox.put(None))
                 if not self._adopt(link, run):

@@ -87,15 +87,13 @@ def choose_detection(detections: Sequence[Detection]) -> Detection:
 def after_restart(run: RequestRun) -> ErrorInfo | None:
     """Decide what a restarted coordinator does with an unfinished run from its journal.
 
-    None: the robot has the run's goal, so it is followed to its end. Otherwise the error to
-    end it with: nothing carries it on.
+    None: the robot may have the run's goal — navigating, whether or not Nav2's answer with the
+    goal id was kept — so the pipeline takes it on (follows it, or stops it and says so).
+    Otherwise the error to end it with: nothing carries it on.
     """
-    if run.stage is RequestStage.NAVIGATING and run.goal_id is not None:
-        return None
     if run.stage is RequestStage.NAVIGATING:
-        message = "The coordinator restarted before the robot confirmed a goal for the request"
-    else:
-        message = f"The coordinator restarted before the robot had a goal (while {run.stage})"
+        return None
+    message = f"The coordinator restarted before the robot had a goal (while {run.stage})"
     return ErrorInfo(code=ErrorCode.INTERRUPTED, message=message)
 
 
