@@ -24,7 +24,8 @@ submission), lost events (in the request's record but never published on the bus
 outage loses some by nature, the record keeps them), requests without exactly one terminal
 event, wrong-truth endings (told ``canceled`` or ``failed`` — other than ``stop_unconfirmed``,
 which says the robot may still move — while the robot moved, or ``succeeded`` while not at the
-goal: must be 0), and the time from the fault to the terminal event (p50 / p95 / max).
+goal: must be 0), and the time from the fault to the terminal event (p50 / p95 / max; in a
+flood, from each request's submission).
 
 Run: ``.venv/bin/python bench/faults.py [--rounds 2] [--flood 200] [--kinds flood sim-pause]``.
 """
@@ -262,6 +263,8 @@ def judge(watch: Watch, end: RequestEvent, navigated: bool) -> str | None:
     """Return why ``end`` does not match the robot's real pose, or None."""
     if end.error is not None and end.error.code is ErrorCode.STOP_UNCONFIRMED:
         return None  # it says the robot may still be moving
+    if end.stage is RequestStage.SUCCEEDED and not navigated:
+        return None  # an estimate only: it never moved the robot, which may drive for another
     moved = watch.movement()
     if moved is None:
         return "the simulator said nothing for 1.5 s after the end"
@@ -482,9 +485,10 @@ def kinds(bench: Bench, flood: int) -> dict[str, Callable[[], None]]:
     def flood_round() -> None:
         bench.reset()
         bench.vlm.delay = FLOOD_HOLD_S
-        accepted: list[str] = []
+        accepted: list[tuple[str, float]] = []
         refused = 0
         for _ in range(flood):
+            sent = time.monotonic()
             try:
                 request_id = bench.submit()
             except BusError:
@@ -492,15 +496,14 @@ def kinds(bench: Bench, flood: int) -> dict[str, Callable[[], None]]:
             if request_id is None:
                 refused += 1
             else:
-                accepted.append(request_id)
-        fault_at = time.monotonic()  # the flood's end
+                accepted.append((request_id, sent))
         if refused:
             print(f"   flood: {refused} of {flood} submissions refused (with an error code)")
-        for request_id in accepted:
+        for request_id, sent in accepted:
             outcome = Outcome("flood", request_id)
             # The robot drives for the last one only: the others' ends say nothing of it.
-            last = request_id == accepted[-1]
-            settle(bench.watch, request_id, outcome, fault_at, truth=last)
+            last = request_id == accepted[-1][0]
+            settle(bench.watch, request_id, outcome, sent, truth=last)
             bench.outcomes.append(outcome)
 
     drive = bench.driving
