@@ -21,6 +21,7 @@ import pytest
 from hypothesis import event, example, given, settings
 from hypothesis import strategies as st
 from PIL import Image as PilImage
+from pydantic import BaseModel
 
 from coordinator.core.frames import (
     COLOR_ENCODINGS,
@@ -30,7 +31,9 @@ from coordinator.core.frames import (
 )
 from coordinator.core.tf import TfBuffer, TfError
 from grounding.adapters.maps import read_grid
+from navigator import core as nav
 from shared import ros
+from shared.messages import decode, encode
 from shared.settings import RosDistro
 
 FUZZ = settings.get_profile("langnav-fuzz")
@@ -552,3 +555,42 @@ def test_a_map_is_a_grid_or_a_value_error(cdr: bytes) -> None:
     if ok:
         assert grid.cells.shape == (grid.cells.shape[0], grid.cells.shape[1])
         assert grid.cells.size > 0
+
+
+# ---------------------------------------------------------------- the navigator's readings
+
+
+def _finite_floats(value: Any) -> bool:
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(_finite_floats(v) for v in value.values())
+    return True
+
+
+@pytest.mark.parametrize("distro", list(RosDistro))
+@FUZZ
+@given(data=st.data())
+def test_nav2_answers_become_messages_that_survive_the_wire(
+    distro: RosDistro, data: st.DataObject
+) -> None:
+    codec = CODECS[distro]
+    kind = data.draw(
+        st.sampled_from(
+            [ros.NTP_FEEDBACK_MESSAGE, ros.NTP_GET_RESULT_RESPONSE, ros.CANCEL_GOAL_RESPONSE]
+        )
+    )
+    ok, response = outcome(lambda: codec.decode(data.draw(payloads(kind)), kind))
+    if not ok:
+        return
+    if kind == ros.NTP_FEEDBACK_MESSAGE:
+        message: BaseModel = nav.progress_from_feedback("r1", response)
+    elif kind == ros.NTP_GET_RESULT_RESPONSE:
+        message = nav.result_from_response("r1", response)
+    else:
+        known = data.draw(st.none() | st.sampled_from(list(ros.GoalStatus)))
+        message = nav.cancel_reply_from_response("r1", bytes(16), response, known=known)
+    # Nav2's floats may be NaN (a float32 on the wire): shared.messages writes those as null,
+    # which no reader takes back -- reported, not this reader's to decide.
+    if _finite_floats(message.model_dump()):
+        assert decode(type(message), encode(message)) == message

@@ -286,6 +286,31 @@ def responses(draw: st.DrawFn, backend: Backend) -> Any:
     )
 
 
+def _nested(depth: int, inner: Any = None) -> Any:
+    value = inner
+    for _ in range(depth):
+        value = [value]
+    return value
+
+
+# Nesting json.loads took, a few frames up the stack, but quoting it for the error did not.
+_DEEP = _nested(1500)
+_DEEP_RESPONSES = [
+    _DEEP,
+    {"error": {"message": _DEEP}},
+    {"choices": [{"message": {"content": [{"text": _DEEP}]}}]},
+]
+
+
+@pytest.mark.parametrize("backend", list(Backend))
+@pytest.mark.parametrize("response", _DEEP_RESPONSES, ids=["bare", "error", "parts"])
+def test_a_response_nested_too_deeply_is_a_bad_answer(backend: Backend, response: Any) -> None:
+    call = PreparedCall(body=b"", frame=BoxFrame(BoxConvention.QWEN3, 64, 48))
+    with pytest.raises(VlmError, match="nested too deeply") as info:
+        finish_call(_config(backend, BoxConvention.QWEN3), call, response, 0.25)
+    assert info.value.code is ErrorCode.VLM_BAD_ANSWER
+
+
 @FUZZ
 @given(
     data=st.data(),

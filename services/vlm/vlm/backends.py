@@ -138,6 +138,17 @@ class Completion:
 
 def read_completion(backend: Backend, data: Any) -> Completion:
     """Return the answer of a chat response; raise VLM_BAD_ANSWER when it has none."""
+    try:
+        return _read_completion(backend, data)
+    except RecursionError:
+        # json.loads takes nesting a little shallower than the recursion limit; quoting it
+        # here (json.dumps, str) runs deeper in the stack and does not.
+        raise VlmError(
+            ErrorCode.VLM_BAD_ANSWER, "VLM server response is nested too deeply to read"
+        ) from None
+
+
+def _read_completion(backend: Backend, data: Any) -> Completion:
     if isinstance(data, dict) and "error" in data:
         error = data["error"]
         detail = error.get("message", error) if isinstance(error, dict) else error
