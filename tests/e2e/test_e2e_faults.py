@@ -332,27 +332,25 @@ def slow() -> Iterator[SlowVlm]:
         yield vlm
 
 
-@pytest.fixture(scope="module")
-def stack(slow: SlowVlm, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    vlm_port = free_port()
-    slow.upstream = f"http://127.0.0.1:{vlm_port}/v1"
-    journal = tmp_path_factory.mktemp("journal") / "journal.sqlite3"
+@contextmanager
+def running(tmp: pytest.TempPathFactory, env: dict[str, str]) -> Iterator[Stack]:
+    """A stack of ROBOT on the simulator at START, with ``env`` added; logs shown on failure."""
+    vlm_port = env.pop("VLM_SERVER_PORT", None)
     running = Stack(
         StackConfig(
             router_port=free_port(),
             gateway_port=free_port(),
-            vlm_server_port=vlm_port,
-            log_dir=tmp_path_factory.mktemp("fault-logs"),
+            vlm_server_port=int(vlm_port) if vlm_port else free_port(),
+            log_dir=tmp.mktemp("fault-logs"),
             env={
                 "LANGNAV_SIM_WORLD": WORLD,
                 "LANGNAV_SIM_START_POSES": json.dumps(
                     {ROBOT: {"x": START.x, "y": START.y, "yaw": START.yaw}}
                 ),
                 "LANGNAV_SIM_SPEED": str(SPEED),
-                "LANGNAV_VLM_BASE_URL": slow.base_url,
-                "LANGNAV_COORDINATOR_STALL_TIMEOUT_S": str(STALL_S),
                 # This stack's own: no request of another run restored into it.
-                "LANGNAV_COORDINATOR_JOURNAL_PATH": str(journal),
+                "LANGNAV_COORDINATOR_JOURNAL_PATH": str(tmp.mktemp("journal") / "journal.db"),
+                **env,
             },
             # Every case kills something: never give up on this stack.
             restart=RestartPolicy(max_restarts=50, window_s=600.0, backoff_s=0.5),
@@ -363,8 +361,23 @@ def stack(slow: SlowVlm, tmp_path_factory: pytest.TempPathFactory) -> Iterator[S
     except Exception:
         print(running.log_tails())  # noqa: T201 - test diagnostics
         raise
-    yield running
-    running.stop()
+    try:
+        yield running
+    finally:
+        running.stop()
+
+
+@pytest.fixture(scope="module")
+def stack(slow: SlowVlm, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
+    vlm_port = free_port()
+    slow.upstream = f"http://127.0.0.1:{vlm_port}/v1"
+    env = {
+        "VLM_SERVER_PORT": str(vlm_port),
+        "LANGNAV_VLM_BASE_URL": slow.base_url,
+        "LANGNAV_COORDINATOR_STALL_TIMEOUT_S": str(STALL_S),
+    }
+    with running(tmp_path_factory, env) as up:
+        yield up
 
 
 @pytest.fixture(scope="module")
@@ -916,3 +929,45 @@ def test_rapid_http_submissions_get_429_and_the_accepted_ones_end_once(
         end = obs.terminal(request_id, timeout=30)
         assert_one_end(obs, _record(http, request_id), end)
     assert_truthful(obs, obs.terminal(last, timeout=1))
+
+
+@pytest.mark.timeout(300)  # a stack of its own, and its warm-up
+def test_a_stuck_robot_s_recoveries_are_reported_then_its_abort(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> None:
+    # A robot of its own stack that barely moves: no progress, so Nav2's recoveries, then abort.
+    stuck_env = {
+        "LANGNAV_SIM_NAV__LINEAR_SPEED": "1e-6",
+        "LANGNAV_SIM_NAV__PROGRESS_TIMEOUT": "3",
+        "LANGNAV_SIM_NAV__MAX_RECOVERIES": "2",
+        "LANGNAV_SIM_NAV__WAIT_TIME": "1",
+    }
+    with running(tmp_path_factory, stuck_env) as stuck:
+        observer = Observer(stuck)
+        try:
+            # A fresh stack's first VLM answer may be slow (see the first case): not this case.
+            warm_up = _submit_over_bus(observer, navigate=False)
+            observer.terminal(warm_up, timeout=90)
+            request_id = _submit_over_bus(observer)
+            observer.stage(request_id, RequestStage.NAVIGATING, timeout=60)
+            recovery = observer.event(
+                request_id,
+                lambda e: e.stage.terminal or "recover" in e.message.lower(),
+                timeout=30,
+                what="a recovery event",
+            )
+            assert not recovery.stage.terminal, recovery
+            end = observer.terminal(request_id, timeout=60)
+            assert end.stage is RequestStage.FAILED and end.error is not None, end
+            assert end.error.code is ErrorCode.NAVIGATION_FAILED, end.error
+            assert_truthful(observer, end)
+            record = query_model(
+                observer.bus,
+                keys.request(ROBOT, request_id),
+                RequestRecord,
+                timeout=5.0,
+                service="coordinator",
+            )
+            assert_one_end(observer, record, end)
+        finally:
+            observer.close()
