@@ -1,8 +1,9 @@
 """Faults on the whole system (issue 13): what the user is told must be what the robot did.
 
-One stack on the simulator serves every case (the robot is put back at its start pose between
-them). Each case injects a fault by hand, as an operator would — ``kill -9`` of the navigator,
-the coordinator or vlm mid-request (with and without a cancel), the router down for 5 s, the
+One stack on the simulator serves every case but one (the robot is put back at its start pose
+between them); a robot that barely moves, so that Nav2's recoveries run, has a stack of its own.
+Each case injects a fault by hand, as an operator would — ``kill -9`` of the navigator, the
+coordinator or vlm mid-request (with and without a cancel), the router down for 5 s, the
 simulator paused (SIGSTOP / SIGCONT), a flood of submissions — and then checks:
 
 - the robot's **real** pose, from the simulator's own state (``keys.sim_robot_state``), against
