@@ -65,12 +65,15 @@ class HttpResponse:
         charset = self.headers.get_content_charset() or "utf-8"
         try:
             return self.body.decode(charset, errors="replace")
-        except LookupError:  # an unknown charset name
+        except (LookupError, UnicodeError):  # an unknown charset, or one without "replace"
             return self.body.decode("utf-8", errors="replace")
 
     def json(self) -> Any:
         """Decode the body as JSON; raise ``ValueError`` if it is not."""
-        return json.loads(self.body)
+        try:
+            return json.loads(self.body)
+        except RecursionError:  # "[" * 100000: nested deeper than the decoder recurses
+            raise ValueError("JSON nested too deeply") from None
 
 
 @dataclass(frozen=True)
