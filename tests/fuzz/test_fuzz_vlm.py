@@ -8,8 +8,12 @@ convention and back.
 
 from __future__ import annotations
 
+import email.parser
+import encodings
+import http.client
 import json
 import math
+import pkgutil
 from typing import Any
 
 import pytest
@@ -18,6 +22,7 @@ from hypothesis import strategies as st
 
 from shared.boxes import BoxConvention, BoxFrame
 from shared.messages import ErrorCode
+from vlm.adapters.http_pool import HttpResponse
 from vlm.answers import MAX_ANSWER_CHARS, AnswerObject, VlmAnswer, parse_answer
 from vlm.backends import Backend
 from vlm.core import CallConfig, ImageFormat, PreparedCall, finish_call, map_box
@@ -337,3 +342,33 @@ def test_any_response_is_a_locate_result_inside_the_image_or_a_vlm_error(
         box = detection.bbox
         assert 0.0 <= box.x_min < box.x_max <= size[0]
         assert 0.0 <= box.y_min < box.y_max <= size[1]
+
+
+# ---------------------------------------------------------------- the HTTP body
+
+_CHARSETS = sorted(m.name for m in pkgutil.iter_modules(encodings.__path__)) + ["x-bogus", ""]
+
+
+@FUZZ
+@given(
+    charset=st.sampled_from(_CHARSETS),
+    body=st.one_of(
+        st.binary(max_size=64),
+        st.builds(lambda n: b"[" * n, st.integers(0, 200_000)),
+        answers()
+        .map(lambda a: json.dumps({"choices": [{"message": {"content": str(a)}}]}))
+        .map(str.encode),
+    ),
+)
+@example(charset="idna", body=b"\x80").via("a codec without errors='replace'")
+@example(charset="utf-8", body=b"[" * 100_000).via("nested deeper than json.loads recurses")
+def test_a_response_body_is_text_and_json_or_a_value_error(charset: str, body: bytes) -> None:
+    headers = email.parser.Parser(_class=http.client.HTTPMessage).parsestr(
+        f"Content-Type: application/json; charset={charset}\r\n\r\n"
+    )
+    response = HttpResponse(status=200, reason="OK", headers=headers, body=body)
+    assert isinstance(response.text, str)
+    try:
+        response.json()
+    except ValueError as exc:
+        assert str(exc)
