@@ -26,6 +26,7 @@ from pydantic import BaseModel
 from coordinator.core.frames import (
     COLOR_ENCODINGS,
     DEPTH_ENCODINGS,
+    depth_for_box,
     read_compressed,
     read_image,
 )
@@ -33,7 +34,8 @@ from coordinator.core.tf import TfBuffer, TfError
 from grounding.adapters.maps import read_grid
 from navigator import core as nav
 from shared import ros
-from shared.messages import decode, encode
+from shared.geometry import box_region
+from shared.messages import BBox, decode, encode
 from shared.settings import RosDistro
 
 FUZZ = settings.get_profile("langnav-fuzz")
@@ -280,10 +282,10 @@ _ENCODINGS = ["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "16UC1", "32FC1", "yuv4
 
 
 @st.composite
-def images(draw: st.DrawFn) -> bytes:
+def images(draw: st.DrawFn, encodings: list[str] = _ENCODINGS) -> bytes:
     """An Image whose size fields, encoding and data length mostly agree (and sometimes not)."""
     width, height = draw(st.integers(0, 6)), draw(st.integers(0, 6))
-    encoding = draw(st.sampled_from(_ENCODINGS))
+    encoding = draw(st.sampled_from(encodings))
     pixel = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "16UC1": 2, "32FC1": 4}.get(encoding, 1)
     step = max(width * pixel + draw(st.sampled_from([0, 0, 0, 0, 1, 3, -1])), 0)
     size = max(step * height + draw(st.sampled_from([0, 0, 0, 0, 2, -1, -5])), 0)
@@ -362,6 +364,38 @@ def test_the_coordinator_reads_an_image_header_or_refuses_it(
     if ok:
         assert image.header.encoding in stream
         assert image.header.width > 0 and image.header.height > 0 and image.header.frame_id
+
+
+_edges = st.floats(-1e6, 1e6) | st.sampled_from([-1e308, 1e308, 0.5, 2.0])
+
+
+@FUZZ
+@given(
+    cdr=st.one_of(images(sorted(DEPTH_ENCODINGS)), _image_payloads),
+    edges=st.tuples(_edges, _edges, _edges, _edges),
+    margin=st.integers(0, 9),
+)
+def test_the_depth_sent_for_a_box_is_its_region_or_a_value_error(
+    cdr: bytes, edges: tuple[float, float, float, float], margin: int
+) -> None:
+    (x0, x1), (y0, y1) = sorted(edges[::2]), sorted(edges[1::2])
+    if not (x0 < x1 and y0 < y1):
+        return
+    ok, depth = outcome(lambda: read_image(CODECS[RosDistro.JAZZY], cdr, 1.0, DEPTH_ENCODINGS))
+    if not ok:
+        return
+    bbox = BBox(x_min=x0, y_min=y0, x_max=x1, y_max=y1)
+    ok, sent = outcome(lambda: within_memory(lambda: depth_for_box(depth, bbox, margin), cdr))
+    if not ok:
+        return
+    payload, offset = sent
+    image = CODECS[RosDistro.JAZZY].decode(payload, ros.IMAGE)
+    if offset is None:
+        assert payload == cdr
+    else:
+        col0, row0, col1, row1 = box_region(bbox, depth.header.width, depth.header.height, margin)
+        assert offset == (col0, row0)
+        assert (image.width, image.height) == (col1 - col0, row1 - row0)
 
 
 # ---------------------------------------------------------------- compressed images
