@@ -172,11 +172,11 @@ async def _chat(url: str, text: str, timeout: float) -> list[RequestEvent]:
 
 def _over_http(base_url: str, text: str, timeout: float) -> list[RequestEvent]:
     with httpx.Client(base_url=base_url, timeout=10) as client:
-        # curl's default form content type is accepted: the body is JSON whatever the header.
+        # Exactly what the README's curl sends (a form content type is refused: 415).
         sent = client.post(
             "/api/v1/robots/bot1/requests",
             content=json.dumps({"text": text}),
-            headers={"Content-Type": "application/x-www-form-urlencoded"},
+            headers={"Content-Type": "application/json"},
         )
         assert sent.status_code == 202, sent.text
         url = f"/api/v1/robots/bot1/requests/{sent.json()['request_id']}"

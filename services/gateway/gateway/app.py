@@ -270,7 +270,7 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
             ApiError(ErrorCode.INTERNAL, "the gateway failed; see its log", status=500)
         )
 
-    @app.get("/health", tags=["health"], responses={503: {"model": Health}})
+    @app.get("/health", tags=["health"], response_model=Health, responses={503: {"model": Health}})
     async def health() -> JSONResponse:
         """Report each service and each robot's camera: 200 ``ok`` only if a request could be
         served now, 503 ``degraded`` (with ``problems``) otherwise. No API key needed."""

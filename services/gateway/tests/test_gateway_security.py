@@ -265,3 +265,12 @@ def test_invalid_submissions_cost_no_allowance(make_client, coordinator):
         assert client.post(SUBMIT, json={"text": ""}).status_code == 422
     assert client.post(SUBMIT, json=GO).status_code == 202
     assert client.post(SUBMIT, json=GO).status_code == 429
+
+
+def test_a_socket_that_leaves_before_its_key_is_no_error(make_client, coordinator, caplog):
+    client = make_client(GatewaySettings(api_key="k"))
+    with client.websocket_connect(CHAT) as ws:
+        ws.close(1001)
+    with client.websocket_connect(CHAT, headers={"Origin": "http://evil.example"}) as ws:
+        ws.close(1001)
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR]

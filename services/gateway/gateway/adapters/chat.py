@@ -138,9 +138,14 @@ async def admit(
             )
         await client.require_robot(robot)
     except ApiError as exc:
-        await _send_frame(websocket, ErrorFrame(error=exc.info))
-        await websocket.close(code=close_code(exc), reason=exc.info.code.value)
+        try:
+            await _send_frame(websocket, ErrorFrame(error=exc.info))
+            await websocket.close(code=close_code(exc), reason=exc.info.code.value)
+        except (WebSocketDisconnect, WebSocketDisconnected):
+            pass  # the client did not wait for the answer
         return None
+    except (WebSocketDisconnect, WebSocketDisconnected):
+        return None  # left before sending its key
     client_host = websocket.client.host if websocket.client else "unknown"
     return name if name is not None else f"address {client_host}"
 
