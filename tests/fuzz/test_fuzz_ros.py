@@ -35,7 +35,7 @@ from grounding.adapters.maps import read_grid
 from navigator import core as nav
 from shared import ros
 from shared.geometry import box_region
-from shared.messages import BBox, decode, encode
+from shared.messages import BBox, Point3, Quaternion, Transform, decode, encode
 from shared.settings import RosDistro
 
 FUZZ = settings.get_profile("langnav-fuzz")
@@ -213,6 +213,82 @@ def test_any_payload_decodes_or_is_a_value_error(typename: str, data: st.DataObj
     cdr = data.draw(payloads(typename))
     for codec in CODECS.values():
         outcome(lambda codec=codec: within_memory(lambda: codec.decode(cdr, typename), cdr))
+
+
+# ---------------------------------------------------------------- writers and readers agree
+
+_sizes = st.tuples(st.integers(1, 7), st.integers(1, 7))
+
+
+@FUZZ
+@given(size=_sizes, seed=st.integers(0, 2**16), stamp=st.floats(0, 2**31 - 1), frame=_strings)
+def test_a_written_colour_image_reads_back(
+    size: tuple[int, int], seed: int, stamp: float, frame: str
+) -> None:
+    codec = CODECS[RosDistro.JAZZY]
+    height, width = size
+    pixels = np.random.default_rng(seed).integers(0, 256, (height, width, 3), dtype=np.uint8)
+    cdr = codec.encode(ros.rgb_image(codec, pixels, ros.seconds_to_stamp(stamp), frame))
+    message = codec.decode(cdr, ros.IMAGE)
+    assert np.array_equal(ros.image_to_array(message), pixels)
+    assert message.header.frame_id == frame
+    assert ros.stamp_to_seconds(message.header.stamp) == pytest.approx(stamp, abs=1e-6)
+
+
+@FUZZ
+@given(
+    depth=st.tuples(_sizes, st.integers(0, 2**16)).map(
+        lambda a: np.random.default_rng(a[1]).uniform(0.0, 60.0, a[0]).astype(np.float32)
+    ),
+    encoding=st.sampled_from(sorted(DEPTH_ENCODINGS)),
+)
+def test_a_written_depth_image_reads_back(depth: np.ndarray, encoding: str) -> None:
+    codec = CODECS[RosDistro.JAZZY]
+    cdr = codec.encode(ros.depth_image(codec, depth, {"sec": 1, "nanosec": 2}, "cam", encoding))
+    back = ros.image_to_array(codec.decode(cdr, ros.IMAGE))
+    if encoding == "32FC1":
+        assert np.array_equal(back, depth)
+    else:  # whole millimetres
+        assert np.abs(back - depth).max() <= 0.0005 + 1e-6
+
+
+@FUZZ
+@given(
+    items=st.lists(
+        st.tuples(
+            st.integers(0, 2**31 - 1),
+            st.integers(0, 10**9 - 1),
+            _strings.filter(lambda f: not f.startswith("/")),
+            _strings.filter(lambda f: not f.startswith("/")),
+            st.tuples(*[st.floats(allow_nan=False, allow_infinity=False)] * 3),
+            st.tuples(*[st.floats(-1, 1)] * 4),
+        ),
+        max_size=4,
+    )
+)
+def test_a_written_tf_message_reads_back(
+    items: list[tuple[int, int, str, str, tuple[float, ...], tuple[float, ...]]],
+) -> None:
+    codec = CODECS[RosDistro.JAZZY]
+    pairs = [
+        (
+            {"sec": sec, "nanosec": ns},
+            Transform(
+                parent_frame=parent,
+                child_frame=child,
+                translation=Point3(x=t[0], y=t[1], z=t[2]),
+                rotation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+            ),
+        )
+        for sec, ns, parent, child, t, q in items
+    ]
+    cdr = codec.encode(ros.tf_message(codec, pairs))
+    assert ros.read_tf(cdr) == [
+        (sec + ns * 1e-9, parent, child, t, q) for sec, ns, parent, child, t, q in items
+    ]
+    assert [t for _, t in ros.transforms_from_tf(codec.decode(cdr, ros.TF_MESSAGE))] == [
+        t for _, t in pairs
+    ]
 
 
 # ---------------------------------------------------------------- hand-written readers
