@@ -234,6 +234,15 @@ def test_api_key_on_the_socket(make_client, coordinator, recv):
     assert len(coordinator.submissions) == 2
 
 
+def test_an_open_gateway_answers_an_auth_frame(client, coordinator, recv):
+    # The page sends a key it still holds; a gateway without keys lets anyone in.
+    with client.websocket_connect(CHAT) as ws:
+        ws.send_json({"type": "auth", "api_key": "old"})
+        assert recv(ws) == {"type": "authenticated", "client": "address testclient"}
+        ws.send_json({"text": "go"})
+        assert recv(ws)["type"] == "accepted"
+
+
 def test_idle_socket_is_closed_with_4408(make_client, coordinator, recv):
     client = make_client(GatewaySettings(ws_idle_timeout_s=0.2))
     with client.websocket_connect(CHAT) as ws:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import ExitStack
@@ -36,12 +35,7 @@ def test_gateway_over_a_real_router(buses, make_coordinator, recv):
     coordinator = make_coordinator(coordinator_bus)
     # Scrambled and duplicated, and delivered on Zenoh's threads.
     coordinator.publish_order = lambda events: [e for e in reversed(events) for _ in (0, 1)]
-    seen = threading.Event()
-    watcher = gateway_bus.session.liveliness().declare_subscriber(
-        keys.alive("coordinator"), lambda sample: seen.set(), history=True
-    )
-    assert seen.wait(5), "the coordinator's token never reached the gateway"
-    watcher.undeclare()
+    wait_for_coordinator(gateway_bus)
 
     with TestClient(create_app(gateway_bus, GatewaySettings())) as client:
         assert client.get("/health").json()["status"] == "ok"

@@ -235,6 +235,9 @@ class ChatSession:
             self._spawn(self._cancel(frame))
         elif isinstance(frame, ResumeFrame):
             self._spawn(self._resume(frame))
+        elif self._gate.keys.open:
+            # A page still holding a key from when keys were configured: anyone is let in.
+            await self.send(AuthenticatedFrame(client=self._identity))
         else:
             await self._error(
                 ErrorCode.INVALID_REQUEST, "an auth frame is only taken as the socket's first"
