@@ -6,6 +6,8 @@ put back at its start pose first; the fault lands mid-drive (or while the VLM an
 
 - ``navigator-kill-cancel``: kill -9 the navigator (kept down), then cancel the request;
 - ``navigator-kill``: kill -9 the navigator, the stack restarts it, no cancel;
+- ``unconfirmable-cancel``: kill -9 the navigator and pause the simulator, then cancel: nothing
+  can confirm the stop (the truthful end is ``failed`` ``stop_unconfirmed``);
 - ``coordinator-kill``: kill -9 the coordinator, the stack restarts it;
 - ``coordinator-kill-cancel``: kill -9 the coordinator, start it again, then cancel;
 - ``router-5s``: the router down for 5 s;
@@ -456,6 +458,16 @@ def kinds(bench: Bench, flood: int) -> dict[str, Callable[[], None]]:
         time.sleep(5.0)
         stack.restart("router")
 
+    def unconfirmable_cancel(request_id: str) -> None:
+        stack.kill("navigator", restart=False)
+        pid = stack.processes["sim_robot"].pid
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            bench.cancel(request_id)
+            bench.watch.first(request_id, lambda e: e.stage.terminal, END_TIMEOUT_S)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+
     def pause_sim(request_id: str) -> None:
         pid = stack.processes["sim_robot"].pid
         os.kill(pid, signal.SIGSTOP)
@@ -513,6 +525,9 @@ def kinds(bench: Bench, flood: int) -> dict[str, Callable[[], None]]:
         ),
         "navigator-kill": lambda: bench.one(
             "navigator-kill", drive, kill_then("navigator", False, True)
+        ),
+        "unconfirmable-cancel": lambda: bench.one(
+            "unconfirmable-cancel", drive, unconfirmable_cancel
         ),
         "coordinator-kill": lambda: bench.one(
             "coordinator-kill", drive, kill_then("coordinator", False, True)

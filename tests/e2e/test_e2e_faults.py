@@ -616,6 +616,28 @@ def test_navigator_killed_mid_drive_then_cancel_stops_the_robot(
     assert obs.movement(2.0) < STILL_M
 
 
+def test_a_cancel_nothing_can_confirm_ends_stop_unconfirmed_never_canceled(
+    stack: Stack, obs: Observer, http: httpx.Client
+) -> None:
+    # The navigator gone and the robot's action server silent (the simulator paused): the stop
+    # cannot be confirmed, so the user must not hear "canceled".
+    request_id = _submit_over_http(http)
+    _driving(obs, request_id)
+    stack.kill("navigator", restart=False)
+    sim = stack.processes["sim_robot"].pid
+    os.kill(sim, signal.SIGSTOP)
+    try:
+        canceled = _cancel_over_http(http, request_id)
+        assert canceled.status_code == 200, canceled.text
+        end = obs.terminal(request_id, timeout=60)
+        assert end.stage is RequestStage.FAILED and end.error is not None, end
+        assert end.error.code is ErrorCode.STOP_UNCONFIRMED, end.error
+    finally:
+        os.kill(sim, signal.SIGCONT)
+        stack.restart("navigator")
+    assert_one_end(obs, _record(http, request_id), end)
+
+
 def test_navigator_killed_mid_drive_is_restarted_and_the_request_succeeds(
     stack: Stack, obs: Observer, http: httpx.Client
 ) -> None:
