@@ -33,7 +33,7 @@ from coordinator.core.frames import (
 from coordinator.core.tf import TfBuffer, TfError
 from grounding.adapters.maps import read_grid
 from navigator import core as nav
-from shared import ros
+from shared import action, ros
 from shared.geometry import box_region
 from shared.messages import BBox, Point3, Quaternion, Transform, decode, encode
 from shared.settings import RosDistro
@@ -704,3 +704,18 @@ def test_nav2_answers_become_messages_that_survive_the_wire(
     # which no reader takes back -- reported, not this reader's to decide.
     if _finite_floats(message.model_dump()):
         assert decode(type(message), encode(message)) == message
+
+
+@FUZZ
+@given(
+    text=st.text(max_size=50)
+    | st.uuids().map(str)
+    | st.uuids().map(lambda u: "{" + u.hex.upper() + "}")
+    | st.uuids().map(lambda u: u.urn),
+    goal_id=st.binary(min_size=16, max_size=16),
+)
+def test_a_goal_id_text_is_sixteen_bytes_or_a_value_error(text: str, goal_id: bytes) -> None:
+    assert action.goal_id_bytes(action.goal_id_text(goal_id)) == goal_id
+    ok, value = outcome(lambda: action.goal_id_bytes(text))
+    if ok:
+        assert len(value) == 16
