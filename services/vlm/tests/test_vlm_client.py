@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from shared.messages import ErrorCode, LocateResult
+from vlm.adapters.abort import Abort, AbortReason
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
 from vlm.errors import VlmError
@@ -223,12 +224,12 @@ def test_unreachable_port_is_retried_then_vlm_unavailable(
     assert len(retries) == 2 and "attempt 1 of 3" in retries[0]
 
 
-def test_timeout_is_vlm_unavailable_and_not_retried(vlm_server: VlmServerState) -> None:
+def test_timeout_is_vlm_timeout_and_not_retried(vlm_server: VlmServerState) -> None:
     vlm_server.hold = True
     with VlmClient(settings_for(vlm_server.base_url, timeout_s=0.3)) as c:
         with pytest.raises(VlmError) as info:
             c.locate(FRAME, "Reach the person")
-    assert info.value.code is ErrorCode.VLM_UNAVAILABLE
+    assert info.value.code is ErrorCode.VLM_TIMEOUT
     assert "did not answer within 0.3 s" in info.value.message
     assert len(vlm_server.requests) == 1
 
@@ -331,3 +332,103 @@ def test_concurrent_calls_share_the_client(vlm_server: VlmServerState) -> None:
         with ThreadPoolExecutor(max_workers=4) as pool:
             assert all(pool.map(call, range(4), timeout=10))
     assert len(vlm_server.requests) == 4
+
+
+# ---------------------------------------------------------------- abandoned calls, deadline
+
+
+def test_a_cancelled_call_in_flight_frees_its_slot_at_once(vlm_server: VlmServerState) -> None:
+    vlm_server.hold = True
+    vlm_server.content = MAILBOX_ANSWER
+    settings = settings_for(vlm_server.base_url, max_in_flight=1, queue_timeout_s=10.0)
+    abort = Abort()
+    with VlmClient(settings) as c, ThreadPoolExecutor(max_workers=1) as pool:
+        first = pool.submit(c.locate, FRAME, "Reach the mailbox", abort=abort)
+        assert vlm_server.wait_in_flight(1)
+        started = time.monotonic()
+        abort.fire(AbortReason.CANCELED)
+        with pytest.raises(VlmError) as info:
+            first.result(timeout=5)
+        assert info.value.code is ErrorCode.INTERRUPTED
+        # The next call gets the slot while the server still works on the abandoned one.
+        vlm_server.hold = False
+        assert c.locate(FRAME, "Reach the mailbox").found
+        assert time.monotonic() - started < 5.0
+        assert vlm_server.in_flight == 1
+
+
+def test_a_cancelled_call_waiting_for_a_slot_never_reaches_the_server(
+    vlm_server: VlmServerState,
+) -> None:
+    vlm_server.hold = True
+    vlm_server.content = MAILBOX_ANSWER
+    settings = settings_for(vlm_server.base_url, max_in_flight=1, queue_timeout_s=10.0)
+    abort = Abort()
+    with VlmClient(settings) as c, ThreadPoolExecutor(max_workers=2) as pool:
+        holding = pool.submit(c.locate, FRAME, "Reach the mailbox")
+        assert vlm_server.wait_in_flight(1)
+        queued = pool.submit(c.locate, FRAME, "Reach the mailbox", abort=abort)
+        started = time.monotonic()
+        abort.fire(AbortReason.CANCELED)
+        with pytest.raises(VlmError, match="its request was cancelled") as info:
+            queued.result(timeout=5)
+        assert info.value.code is ErrorCode.INTERRUPTED
+        assert time.monotonic() - started < 5.0  # not the 10 s queue timeout
+        vlm_server.release.set()
+        assert holding.result(timeout=5).found
+    assert len(vlm_server.requests) == 1
+
+
+def test_a_call_cancelled_before_it_starts_sends_nothing(
+    vlm_server: VlmServerState, client: VlmClient
+) -> None:
+    abort = Abort()
+    abort.fire(AbortReason.CANCELED)
+    with pytest.raises(VlmError) as info:
+        client.locate(FRAME, "Reach the person", abort=abort)
+    assert info.value.code is ErrorCode.INTERRUPTED
+    assert vlm_server.requests == []
+
+
+def test_a_slow_server_is_vlm_timeout_at_the_deadline(vlm_server: VlmServerState) -> None:
+    vlm_server.hold = True
+    settings = settings_for(vlm_server.base_url, timeout_s=30.0, deadline_s=0.5)
+    with VlmClient(settings) as c:
+        started = time.monotonic()
+        with pytest.raises(VlmError) as info:
+            c.locate(FRAME, "Reach the person")
+        took = time.monotonic() - started
+    assert info.value.code is ErrorCode.VLM_TIMEOUT
+    assert info.value.message.endswith("did not answer within the locate deadline of 0.5 s")
+    assert 0.5 <= took < 5.0
+
+
+def test_no_retry_waits_past_the_deadline(vlm_server: VlmServerState) -> None:
+    vlm_server.queue(429, b"slow down", {"Retry-After": "5"})
+    vlm_server.queue_completion(MAILBOX_ANSWER)
+    settings = settings_for(vlm_server.base_url, retry_backoff_max_s=5.0, deadline_s=1.0)
+    with VlmClient(settings) as c:
+        started = time.monotonic()
+        with pytest.raises(VlmError) as info:
+            c.locate(FRAME, "Reach the person")
+        took = time.monotonic() - started
+    # The server's own answer is the cause, not a timeout at the deadline.
+    assert info.value.code is ErrorCode.VLM_UNAVAILABLE
+    assert info.value.message == "VLM server answered HTTP 429: slow down"
+    assert took < 1.0 and len(vlm_server.requests) == 1
+
+
+def test_close_abandons_a_call_in_flight(vlm_server: VlmServerState) -> None:
+    vlm_server.hold = True
+    c = VlmClient(settings_for(vlm_server.base_url, timeout_s=30.0))
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending = pool.submit(c.locate, FRAME, "Reach the person")
+        assert vlm_server.wait_in_flight(1)
+        started = time.monotonic()
+        c.close()
+        with pytest.raises(VlmError, match="the VLM client was closed") as info:
+            pending.result(timeout=5)
+    assert info.value.code is ErrorCode.VLM_UNAVAILABLE
+    assert time.monotonic() - started < 5.0
+    with pytest.raises(VlmError, match="the VLM client was closed"):
+        c.locate(FRAME, "Reach the person")

@@ -5,13 +5,16 @@ from __future__ import annotations
 import http.client
 import socket
 import threading
+import time
 from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
 
 from shared.messages import ErrorCode
+from vlm.adapters.abort import Abort, AbortReason
 from vlm.adapters.http_pool import (
+    Aborted,
     ConnectFailed,
     Disconnected,
     HttpPool,
@@ -364,3 +367,48 @@ def test_a_proxy_refusal_is_not_retried_by_the_client(
         client.locate(np.zeros((48, 64, 3), dtype=np.uint8), "Reach the person")
     assert info.value.code is ErrorCode.VLM_UNAVAILABLE and "407" in info.value.message
     assert proxy.connections == 1
+
+
+# ---------------------------------------------------------------- abandoning a call
+
+
+def test_an_abort_closes_the_connection_of_a_call_in_flight(
+    serve: Callable[[Script], ScriptedServer],
+) -> None:
+    closed = threading.Event()
+
+    def script(server: ScriptedServer, conn: socket.socket, index: int) -> None:
+        if server.read_request(conn) is not None:
+            # The server is working on it; the client's close is what it sees next.
+            if conn.recv(1) == b"":
+                closed.set()
+
+    server = serve(script)
+    pool = pool_for(server.port, proxies={})
+    abort = Abort()
+    try:
+        timer = threading.Timer(0.2, abort.fire, args=(AbortReason.CANCELED,))
+        timer.start()
+        started = time.monotonic()
+        with pytest.raises(Aborted) as info:
+            pool.post(b"{}", abort=abort)
+        assert time.monotonic() - started < WAIT_S - 1.0  # not the read timeout
+        assert info.value.reason is AbortReason.CANCELED
+        assert closed.wait(WAIT_S)
+        timer.join()
+    finally:
+        pool.close()
+
+
+def test_an_aborted_call_sends_nothing(serve: Callable[[Script], ScriptedServer]) -> None:
+    server = serve(answer_every_request)
+    pool = pool_for(server.port, proxies={})
+    abort = Abort()
+    abort.fire(AbortReason.DEADLINE)
+    try:
+        with pytest.raises(Aborted):
+            pool.post(b"{}", abort=abort)
+        assert pool.post(b"{}").status == 200  # the pool is unharmed
+    finally:
+        pool.close()
+    assert len(server.requests) == 1

@@ -5,7 +5,9 @@ from __future__ import annotations
 import base64
 import io
 import json
+import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -189,3 +191,42 @@ def test_a_compressed_payload_that_is_no_image_is_invalid_request(bus: InMemoryB
     )
     code, message = error_of(bus, depth, COMPRESSED_QUERY)
     assert code is ErrorCode.INVALID_REQUEST and "is a depth image" in message
+
+
+# ---------------------------------------------------------------- cancels
+
+
+def test_a_cancel_abandons_the_locate_in_flight(
+    vlm_server: VlmServerState, bus: InMemoryBus
+) -> None:
+    vlm_server.hold = True
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending = pool.submit(error_of, bus, rgb_payload(), QUERY)
+        assert vlm_server.wait_in_flight(1)
+        started = time.monotonic()
+        bus.publish(keys.vlm_cancel("r1"), b"")
+        code, message = pending.result(timeout=5)
+    assert code is ErrorCode.INTERRUPTED and "cancelled" in message
+    assert time.monotonic() - started < 5.0  # not the server's hold
+
+
+def test_a_locate_after_its_cancel_is_answered_without_a_call(
+    vlm_server: VlmServerState, bus: InMemoryBus
+) -> None:
+    vlm_server.content = PERSON_ANSWER
+    bus.publish(keys.vlm_cancel("r1"), b"")
+    code, _ = error_of(bus, rgb_payload(), QUERY)
+    assert code is ErrorCode.INTERRUPTED
+    assert vlm_server.requests == []
+    # Other requests are not touched.
+    other = encode(LocateQuery(request_id="r2", text="Reach the person"))
+    assert locate(bus, rgb_payload(), other).found
+
+
+def test_a_cancel_on_a_key_that_names_no_request_is_ignored(
+    vlm_server: VlmServerState, bus: InMemoryBus, caplog: pytest.LogCaptureFixture
+) -> None:
+    vlm_server.content = PERSON_ANSWER
+    bus.publish(f"{keys.vlm_cancel('r1').rsplit('/', 1)[0]}/not an id", b"")
+    assert "not a request id" in caplog.text
+    assert locate(bus, rgb_payload()).found

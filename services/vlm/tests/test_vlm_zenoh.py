@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -14,7 +15,7 @@ import pytest
 
 from shared import keys
 from shared.bus import query_model
-from shared.messages import LocateQuery, LocateResult, encode
+from shared.messages import ErrorCode, LocateQuery, LocateResult, ServiceError, decode, encode
 from shared.ros import RosCodec, rgb_image
 from shared.settings import ZenohSettings
 from shared.stack import wait_until
@@ -77,6 +78,52 @@ def test_service_process_answers_and_stops_cleanly(router: str, vlm_server: VlmS
         assert (box.x_min, box.y_min) == pytest.approx((160.0, 120.0))
         headers = {k.lower(): v for k, v in vlm_server.headers[0].items()}
         assert headers["authorization"] == "Bearer sk-itest"
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=5)
+
+
+def test_a_cancel_published_over_zenoh_abandons_the_locate(
+    router: str, vlm_server: VlmServerState
+) -> None:
+    vlm_server.hold = True
+    env = {
+        **os.environ,
+        "LANGNAV_ZENOH_CONNECT": json.dumps([router]),
+        "LANGNAV_VLM_BASE_URL": vlm_server.base_url,
+        "LANGNAV_VLM_INSTANCE": "itest",
+    }
+    proc = subprocess.Popen([sys.executable, "-m", "vlm"], env=env)
+    try:
+        with open_session(ZenohSettings(connect=[router])) as session:
+            bus = ZenohBus(session)
+            try:
+                wait_until(
+                    lambda: bool(bus.alive(keys.alive("vlm"), timeout=1.0)),
+                    timeout=8,
+                    what="the vlm liveliness token",
+                )
+                image = rgb_image(
+                    CODEC, np.zeros((48, 64, 3), np.uint8), {"sec": 1, "nanosec": 0}, "cam"
+                )
+                with ThreadPoolExecutor(max_workers=1) as pool:
+                    pending = pool.submit(
+                        bus.query,
+                        keys.vlm_locate(),
+                        CODEC.encode(image),
+                        attachment=encode(LocateQuery(request_id="r7", text="Reach the door")),
+                        timeout=20.0,
+                    )
+                    assert vlm_server.wait_in_flight(1, timeout=10)
+                    bus.publish(keys.vlm_cancel("r7"), b"", reliable=True)
+                    [reply] = pending.result(timeout=10)
+            finally:
+                bus.close()
+        assert not reply.ok
+        assert decode(ServiceError, reply.payload).error.code is ErrorCode.INTERRUPTED
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=10) == 0
     finally:

@@ -42,8 +42,12 @@ class VlmSettings(BaseSettings):
     retry_backoff_max_s: float = Field(default=8.0, ge=0)
     """Longest delay between attempts, also the cap on a server's ``Retry-After``."""
     retry_window_s: float = Field(default=20.0, ge=0)
-    """No retry starts later than this after the call began: with ``timeout_s`` it keeps a
-    failing call inside the coordinator's ``vlm_timeout_s`` (60 s by default)."""
+    """No retry starts later than this after the locate began: a server that fails slowly is
+    given up on with its own error, not at the deadline."""
+    deadline_s: float = Field(default=50.0, gt=0)
+    """Every locate is answered within this (waiting for a slot, every attempt and delay
+    included): keep it below the coordinator's ``vlm_timeout_s`` (60 s by default), so its
+    wait never ends before the answer."""
     max_in_flight: int = Field(default=4, ge=1)
     """How many VLM calls may be under way at once; further requests wait for a slot."""
     queue_timeout_s: float = Field(default=10.0, ge=0)

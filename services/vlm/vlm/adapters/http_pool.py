@@ -6,7 +6,9 @@ the vlm proxy is the busiest Python process when many robots ask at once. What i
 httpx: a pool of persistent connections, a connect timeout apart from the per-operation
 timeout, TLS with the system's trust store, ``HTTP(S)_PROXY`` / ``NO_PROXY`` from the
 environment, and errors that tell a failed connect or a dropped connection (worth retrying)
-from a server that is slow to answer (not worth it).
+from a server that is slow to answer (not worth it). A call can be abandoned from another
+thread (``post(abort=…)``): its socket is shut down, which ends a blocked send or read at once
+and tells the server the answer is no longer wanted.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import base64
 import http.client
 import json
 import select
+import socket
 import ssl
 import threading
 import time
@@ -22,7 +25,10 @@ import urllib.parse
 import urllib.request
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
+
+from vlm.adapters.abort import Abort, AbortReason
 
 
 class HttpError(Exception):
@@ -43,6 +49,14 @@ class ProxyRefused(HttpError):
 
 class ReadTimeout(HttpError):
     """Connected, but a send or a read did not complete within the timeout."""
+
+
+class Aborted(HttpError):
+    """The call was abandoned (``Abort.fire``) before its response was complete."""
+
+    def __init__(self, reason: AbortReason) -> None:
+        super().__init__(f"abandoned ({reason})")
+        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -148,11 +162,16 @@ class HttpPool:
         self._idle: list[http.client.HTTPConnection] = []
         self._closed = False
 
-    def post(self, body: bytes) -> HttpResponse:
-        """POST ``body``; return the whole response, or raise an ``HttpError``."""
+    def post(self, body: bytes, *, abort: Abort | None = None) -> HttpResponse:
+        """POST ``body``; return the whole response, or raise an ``HttpError``.
+
+        When ``abort`` fires, the exchange under way ends at once with ``Aborted`` (a connect
+        under way first runs to its own timeout).
+        """
+        abort = abort or Abort()
         conn, reused = self._checkout()
         try:
-            response = self._exchange(conn, body)
+            response = self._abortable(conn, body, abort)
         except _Stale as exc:
             conn.close()
             if not reused:
@@ -162,7 +181,7 @@ class HttpPool:
             # Anything later is left to the caller's retries, with their backoff and bounds.
             conn = self._connect()
             try:
-                response = self._exchange(conn, body)
+                response = self._abortable(conn, body, abort)
             except _Stale as again:
                 conn.close()
                 raise Disconnected(str(again)) from again
@@ -230,6 +249,26 @@ class HttpPool:
         conn.sock.settimeout(self._timeout_s)  # http.client has set TCP_NODELAY
         return conn
 
+    def _abortable(
+        self, conn: http.client.HTTPConnection, body: bytes, abort: Abort
+    ) -> HttpResponse:
+        """Run the exchange with ``abort`` shutting the socket down; raise ``Aborted`` if it did."""
+        sock = conn.sock
+        assert sock is not None  # checked out connections are connected
+        try:
+            with abort.hooked(partial(_shut_down, sock)):
+                if abort.reason is not None:
+                    raise Aborted(abort.reason)
+                response = self._exchange(conn, body)
+        except (HttpError, _Stale):
+            # Whatever the shut-down socket made the exchange raise, abandonment is the cause.
+            if abort.reason is not None:
+                raise Aborted(abort.reason) from None
+            raise
+        if abort.reason is not None:  # fired as the answer completed: the socket is dead
+            raise Aborted(abort.reason)
+        return response
+
     def _exchange(self, conn: http.client.HTTPConnection, body: bytes) -> HttpResponse:
         try:
             conn.request("POST", self._route.target, body=body, headers=self._headers)
@@ -277,6 +316,14 @@ def _still_open(conn: http.client.HTTPConnection) -> bool:
         return not poller.poll(0)
     except (OSError, ValueError):
         return False
+
+
+def _shut_down(sock: socket.socket) -> None:
+    """End a blocked send or read on ``sock`` from another thread (its owner closes it)."""
+    try:
+        sock.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass  # already closed or never connected: nothing is blocked on it
 
 
 def _describe(exc: BaseException) -> str:

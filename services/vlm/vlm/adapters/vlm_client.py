@@ -6,6 +6,13 @@ Anything else — a 4xx, a read timeout (the server is busy with it; asking agai
 load), an unreadable answer — fails at once. Delays double from ``retry_backoff_s``, are
 jittered down to half (so clients that failed together do not retry together), are capped at
 ``retry_backoff_max_s`` and stretched to a server's ``Retry-After`` within that cap.
+
+Every locate ends within ``deadline_s`` of its start, whatever it is waiting on (a slot, a
+retry's delay, the server), and any locate can be abandoned (``locate(abort=…)``): a queued
+one never reaches the server, one in flight has its connection closed, freeing its slot.
+Errors name the true cause: ``vlm_timeout`` when the server is slower than a bound,
+``vlm_unavailable`` when it cannot be reached, drops the connection or answers 5xx (or any
+other HTTP error), ``vlm_bad_answer`` when its answer is unreadable.
 """
 
 from __future__ import annotations
@@ -18,7 +25,9 @@ from types import TracebackType
 from typing import Any, Self
 
 from shared.messages import ErrorCode, LocateResult
+from vlm.adapters.abort import Abort, AbortReason, Deadlines
 from vlm.adapters.http_pool import (
+    Aborted,
     ConnectFailed,
     Disconnected,
     HttpError,
@@ -58,8 +67,11 @@ class VlmClient:
             connect_timeout_s=settings.connect_timeout_s,
             max_idle=settings.max_in_flight,
         )
-        self._slots = threading.BoundedSemaphore(settings.max_in_flight)
-        self._closed = threading.Event()
+        self._slots = _Slots(settings.max_in_flight)
+        self._deadlines = Deadlines()
+        self._lock = threading.Lock()
+        self._calls: set[Abort] = set()
+        self._closed = False
         self._random = random.Random()
 
     def __enter__(self) -> Self:
@@ -74,43 +86,88 @@ class VlmClient:
         self.close()
 
     def close(self) -> None:
-        """Stop waiting between retries and close the connection pool."""
-        self._closed.set()
+        """Abandon the calls under way and close the connection pool."""
+        with self._lock:
+            self._closed = True
+            calls = list(self._calls)
+        for abort in calls:
+            abort.fire(AbortReason.CLOSED)
+        self._deadlines.close()
         self._http.close()
 
-    def locate(self, frame: Frame, text: str) -> LocateResult:
-        """Ask the VLM which object in ``frame`` (H×W×3 RGB, or encoded) ``text`` refers to."""
+    def locate(self, frame: Frame, text: str, *, abort: Abort | None = None) -> LocateResult:
+        """Ask the VLM which object in ``frame`` (H×W×3 RGB, or encoded) ``text`` refers to.
+
+        ``abort`` abandons the call from another thread (``AbortReason.CANCELED``: raises
+        ``INTERRUPTED``); it also fires at the call's deadline.
+        """
         settings = self._settings
-        call = prepare_call(self._config, frame, text)
-        if not self._slots.acquire(timeout=settings.queue_timeout_s):
-            raise VlmError(
-                ErrorCode.BUSY,
-                f"VLM proxy busy: {settings.max_in_flight} calls in flight for "
-                f"{settings.queue_timeout_s:g} s",
-            )
+        abort = abort or Abort()
+        started = time.monotonic()
+        with self._lock:
+            if self._closed:
+                abort.fire(AbortReason.CLOSED)
+            self._calls.add(abort)
         try:
-            start = time.perf_counter()
-            data = self._post(call.body)
-            server_time_s = time.perf_counter() - start
+            if abort.reason is not None:  # cancelled before it came: not even encoded
+                raise self._abandoned(abort.reason)
+            with self._deadlines.watch(abort, started + settings.deadline_s):
+                call = prepare_call(self._config, frame, text)
+                self._take_slot(abort, started)
+                try:
+                    start = time.perf_counter()
+                    data = self._post(call.body, abort, started)
+                    server_time_s = time.perf_counter() - start
+                finally:
+                    self._slots.release()
         finally:
-            self._slots.release()
+            with self._lock:
+                self._calls.discard(abort)
         return finish_call(self._config, call, data, server_time_s)
 
-    def _post(self, body: bytes) -> Any:
+    def _take_slot(self, abort: Abort, started: float) -> None:
+        """Wait for one of the ``max_in_flight`` slots, or raise why there was none."""
+        settings = self._settings
+        if self._slots.acquire(abort, timeout=settings.queue_timeout_s):
+            return
+        if abort.reason is None or abort.reason is AbortReason.DEADLINE:
+            waited = time.monotonic() - started
+            raise VlmError(
+                ErrorCode.BUSY,
+                f"VLM proxy busy: {settings.max_in_flight} calls in flight for {waited:.3g} s",
+            )
+        raise self._abandoned(abort.reason)
+
+    def _abandoned(self, reason: AbortReason) -> VlmError:
+        settings = self._settings
+        if reason is AbortReason.CANCELED:
+            return VlmError(
+                ErrorCode.INTERRUPTED, "the locate was abandoned: its request was cancelled"
+            )
+        if reason is AbortReason.DEADLINE:
+            return VlmError(
+                ErrorCode.VLM_TIMEOUT,
+                f"VLM server at {settings.base_url} did not answer within the locate deadline "
+                f"of {settings.deadline_s:g} s",
+            )
+        return VlmError(ErrorCode.VLM_UNAVAILABLE, "the VLM client was closed")
+
+    def _post(self, body: bytes, abort: Abort, started: float) -> Any:
         """POST ``body``, retrying retryable failures; return the decoded JSON response."""
         attempts = self._settings.max_retries + 1
-        started = time.monotonic()
         for attempt in range(1, attempts + 1):
             retry_after: float | None = None
             try:
-                response = self._http.post(body)
+                response = self._http.post(body, abort=abort)
+            except Aborted as exc:
+                raise self._abandoned(exc.reason) from None
             except _RETRYABLE_ERRORS as exc:
                 error = self._unreachable(exc)
             except ProxyRefused as exc:
                 raise self._unreachable(exc) from exc
             except ReadTimeout as exc:
                 raise VlmError(
-                    ErrorCode.VLM_UNAVAILABLE,
+                    ErrorCode.VLM_TIMEOUT,
                     f"VLM server at {self._settings.base_url} did not answer within "
                     f"{self._settings.timeout_s:g} s",
                 ) from exc
@@ -125,7 +182,10 @@ class VlmClient:
                     raise error
                 retry_after = _retry_after(response)
             delay = self._delay(attempt, retry_after)
-            late = time.monotonic() - started + delay > self._settings.retry_window_s
+            # A retry that could only start past the deadline would end as a timeout and hide
+            # the failure that made it.
+            resumes = time.monotonic() + delay - started
+            late = resumes > min(self._settings.retry_window_s, self._settings.deadline_s)
             if attempt == attempts or late:
                 if attempt > 1:
                     error = VlmError(error.code, f"{error.message} (after {attempt} attempts)")
@@ -137,8 +197,9 @@ class VlmClient:
                 error.message,
                 delay,
             )
-            if self._closed.wait(delay):
-                raise VlmError(ErrorCode.VLM_UNAVAILABLE, "the VLM client was closed")
+            if abort.wait(delay):
+                assert abort.reason is not None
+                raise self._abandoned(abort.reason)
         raise AssertionError("unreachable: the loop returns or raises")
 
     def _delay(self, attempt: int, retry_after: float | None) -> float:
@@ -165,6 +226,38 @@ class VlmClient:
                 ErrorCode.VLM_BAD_ANSWER,
                 f"VLM server sent a non-JSON response: {response.text[:BODY_QUOTE_CHARS]!r}",
             ) from None
+
+
+class _Slots:
+    """At most ``size`` calls at once; a wait for a slot ends early when its call is abandoned."""
+
+    def __init__(self, size: int) -> None:
+        self._free = size
+        self._changed = threading.Condition()
+
+    def acquire(self, abort: Abort, *, timeout: float) -> bool:
+        """Take a slot within ``timeout`` s; False if none came or ``abort`` fired first."""
+        deadline = time.monotonic() + timeout
+        with abort.hooked(self._wake), self._changed:
+            while self._free == 0 and abort.reason is None:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._changed.wait(remaining)
+            if abort.reason is not None:
+                return False
+            self._free -= 1
+            return True
+
+    def release(self) -> None:
+        """Give a slot back."""
+        with self._changed:
+            self._free += 1
+            self._changed.notify()
+
+    def _wake(self) -> None:
+        with self._changed:
+            self._changed.notify_all()
 
 
 def _retryable_status(status: int) -> bool:
