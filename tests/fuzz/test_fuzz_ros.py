@@ -14,6 +14,7 @@ import math
 import struct
 import tracemalloc
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -95,11 +96,11 @@ def plain_values(store: Any, typename: str) -> st.SearchStrategy[dict[str, Any]]
         if kind == 1:
             fields[name] = _base(detail[0])
         elif kind == 2:
-            fields[name] = st.deferred(lambda detail=detail: plain_values(store, detail))
+            fields[name] = st.deferred(partial(plain_values, store, detail))
         else:
             (inner_kind, inner), size = detail
             if inner_kind == 2:
-                item = st.deferred(lambda inner=inner: plain_values(store, inner))
+                item = st.deferred(partial(plain_values, store, inner))
             else:
                 item = _base(inner[0])
             if kind == 3:
@@ -212,7 +213,7 @@ def test_valid_payloads_round_trip_byte_for_byte(
 def test_any_payload_decodes_or_is_a_value_error(typename: str, data: st.DataObject) -> None:
     cdr = data.draw(payloads(typename))
     for codec in CODECS.values():
-        outcome(lambda codec=codec: within_memory(lambda: codec.decode(cdr, typename), cdr))
+        outcome(partial(within_memory, partial(codec.decode, cdr, typename), cdr))
 
 
 # ---------------------------------------------------------------- writers and readers agree
@@ -609,7 +610,7 @@ def test_the_coordinators_tf_intake_gives_a_finite_transform_or_a_tf_error(
     buffer = TfBuffer()
     frames = set()
     for cdr in samples:
-        ok, items = outcome(lambda cdr=cdr: ros.read_tf(cdr))
+        ok, items = outcome(partial(ros.read_tf, cdr))
         for stamp, parent, child, translation, rotation in items if ok else []:
             try:
                 buffer.add_parts(stamp, parent, child, translation, rotation, static=static)

@@ -120,17 +120,19 @@ _reply = st.text(
 ).map(str.strip)
 _numbers = st.integers(-2000, 4000) | st.floats(-2000, 4000, allow_nan=False)
 _box = st.tuples(_numbers, _numbers, _numbers, _numbers)
+Written = tuple[str, list[tuple[str, tuple[Any, ...]]], str, bool]
+"""An answer as written: target, objects (label, box numbers, int or float), reply, found."""
 
 
 @st.composite
-def answers(draw: st.DrawFn) -> tuple[str, list[tuple[str, tuple[float, ...]]], str, bool]:
+def answers(draw: st.DrawFn) -> Written:
     """Return a target, its objects (label, box), a reply and ``found``."""
     target = draw(_label)
     objects = draw(st.lists(st.tuples(_label | st.just(target), _box), max_size=3))
     return target, objects, draw(_reply), draw(st.booleans())
 
 
-def _written(answer: tuple[str, list[Any], str, bool], how: str, key: str) -> str:
+def _written(answer: Written, how: str, key: str) -> str:
     target, objects, reply, found = answer
     value = {
         "target": target,
@@ -161,9 +163,7 @@ def _written(answer: tuple[str, list[Any], str, bool], how: str, key: str) -> st
     how=st.sampled_from(["json", "fenced", "unclosed", "python", "think", "internvl"]),
     key=st.sampled_from(["bbox_2d", "box_2d", "bbox", "box"]),
 )
-def test_an_answer_reads_back_as_written(
-    answer: tuple[str, list[tuple[str, tuple[float, ...]]], str, bool], how: str, key: str
-) -> None:
+def test_an_answer_reads_back_as_written(answer: Written, how: str, key: str) -> None:
     target, objects, reply, found = answer
     got = parse_answer(_written(answer, how, key))
     assert got.target == target
