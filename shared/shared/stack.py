@@ -453,7 +453,8 @@ class Stack:
             log.info("%s exited (%s); held down, not restarting it", name, how)
             return
         if policy is None or self.failed.is_set():
-            log.warning("%s exited (%s); not restarting it (restarts are off)", name, how)
+            why = "restarts are off" if policy is None else "the stack gave up"
+            log.warning("%s exited (%s); not restarting it (%s)", name, how, why)
             return
         exits = self._exits.setdefault(name, deque())
         exits.append(now)
