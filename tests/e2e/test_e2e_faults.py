@@ -735,6 +735,34 @@ def test_vlm_killed_while_locating_fails_vlm_unavailable_at_once(
     wait_until(lambda: _health(http)["status"] == "ok", timeout=30, what="/health ok again")
 
 
+@pytest.mark.parametrize(
+    ("service", "code"),
+    [("vlm", ErrorCode.VLM_UNAVAILABLE), ("navigator", ErrorCode.NAVIGATION_UNAVAILABLE)],
+)
+def test_a_request_needing_a_dead_service_ends_at_once_saying_so(
+    stack: Stack, obs: Observer, http: httpx.Client, service: str, code: ErrorCode
+) -> None:
+    stack.kill(service, restart=False)
+    wait_until(
+        lambda: not obs.bus.alive(keys.alive(service), timeout=1.0),
+        timeout=15,
+        what=f"the {service}'s token gone",
+    )
+    try:
+        request_id = _submit_over_bus(obs)
+        accepted = obs.stage(request_id, RequestStage.ACCEPTED, timeout=10)
+        end = obs.terminal(request_id, timeout=20)
+        assert end.stage is RequestStage.FAILED and end.error is not None, end
+        assert end.error.code is code, end.error
+        took = end.stamp - accepted.stamp
+        assert took < 5.0, f"{took:.1f} s to say that {service} is not running"
+        assert_truthful(obs, end)
+        assert _dist(obs.pose(), START) < STILL_M
+        assert_one_end(obs, _record(http, request_id), end)
+    finally:
+        stack.restart(service)
+
+
 def test_vlm_killed_while_locating_then_cancel_ends_canceled(
     stack: Stack, obs: Observer, http: httpx.Client, slow: SlowVlm
 ) -> None:
