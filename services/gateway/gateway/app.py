@@ -366,13 +366,25 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         if identity is not None:
             await ChatSession(websocket, robot, client, gate, identity).run()
 
-    @app.websocket("/{path:path}")
-    async def no_such_socket(websocket: WebSocket, path: str) -> None:
+    async def no_such_socket(websocket: WebSocket) -> None:
         """Explain an unknown websocket path (else: a bare HTTP 403 to the handshake)."""
         await websocket.accept()
         error = ApiError(ErrorCode.NOT_FOUND, f"no websocket at {safe_path(websocket.scope)}")
         await websocket.send_text(ErrorFrame(error=error.info).model_dump_json())
         await websocket.close(code=4000 + error.status, reason=error.info.code.value)
+
+    # A route for every other path, ahead of the /static mount (which takes HTTP only) ...
+    app.add_api_websocket_route("/{path:path}", no_such_socket)
+    # ... and the router's fallback for what no route pattern matches (a decoded newline).
+    http_not_found = app.router.default
+
+    async def unmatched(scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "websocket":
+            await no_such_socket(WebSocket(scope, receive, send))
+        else:
+            await http_not_found(scope, receive, send)
+
+    app.router.default = unmatched
 
     @app.get("/", include_in_schema=False)
     async def page() -> FileResponse:

@@ -13,6 +13,7 @@ import os
 import string
 from collections.abc import Iterator
 from typing import Any
+from urllib.parse import quote
 
 import pytest
 import schemathesis
@@ -20,6 +21,7 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from starlette.websockets import WebSocketDisconnect
 
 from gateway.app import create_app
 from gateway.config import GatewaySettings
@@ -150,3 +152,24 @@ def test_chat_socket_answers_every_frame_and_stays_open(
                     assert answer["error"]["code"] == "unknown_request", answer
                     break
                 _check_frame(answer)
+
+
+@FUZZ
+@given(
+    segment=st.text(max_size=300) | st.sampled_from(["..", "%2e%2e", "..%2F", "bot1", "bot9"]),
+    tail=st.sampled_from(["/chat", "/chat/", "/chat/x", "", "/requests"]),
+)
+def test_chat_socket_explains_any_path(fuzz_client: TestClient, segment: str, tail: str) -> None:
+    path = "/api/v1/robots/" + quote(segment, safe="%.") + tail
+    with fuzz_client.websocket_connect(path, headers={"Authorization": f"Bearer {KEY}"}) as ws:
+        if segment == "bot1" and tail == "/chat":
+            ws.send_json({"type": "cancel", "request_id": "sentinel", "ref": "s"})
+            assert receive_frame(ws)["ref"] == "s"
+            return
+        frame = receive_frame(ws)
+        assert frame["type"] == "error", (path, frame)
+        assert frame["error"]["code"] in {"not_found", "invalid_request", "unknown_robot"}, frame
+        assert len(frame["error"]["message"]) < 300
+        with pytest.raises(WebSocketDisconnect) as closed:
+            receive_frame(ws)
+        assert closed.value.code in (4404, 4422)

@@ -39,6 +39,8 @@ ODD_PATHS = [
     "/api/v1/robots/bot1/requests/..%2F..%2Fx",
     "/api/v1/robots/%2e%2e/requests/x",
     "/api/v1/robots/bot1%00/requests/x",
+    "/api/v1/robots/%0A/requests",
+    "/api/v1/robots/bot1/requests/x%0D%0A",
     "/static/..%2F..%2Fgateway%2Fapp.py",
     "/static/%2e%2e/%2e%2e/pyproject.toml",
 ]
@@ -141,7 +143,17 @@ def test_bad_frames_get_error_frames_and_the_request_stream_lives_on(client, coo
     assert len(coordinator.submissions) == 1
 
 
-@pytest.mark.parametrize("path", ["/api/v1/robots/..%2F/chat", "/api/v1/nothing", "/"])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/api/v1/robots/..%2F/chat",
+        "/api/v1/nothing",
+        "/",
+        "/static/app.js",
+        "/api/v1/robots/%0A/chat/",  # a newline: no route pattern matches it
+        "/static/%0A",
+    ],
+)
 def test_an_unknown_socket_path_is_explained(client, recv, path):
     with client.websocket_connect(path) as ws:
         error = recv(ws)
