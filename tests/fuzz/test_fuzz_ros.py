@@ -89,6 +89,11 @@ def _base(name: str) -> st.SearchStrategy[Any]:
     return st.integers(low, high)
 
 
+def _deferred(store: Any, typename: str) -> st.SearchStrategy[dict[str, Any]]:
+    # Deferred: message types nest, and the values of each are built only when drawn.
+    return st.deferred(lambda: plain_values(store, typename))
+
+
 def plain_values(store: Any, typename: str) -> st.SearchStrategy[dict[str, Any]]:
     """Return a strategy of plain values (:meth:`ros.RosCodec.build` input) for ``typename``."""
     fields: dict[str, st.SearchStrategy[Any]] = {}
@@ -96,11 +101,11 @@ def plain_values(store: Any, typename: str) -> st.SearchStrategy[dict[str, Any]]
         if kind == 1:
             fields[name] = _base(detail[0])
         elif kind == 2:
-            fields[name] = st.deferred(partial(plain_values, store, detail))
+            fields[name] = _deferred(store, detail)
         else:
             (inner_kind, inner), size = detail
             if inner_kind == 2:
-                item = st.deferred(partial(plain_values, store, inner))
+                item = _deferred(store, inner)
             else:
                 item = _base(inner[0])
             if kind == 3:

@@ -163,6 +163,9 @@ def _written(answer: Written, how: str, key: str) -> str:
     how=st.sampled_from(["json", "fenced", "unclosed", "python", "think", "internvl"]),
     key=st.sampled_from(["bbox_2d", "box_2d", "bbox", "box"]),
 )
+@example(answer=("a", [("a", (0, 0, 5, 5))], "", True), how="internvl", key="box").via(
+    'an empty "Reply:" took the next line as the reply'
+)
 def test_an_answer_reads_back_as_written(answer: Written, how: str, key: str) -> None:
     target, objects, reply, found = answer
     got = parse_answer(_written(answer, how, key))

@@ -89,16 +89,16 @@ _CLOSERS = {"{": "}", "[": "]"}
 # A string literal (kept as is) or a JavaScript literal outside strings (made Python).
 _JS_LITERAL = re.compile(r"(\"(?:\\.|[^\"\\])*\"|'(?:\\.|[^'\\])*')|\b(true|false|null)\b")
 _PYTHON_OF = {"true": "True", "false": "False", "null": "None"}
-# No part of these may scan past where its match must end (a tag's content has no "<", a line's
-# prefix no newline, a line's text is taken whole and stripped after): on a run of one
-# character (a model stuck on a token) a lazy scan to the end from every start cost the
-# square of the answer's length, ~30 s for 64 kB of newlines.
+# No part of these may scan past where its match must end (a tag's content has no "<", a line
+# stays on its line, its text is taken whole and stripped after): on a run of one character
+# (a model stuck on a token) a lazy scan to the end from every start cost the square of the
+# answer's length, ~30 s for 64 kB of newlines; and an empty "Reply:" took the next line.
 _REF_BOX = re.compile(r"(?:<ref>([^<]*)</ref>\s*)?<box>([^<]*)</box>", re.IGNORECASE)
 _TARGET_LINE = re.compile(
-    r"^(?:[^\S\n]|[*#-])*target\**\s*:\**\s*(.*)$", re.MULTILINE | re.IGNORECASE
+    r"^(?:[^\S\n]|[*#-])*target\**[^\S\n]*:\**[^\S\n]*(.*)$", re.MULTILINE | re.IGNORECASE
 )
 _REPLY_LINE = re.compile(
-    r"^(?:[^\S\n]|[*#-])*reply\**\s*:\**\s*(.*)$", re.MULTILINE | re.IGNORECASE
+    r"^(?:[^\S\n]|[*#-])*reply\**[^\S\n]*:\**[^\S\n]*(.*)$", re.MULTILINE | re.IGNORECASE
 )
 
 
