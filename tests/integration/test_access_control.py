@@ -22,11 +22,11 @@ import pytest
 import zenoh
 
 from shared import access, keys
-from shared.bus import Query, Sample
+from shared.bus import Query, Sample, fetch_latched
 from shared.health import host_instance_prefix, probe
 from shared.settings import RobotConfig, ZenohSettings
 from shared.stack import free_port, port_open, wait_until
-from shared.zenoh_bus import ZenohBus, open_session
+from shared.zenoh_bus import ZenohBus, open_session, zenoh_config
 
 ROBOTS = [RobotConfig(name="bot1"), RobotConfig(name="bot2")]
 BOT1 = access.robot_keys(ROBOTS[0])
@@ -449,3 +449,50 @@ def test_a_container_healthcheck_works_as_its_own_service(
     finally:
         token.close()
     assert probe(service, zenoh_settings=deployment.settings(service), timeout=0.5) != []
+
+
+def test_a_bridge_style_publisher_reaches_the_coordinator_and_its_cache_answers(
+    deployment: Deployment,
+) -> None:
+    # zenoh-bridge-ros2dds routes a topic with a declared AdvancedPublisher (a latched one with a
+    # cache and publisher detection) and reads DDS only while it hears of a matching subscriber.
+    import zenoh.ext
+
+    conf = zenoh_config(deployment.settings("bridge-bot1"))
+    conf.insert_json5("timestamping/enabled", "true")  # the bridge runs with it on
+    got: list[Sample] = []
+    arrived = threading.Event()
+
+    def on_sample(sample: Sample) -> None:
+        got.append(sample)
+        arrived.set()
+
+    with zenoh.open(conf) as bridge:
+        latched = zenoh.ext.declare_advanced_publisher(
+            bridge,
+            BOT1.tf_static,
+            cache=zenoh.ext.CacheConfig(max_samples=1),
+            publisher_detection=True,
+        )
+        images = bridge.declare_publisher(BOT1.images[0])
+        matched = threading.Event()
+        listener = images.declare_matching_listener(
+            lambda status: matched.set() if status.matching else None
+        )
+        try:
+            latched.put(b"latest")  # before anyone listens: only the cache has it
+            coordinator = deployment.bus(access.COORDINATOR)
+            [reply] = fetch_latched(coordinator, BOT1.tf_static, timeout=3)
+            assert (reply.key, reply.payload) == (BOT1.tf_static, b"latest")
+            handle = coordinator.subscribe(BOT1.images[0], on_sample)
+            try:
+                assert matched.wait(5), "the bridge never heard of the coordinator's subscriber"
+                images.put(b"frame")
+                assert arrived.wait(5) and got[0].payload == b"frame"
+            finally:
+                handle.close()
+        finally:
+            # zenoh's stubs lack these types
+            listener.undeclare()  # type: ignore[no-untyped-call]
+            images.undeclare()  # type: ignore[no-untyped-call]
+            latched.undeclare()  # type: ignore[no-untyped-call]
