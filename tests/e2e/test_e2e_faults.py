@@ -1021,3 +1021,8 @@ def test_a_stuck_robot_s_recoveries_are_reported_then_its_abort(
             assert_one_end(observer, record, end)
         finally:
             observer.close()
+        logs = stuck.config.log_dir
+    # Stopped cleanly: no handler of the simulated VLM server left stuck (issue 13, item 6).
+    assert logs is not None
+    sim_log = (logs / "sim_robot.log").read_text(errors="replace")
+    assert "did not stop within" not in sim_log, sim_log[-3000:]
