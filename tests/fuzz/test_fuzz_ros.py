@@ -145,7 +145,9 @@ def mangled(draw: st.DrawFn, cdr: bytes) -> bytes:
             big = draw(st.sampled_from([0xFFFFFFFF, 0x7FFFFFFF, 0x01000000, 0x00010000, 255]))
             data[at : at + 4] = struct.pack(draw(st.sampled_from(["<I", ">I"])), big)
         elif how == "header":
-            data[:4] = draw(st.sampled_from([b"\x00\x00", b"\x00\x01", b"\x00\x02", b"\x01\x00"]))
+            # Another representation (a byte order the body was not written in, PL_CDR, XCDR2)
+            # and any options.
+            data[:2] = draw(st.sampled_from([b"\x00\x00", b"\x00\x01", b"\x00\x02", b"\x01\x00"]))
             data[2:4] = draw(st.binary(min_size=2, max_size=2))
         elif how == "splice":
             data[at:at] = draw(st.binary(min_size=1, max_size=8))
