@@ -1,8 +1,16 @@
 """Run the simulator: ``python -m sim_robot`` (or ``langnav-sim-robot``)."""
 
+# ruff: noqa: E402 - the BLAS setting below must come before numpy is first imported
 from __future__ import annotations
 
 import logging
+import os
+
+# One OpenBLAS thread (unless set otherwise), read when numpy loads it: the simulator's products
+# are small (the VLM server's sentence embedder), and on a loaded machine each threaded
+# product waited for its threads to get a core: the embedder's warm-up took 50-64 s instead
+# of 2-3 s, and the first request outlived the vlm proxy's 30 s.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from shared.runtime import wait_for_stop
 from shared.settings import configure_logging

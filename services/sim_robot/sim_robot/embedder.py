@@ -192,7 +192,10 @@ class SentenceEmbedder:
         if seq > self._position.shape[0]:
             raise ValueError(f"sequence length {seq} exceeds {self._position.shape[0]} positions")
         x = self._word[input_ids] + self._position[:seq][None] + self._token_type[token_type_ids]
-        x = _layer_norm(x, self._emb_ln_w, self._emb_ln_b, self._eps)
+        # One row per token of the whole batch: each linear layer is one matrix product, not
+        # one per sentence. Under CPU contention every threaded OpenBLAS product waits for its
+        # threads to get a core; per-sentence products made a warm-up take minutes.
+        x = _layer_norm(x, self._emb_ln_w, self._emb_ln_b, self._eps).reshape(batch * seq, -1)
         head_dim = self.dim // self._heads
         scale = np.float32(1.0 / np.sqrt(head_dim))
         # Masked keys get the most negative float, as transformers does, so padding weighs 0.
@@ -205,13 +208,13 @@ class SentenceEmbedder:
             scores -= scores.max(axis=-1, keepdims=True)
             probs = np.exp(scores)
             probs /= probs.sum(axis=-1, keepdims=True)
-            ctx = (probs @ v).transpose(0, 2, 1, 3).reshape(batch, seq, self.dim)
+            ctx = (probs @ v).transpose(0, 2, 1, 3).reshape(batch * seq, self.dim)
             attn = ctx @ layer.attn_out_w + layer.attn_out_b
             x = _layer_norm(attn + x, layer.attn_ln_w, layer.attn_ln_b, self._eps)
             hidden = gelu((x @ layer.inter_w + layer.inter_b).astype(np.float32))
             ffn = hidden @ layer.out_w + layer.out_b
             x = _layer_norm(ffn + x, layer.out_ln_w, layer.out_ln_b, self._eps)
-        summed = (x * mask[:, :, None]).sum(axis=1)
+        summed = (x.reshape(batch, seq, self.dim) * mask[:, :, None]).sum(axis=1)
         pooled = summed / np.maximum(mask.sum(axis=1, keepdims=True), 1e-9)
         norms = np.linalg.norm(pooled, axis=1, keepdims=True)
         result: FloatArray = (pooled / np.maximum(norms, 1e-12)).astype(np.float32)

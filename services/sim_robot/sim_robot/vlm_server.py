@@ -402,6 +402,8 @@ class TargetChooser:
         self._builtin = DEFAULT_DESCRIPTIONS if settings.builtin_descriptions else {}
         self._cache: dict[str, FloatArray] = {}
         self._lock = threading.Lock()
+        self._embedding = threading.Lock()
+        """Held while missing labels are embedded, so they are embedded once."""
 
     def _phrases(self, label: str) -> list[str]:
         spoken = _spoken(label)
@@ -416,17 +418,28 @@ class TargetChooser:
         return phrases
 
     def class_embeddings(self, labels: Sequence[str]) -> dict[str, FloatArray]:
-        """Return each label's phrase embeddings (rows), computing and caching missing ones."""
+        """Return each label's phrase embeddings (rows), computing and caching missing ones.
+
+        A request that comes while the warm-up embeds the labels waits for its result rather
+        than embedding them all again beside it: on a loaded machine the two computations
+        slowed each other down until the first request outlived the client's timeout. The
+        wait is bounded by that computation (pure numpy, no I/O).
+        """
         with self._lock:
-            missing = [lb for lb in dict.fromkeys(labels) if lb not in self._cache]
-        if missing:
-            phrases = [self._phrases(lb) for lb in missing]
-            flat = self._embedder().encode([p for ps in phrases for p in ps])
-            start = 0
+            cached = {lb: self._cache[lb] for lb in labels if lb in self._cache}
+        if len(cached) == len(set(labels)):
+            return cached
+        with self._embedding:
             with self._lock:
-                for label, ps in zip(missing, phrases, strict=True):
-                    self._cache[label] = flat[start : start + len(ps)]
-                    start += len(ps)
+                missing = [lb for lb in dict.fromkeys(labels) if lb not in self._cache]
+            if missing:
+                phrases = [self._phrases(lb) for lb in missing]
+                flat = self._embedder().encode([p for ps in phrases for p in ps])
+                start = 0
+                with self._lock:
+                    for label, ps in zip(missing, phrases, strict=True):
+                        self._cache[label] = flat[start : start + len(ps)]
+                        start += len(ps)
         with self._lock:
             return {lb: self._cache[lb] for lb in labels}
 

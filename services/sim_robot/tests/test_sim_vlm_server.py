@@ -6,6 +6,7 @@ import base64
 import inspect
 import io
 import json
+import threading
 from typing import Any
 
 import numpy as np
@@ -380,6 +381,33 @@ def test_warm_up_embeds_every_label_a_request_is_matched_against(
     broken = TargetChooser(lambda: 1 / 0, VlmServerSettings())
     broken.warm_up(["mailbox"])
     assert "warming up the target chooser failed" in caplog.text
+
+
+def test_a_request_during_the_warm_up_waits_for_it_instead_of_embedding_again() -> None:
+    encoded: list[list[str]] = []
+    changed = threading.Condition()
+
+    class Counting:
+        def encode(self, texts: list[str]) -> np.ndarray:
+            with changed:
+                encoded.append(list(texts))
+                changed.notify_all()
+                if len(encoded) == 1:
+                    # The warm-up's batch: held until the request has come, and a while
+                    # longer, in which the request must not embed the labels itself.
+                    changed.wait_for(lambda: len(encoded) >= 2, timeout=10.0)
+                    changed.wait_for(lambda: len(encoded) >= 3, timeout=0.5)
+            return get_embedder().encode(texts)
+
+    chooser = TargetChooser(lambda: Counting(), VlmServerSettings())
+    warm_up = threading.Thread(target=chooser.warm_up, args=(["mailbox"],))
+    warm_up.start()
+    with changed:
+        assert changed.wait_for(lambda: len(encoded) == 1, timeout=10.0)
+    choice = chooser.choose("Go to the mailbox", [])
+    warm_up.join(timeout=10.0)
+    assert choice.target == "mailbox"
+    assert len(encoded) == 2 and encoded[1] == ["Go to the mailbox"]
 
 
 @pytest.mark.parametrize(
