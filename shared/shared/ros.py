@@ -541,8 +541,11 @@ def depth_image(
 
 
 def intrinsics_from_camera_info(info: Any) -> CameraIntrinsics:
-    """Read fx, fy, cx, cy from a CameraInfo's K matrix."""
+    """Read fx, fy, cx, cy from a CameraInfo's K matrix (``ValueError`` if not finite)."""
     k = [float(v) for v in info.k]
+    if not all(math.isfinite(k[i]) for i in (0, 2, 4, 5)):
+        # JSON has no NaN: the intrinsics would reach grounding as null.
+        raise ValueError(f"camera_info K {k} has non-finite focal lengths or centre")
     return CameraIntrinsics(
         width=int(info.width),
         height=int(info.height),

@@ -36,7 +36,7 @@ from grounding.adapters.maps import read_grid
 from navigator import core as nav
 from shared import action, ros
 from shared.geometry import box_region
-from shared.messages import BBox, Point3, Quaternion, Transform, decode, encode
+from shared.messages import BBox, CameraIntrinsics, Point3, Quaternion, Transform, decode, encode
 from shared.settings import RosDistro
 
 FUZZ = settings.get_profile("langnav-fuzz")
@@ -640,8 +640,15 @@ def test_the_coordinators_tf_intake_gives_a_finite_transform_or_a_tf_error(
             assert math.sqrt(q.x**2 + q.y**2 + q.z**2 + q.w**2) == pytest.approx(1.0)
 
 
+def _camera_info(k: list[float]) -> bytes:
+    codec = CODECS[RosDistro.JAZZY]
+    return codec.encode(codec.build(ros.CAMERA_INFO, {"width": 640, "height": 480, "k": k}))
+
+
 @FUZZ
 @given(cdr=payloads(ros.CAMERA_INFO))
+@example(cdr=_camera_info([500.0, 0, math.nan, 0, 500.0, 240.0, 0, 0, 1])).via("cx of NaN")
+@example(cdr=_camera_info([math.inf, 0, 320.0, 0, 500.0, 240.0, 0, 0, 1])).via("fx of inf")
 def test_camera_info_gives_intrinsics_or_a_value_error(cdr: bytes) -> None:
     codec = CODECS[RosDistro.JAZZY]
     ok, intrinsics = outcome(
@@ -649,6 +656,8 @@ def test_camera_info_gives_intrinsics_or_a_value_error(cdr: bytes) -> None:
     )
     if ok:
         assert intrinsics.width > 0 and intrinsics.height > 0 and intrinsics.fx > 0
+        # The intrinsics travel on in every GoalQuery: JSON must carry them.
+        assert decode(CameraIntrinsics, encode(intrinsics)) == intrinsics
 
 
 @st.composite
