@@ -195,7 +195,11 @@ def test_bad_requests_get_clear_4xx_errors(running: tuple[Case, Stack]) -> None:
     with httpx.Client(base_url=stack.config.gateway_url, timeout=10) as client:
         bad = [
             client.post("/api/v1/robots/bot1/requests", json={"text": "   "}),
-            client.post("/api/v1/robots/bot1/requests", content=b'{"text": "Reach'),
+            client.post(
+                "/api/v1/robots/bot1/requests",
+                content=b'{"text": "Reach',
+                headers={"Content-Type": "application/json"},
+            ),
             client.post("/api/v1/robots/bot1/requests", json={"txt": "Reach the person"}),
             client.post("/api/v1/robots/nobody/requests", json={"text": "Reach the person"}),
             client.get("/api/v1/robots/bot1/requests/unknown-id"),
