@@ -17,7 +17,7 @@ import pkgutil
 from typing import Any
 
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from shared.boxes import BoxConvention, BoxFrame
@@ -97,6 +97,8 @@ _answer_like = st.lists(st.sampled_from(_PIECES) | st.text(max_size=4), max_size
 @example(content="Target: a\nReply: a" + " " * (MAX_ANSWER_CHARS - 30) + "b")
 @example(content="<box>" * (MAX_ANSWER_CHARS // 5))
 @example(content="<ref>" * (MAX_ANSWER_CHARS // 5 - 1) + "<box>")
+# A string left open, with escaped quotes in it: each was a new string's start.
+@example(content='["' + '\\"' * (MAX_ANSWER_CHARS // 2 - 2) + "]")
 # A loose literal tried from each of 64 openings of 64 kB: seconds, before a budget bounded it.
 @example(content="[" * 64 + "1," * (MAX_ANSWER_CHARS // 2 - 40) + "]x")
 @example(content="Target: 'chair'  \nReply: \"Here.\"  \n<ref>chair</ref><box>[1, 2, 3, 4]</box>")
@@ -115,8 +117,9 @@ def test_any_answer_text_is_an_answer_or_a_bad_answer(content: str) -> None:
 _label = st.text(st.sampled_from("abcdefghij "), min_size=1, max_size=12).filter(
     lambda s: s.strip() == s and s.strip() not in ("", "none", "null")
 )
+# No "<" (a tag), "`" (a fence) or line break (InternVL's reply is one line).
 _reply = st.text(
-    st.characters(exclude_characters="<`'\"\\\n\r", exclude_categories=["Cs", "Cc"]), max_size=30
+    st.characters(exclude_characters="<`\n\r", exclude_categories=["Cs", "Cc"]), max_size=30
 ).map(str.strip)
 _numbers = st.integers(-2000, 4000) | st.floats(-2000, 4000, allow_nan=False)
 _box = st.tuples(_numbers, _numbers, _numbers, _numbers)
@@ -168,6 +171,8 @@ def _written(answer: Written, how: str, key: str) -> str:
 )
 def test_an_answer_reads_back_as_written(answer: Written, how: str, key: str) -> None:
     target, objects, reply, found = answer
+    # InternVL's reply line loses quotes around it.
+    assume(how != "internvl" or reply == reply.strip("\"'"))
     got = parse_answer(_written(answer, how, key))
     assert got.target == target
     assert got.reply == reply

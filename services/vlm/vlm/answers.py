@@ -86,8 +86,12 @@ _ANSWER_KEYS = frozenset({"target", "found", "reply", "objects", *BOX_KEYS})
 _FENCE = re.compile(r"```[A-Za-z0-9_-]*[ \t]*\n?(.*?)(?:```|\Z)", re.DOTALL)
 _THINK = re.compile(r"<think>.*?(?:</think>|\Z)", re.DOTALL | re.IGNORECASE)
 _CLOSERS = {"{": "}", "[": "]"}
-# A string literal (kept as is) or a JavaScript literal outside strings (made Python).
-_JS_LITERAL = re.compile(r"(\"(?:\\.|[^\"\\])*\"|'(?:\\.|[^'\\])*')|\b(true|false|null)\b")
+# A string literal (kept as is) or a JavaScript literal outside strings (made Python). A string
+# left open runs to the end (the literal cannot parse anyway): tried again from each escaped
+# quote inside it, a failing string cost the square of its length (seconds for 16 kB).
+_JS_LITERAL = re.compile(
+    r"(\"(?:\\.?|[^\"\\])*(?:\"|\Z)|'(?:\\.?|[^'\\])*(?:'|\Z))|\b(true|false|null)\b"
+)
 _PYTHON_OF = {"true": "True", "false": "False", "null": "None"}
 # No part of these may scan past where its match must end (a tag's content has no "<", a line
 # stays on its line, its text is taken whole and stripped after): on a run of one character
