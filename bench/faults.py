@@ -15,7 +15,10 @@ put back at its start pose first; the fault lands mid-drive (or while the VLM an
 - ``vlm-kill-cancel``: kill -9 vlm while ``locating``, then cancel;
 - ``sim-pause``: SIGSTOP the simulator for 8 s, then SIGCONT;
 - ``estimate-only``: a ``navigate: false`` request while the robot drives;
-- ``flood``: ``--flood`` submissions as fast as one client sends them (each preempts the last).
+- ``flood``: ``--flood`` submissions as fast as one client sends them (each preempts the last);
+- ``fresh-stack``: ``--fresh`` stacks started back to back with every setting at its default,
+  one request each as soon as it is up (and whether the simulator stopped with a thread or a
+  VLM handler stuck).
 
 The VLM server is the simulated one behind a proxy that speaks the same OpenAI-compatible
 protocol and holds every answer back 3 s during the ``vlm-*`` kinds and 1 s during the flood
@@ -592,6 +595,28 @@ def report(outcomes: list[Outcome], order: list[str]) -> None:
             print(f"     {kind:<24} {told}")
 
 
+def stack_config(logs: Path, vlm_port: int, env: dict[str, str]) -> StackConfig:
+    """A stack of ROBOT at START on free loopback ports, its logs and journal in ``logs``."""
+    return StackConfig(
+        router_port=free_port(),
+        gateway_port=free_port(),
+        vlm_server_port=vlm_port,
+        log_dir=logs,
+        env={
+            "LANGNAV_SIM_WORLD": WORLD,
+            "LANGNAV_SIM_START_POSES": json.dumps(
+                {ROBOT: {"x": START.x, "y": START.y, "yaw": START.yaw}}
+            ),
+            "LANGNAV_SIM_SPEED": str(SPEED),
+            # This stack's own: no request of another run restored into it.
+            "LANGNAV_COORDINATOR_JOURNAL_PATH": str(logs / "journal.sqlite3"),
+            **env,
+        },
+        # Every round kills something: the stack must not give up on it.
+        restart=RestartPolicy(max_restarts=100, window_s=600.0, backoff_s=0.5),
+    )
+
+
 @contextmanager
 def fault_stack() -> Iterator[tuple[Stack, SlowVlm]]:
     """The stack the faults run on, its VLM server behind a SlowVlm."""
@@ -600,27 +625,11 @@ def fault_stack() -> Iterator[tuple[Stack, SlowVlm]]:
         SlowVlm(f"http://127.0.0.1:{vlm_port}/v1") as vlm,
         tempfile.TemporaryDirectory(prefix="langnav-faults-") as logs,
     ):
-        stack = Stack(
-            StackConfig(
-                router_port=free_port(),
-                gateway_port=free_port(),
-                vlm_server_port=vlm_port,
-                log_dir=Path(logs),
-                env={
-                    "LANGNAV_SIM_WORLD": WORLD,
-                    "LANGNAV_SIM_START_POSES": json.dumps(
-                        {ROBOT: {"x": START.x, "y": START.y, "yaw": START.yaw}}
-                    ),
-                    "LANGNAV_SIM_SPEED": str(SPEED),
-                    "LANGNAV_VLM_BASE_URL": vlm.base_url,
-                    "LANGNAV_COORDINATOR_STALL_TIMEOUT_S": str(STALL_S),
-                    # This stack's own: no request of another run restored into it.
-                    "LANGNAV_COORDINATOR_JOURNAL_PATH": str(Path(logs) / "journal.sqlite3"),
-                },
-                # Every round kills something: the stack must not give up on it.
-                restart=RestartPolicy(max_restarts=100, window_s=600.0, backoff_s=0.5),
-            )
-        )
+        env = {
+            "LANGNAV_VLM_BASE_URL": vlm.base_url,
+            "LANGNAV_COORDINATOR_STALL_TIMEOUT_S": str(STALL_S),
+        }
+        stack = Stack(stack_config(Path(logs), vlm_port, env))
         try:
             stack.start(timeout=150)
             yield stack, vlm
@@ -631,12 +640,52 @@ def fault_stack() -> Iterator[tuple[Stack, SlowVlm]]:
             stack.stop()
 
 
+def fresh_stacks(count: int) -> list[Outcome]:
+    """Start ``count`` stacks back to back (every setting at its default) and send each one
+    request as soon as it is up; say how many stopped with a thread or handler stuck."""
+    outcomes: list[Outcome] = []
+    stuck = 0
+    for _ in range(count):
+        with tempfile.TemporaryDirectory(prefix="langnav-fresh-") as logs:
+            stack = Stack(stack_config(Path(logs), free_port(), {}))
+            try:
+                stack.start(timeout=150)
+                watch = Watch(stack)
+                try:
+                    request_id = uuid.uuid4().hex
+                    sent = time.monotonic()
+                    query_model(
+                        watch.bus,
+                        keys.requests(ROBOT),
+                        SubmitReply,
+                        encode(SubmitRequest(text=TEXT, request_id=request_id)),
+                        timeout=10.0,
+                        service="coordinator",
+                    )
+                    outcome = Outcome("fresh-stack", request_id)
+                    settle(watch, request_id, outcome, sent)
+                    outcomes.append(outcome)
+                finally:
+                    watch.close()
+            finally:
+                stack.stop()
+            sim_log = (Path(logs) / "sim_robot.log").read_text(errors="replace")
+            stuck += "did not stop within" in sim_log
+    print(
+        f"   fresh stacks: {count}, stopped with a simulator thread or VLM handler stuck: {stuck}"
+    )
+    return outcomes
+
+
 def main() -> None:
     """Run every fault kind ``--rounds`` times and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--flood", type=int, default=200, help="submissions in a flood")
     parser.add_argument("--kinds", nargs="+", help="fault kinds to run (default: all)")
+    parser.add_argument(
+        "--fresh", type=int, default=2, help="fresh stacks started back to back, one request each"
+    )
     args = parser.parse_args()
     header(
         "faults: kill -9, a router outage, a paused simulator, a flood; truth and ends",
@@ -663,11 +712,12 @@ def main() -> None:
             for kind in order:
                 for _ in range(args.rounds if kind != "flood" else 1):
                     rounds[kind]()
-            report(bench.outcomes, order)
             restarts = ", ".join(f"{n} x{c}" for n, c in sorted(stack.restarts.items()))
-            print(f"   restarts by the stack: {restarts or 'none'}")
         finally:
             watch.close()
+    outcomes = bench.outcomes + fresh_stacks(args.fresh)
+    report(outcomes, [*order, "fresh-stack"])
+    print(f"   restarts by the stack: {restarts or 'none'}")
 
 
 if __name__ == "__main__":
