@@ -30,12 +30,13 @@ from dataclasses import dataclass
 ROOT = "langnav/v1"
 ANY = "*"
 
-_CHUNK = re.compile(r"^[A-Za-z0-9_.-]+$")
+_CHUNK = re.compile(r"[A-Za-z0-9_.-]+")
 
 
 def chunk(value: str) -> str:
     """Check that ``value`` is one plain key chunk (no ``/``, wildcards or ``$``)."""
-    if value != ANY and not _CHUNK.match(value):
+    # fullmatch: "$" would let a final newline through, into logs and records.
+    if value != ANY and not _CHUNK.fullmatch(value):
         raise ValueError(f"not a valid key chunk: {value!r}")
     return value
 
