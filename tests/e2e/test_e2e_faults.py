@@ -334,14 +334,15 @@ def slow() -> Iterator[SlowVlm]:
 
 
 @contextmanager
-def running(tmp: pytest.TempPathFactory, env: dict[str, str]) -> Iterator[Stack]:
+def running(
+    tmp: pytest.TempPathFactory, env: dict[str, str], *, vlm_server_port: int | None = None
+) -> Iterator[Stack]:
     """A stack of ROBOT on the simulator at START, with ``env`` added; logs shown on failure."""
-    vlm_port = env.pop("VLM_SERVER_PORT", None)
     running = Stack(
         StackConfig(
             router_port=free_port(),
             gateway_port=free_port(),
-            vlm_server_port=int(vlm_port) if vlm_port else free_port(),
+            vlm_server_port=vlm_server_port or free_port(),
             log_dir=tmp.mktemp("fault-logs"),
             env={
                 "LANGNAV_SIM_WORLD": WORLD,
@@ -379,11 +380,10 @@ def stack(slow: SlowVlm, tmp_path_factory: pytest.TempPathFactory) -> Iterator[S
     vlm_port = free_port()
     slow.upstream = f"http://127.0.0.1:{vlm_port}/v1"
     env = {
-        "VLM_SERVER_PORT": str(vlm_port),
         "LANGNAV_VLM_BASE_URL": slow.base_url,
         "LANGNAV_COORDINATOR_STALL_TIMEOUT_S": str(STALL_S),
     }
-    with running(tmp_path_factory, env) as up:
+    with running(tmp_path_factory, env, vlm_server_port=vlm_port) as up:
         yield up
 
 
