@@ -256,3 +256,15 @@ def test_any_text_is_a_submit_request_or_a_validation_error(text: str) -> None:
         return
     assert 1 <= len(request.text) <= m.MAX_TEXT_LENGTH
     assert request.text == request.text.strip()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=ValidationError,
+    reason="open contract question: decode takes NaN, Infinity and 1e400, encode writes them as "
+    "null, which decode refuses (allow_inf_nan=False on Model would refuse them at the source)",
+)
+@pytest.mark.parametrize("number", ["NaN", "Infinity", "1e400"])
+def test_a_message_with_a_non_finite_number_survives_a_relay(number: str) -> None:
+    message = m.decode(m.Point3, f'{{"x": {number}, "y": 0}}')
+    assert m.decode(m.Point3, m.encode(message)).model_dump_json() == message.model_dump_json()
