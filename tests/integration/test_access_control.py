@@ -496,3 +496,16 @@ def test_a_bridge_style_publisher_reaches_the_coordinator_and_its_cache_answers(
             listener.undeclare()  # type: ignore[no-untyped-call]
             images.undeclare()  # type: ignore[no-untyped-call]
             latched.undeclare()  # type: ignore[no-untyped-call]
+
+
+@pytest.mark.parametrize("config", ["missing.json5", "broken.json5"])
+def test_the_python_router_refuses_a_bad_configuration_clearly(tmp_path: Path, config: str) -> None:
+    (tmp_path / "broken.json5").write_text('{ access_control: { enabled: "yes" } }')
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LANGNAV_")}
+    env["LANGNAV_ROUTER_CONFIG"] = str(tmp_path / config)
+    env["LANGNAV_ROUTER_LISTEN"] = f'["tcp/127.0.0.1:{free_port()}"]'
+    done = subprocess.run(
+        [sys.executable, "-m", "shared.router"], env=env, capture_output=True, text=True, timeout=30
+    )
+    assert done.returncode == 1
+    assert "cannot start the Zenoh router" in done.stderr and "Traceback" not in done.stderr
