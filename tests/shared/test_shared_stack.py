@@ -219,3 +219,42 @@ def test_make_run_restarts_a_crash_then_gives_up_and_stops_everything(tmp_path: 
         for child in children:
             if _state(child) not in (None, "Z"):
                 os.kill(child, signal.SIGKILL)
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(180)
+def test_ctrl_c_stops_make_run_cleanly_and_restarts_nothing(tmp_path: Path) -> None:
+    log = tmp_path / "launcher.log"
+    command = [
+        sys.executable,
+        "-m",
+        "shared.stack",
+        f"--router-port={free_port()}",
+        f"--gateway-port={free_port()}",
+        f"--vlm-server-port={free_port()}",
+        f"--restart-backoff={BACKOFF_S}",
+    ]
+    with open(log, "wb") as out:
+        # A group of its own, as a terminal's: Ctrl-C reaches the launcher and every child.
+        launcher = subprocess.Popen(
+            command, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+        )
+    children: list[int] = []
+    try:
+        _wait_for_line(log, "langnav is up", launcher, timeout=120)
+        children = _children(launcher.pid)
+        os.killpg(launcher.pid, signal.SIGINT)
+        code = launcher.wait(timeout=60)
+        text = log.read_text(errors="replace")
+        assert code == 0, text[-3000:]
+        said = [line for line in text.splitlines() if "langnav.stack" in line]
+        assert said and not [line for line in said if "restart" in line], said
+        for child in children:
+            assert _reaped(child), f"{_cmdline(child)} is still {_state(child)}"
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait(timeout=10)
+        for child in children:
+            if _state(child) not in (None, "Z"):
+                os.kill(child, signal.SIGKILL)
