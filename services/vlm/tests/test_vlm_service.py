@@ -18,7 +18,8 @@ from shared import keys
 from shared.bus import BusError, InMemoryBus, query_model
 from shared.messages import ErrorCode, LocateQuery, LocateResult, encode
 from shared.ros import RosCodec, compressed_image, depth_image, rgb_image
-from vlm.adapters.locate_service import serve_locate
+from vlm.adapters.abort import AbortReason
+from vlm.adapters.locate_service import Cancellations, serve_locate
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
 
@@ -230,3 +231,15 @@ def test_a_cancel_on_a_key_that_names_no_request_is_ignored(
     bus.publish(f"{keys.vlm_cancel('r1').rsplit('/', 1)[0]}/not an id", b"")
     assert "not a request id" in caplog.text
     assert locate(bus, rgb_payload()).found
+
+
+def test_cancellations_forget_each_locate_when_it_ends() -> None:
+    cancellations = Cancellations()
+    with cancellations.track("r1") as first, cancellations.track("r1") as second:
+        assert cancellations.cancel("r1") == 2
+        assert first.reason is second.reason is AbortReason.CANCELED
+    with cancellations.track("r2") as abort:
+        assert abort.reason is None
+    assert cancellations.cancel("r2") == 0  # it ended: nothing left to abandon
+    with cancellations.track("r2") as late:
+        assert late.reason is AbortReason.CANCELED  # but a late one for r2 is refused
