@@ -455,9 +455,9 @@ def write_deployment(
         for robot in robots:
             password = read_password(password_file(folder, bridge_identity(robot.name)))
             bridge = bridge_config(bridge_base, robot, password)
-            path = bridge_file(folder, robot)
-            path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
-            _write(path, json.dumps(bridge, indent=2) + "\n")
+            target = bridge_file(folder, robot)
+            target.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+            _write(target, json.dumps(bridge, indent=2) + "\n")
     return path
 
 

@@ -70,7 +70,12 @@ def test_a_compressed_colour_is_read_where_the_robot_publishes_it() -> None:
 
 
 def test_the_router_configuration_is_valid_zenoh(tmp_path: Path) -> None:
-    path = access.write_deployment(tmp_path, ROBOTS, simulator=True, listen=["tcp/127.0.0.1:7447"])
+    bridge = README.parent / "deploy" / "bridge" / "bridge.json5"
+    path = access.write_deployment(
+        tmp_path, ROBOTS, simulator=True, listen=["tcp/127.0.0.1:7447"], bridge_base=bridge
+    )
+    assert path == tmp_path / access.ROUTER_CONFIG
+    assert (tmp_path / "bridge-bot1.json5").is_file()
     conf = zenoh.Config.from_file(str(path))
     acl = json.loads(conf.get_json("access_control"))
     assert acl["enabled"] and acl["default_permission"] == "deny"
