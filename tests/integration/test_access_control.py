@@ -9,7 +9,9 @@ subscriber or queryable of the identity that owns the key, so a refusal is the r
 
 from __future__ import annotations
 
+import json
 import os
+import random
 import subprocess
 import sys
 import threading
@@ -509,3 +511,42 @@ def test_the_python_router_refuses_a_bad_configuration_clearly(tmp_path: Path, c
     )
     assert done.returncode == 1
     assert "cannot start the Zenoh router" in done.stderr and "Traceback" not in done.stderr
+
+
+@pytest.mark.timeout(90)
+def test_the_real_bridge_gets_in_with_its_generated_configuration_only(
+    deployment: Deployment, bridge_binary: str, tmp_path: Path
+) -> None:
+    # What compose's bridge runs: bridge.json5 plus bot1's credentials (make zenoh-access).
+    base = Path(__file__).resolve().parents[2] / "deploy" / "bridge" / "bridge.json5"
+    robot = ROBOTS[0]
+    password = access.password_file(deployment.secrets, "bridge-bot1").read_text().strip()
+    generated = tmp_path / "bridge-bot1.json5"
+    generated.write_text(json.dumps(access.bridge_config(base, robot, password)))
+    env = {**os.environ, "ROS_DISTRO": "jazzy", "RUST_LOG": "warn"}
+    tools = deployment.bus(access.TOOLS)
+
+    def run_bridge(config: Path) -> subprocess.Popen[bytes]:
+        command = [bridge_binary, "-c", str(config), "--namespace", "/bot1"]
+        command += ["--connect", deployment.endpoint, "--domain", str(random.randrange(100, 200))]
+        command += ["--cfg", "plugins/ros2dds/ros_localhost_only:true"]
+        return subprocess.Popen(
+            command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+
+    refused = run_bridge(base)
+    try:
+        assert refused.wait(timeout=30) != 0  # no credentials: it cannot join and exits
+    finally:
+        refused.kill()
+    admitted = run_bridge(generated)
+    try:
+        wait_until(
+            lambda: bool(tools.alive(access.BRIDGE_ROUTES, timeout=0.5)),
+            timeout=30,
+            what="the bridge's liveliness token",
+        )
+        assert admitted.poll() is None
+    finally:
+        admitted.terminate()
+        admitted.wait(timeout=10)
