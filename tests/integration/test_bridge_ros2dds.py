@@ -1,10 +1,10 @@
 """zenoh-bridge-ros2dds between langnav and a ROS 2 robot on plain DDS (no ROS installed).
 
 Needs our bridge build: ``make test`` builds it when missing (``make bridge``) and passes it as
-LANGNAV_BRIDGE; a bare ``pytest`` without it skips these tests. The robot side is made of ROS 2 nodes on DDS as
-rmw_cyclonedds_cpp makes them (``sim_robot.adapters.dds``: ``rt/`` topics, ``rq/``/``rr/``
-services with the 16-byte request header, ``pkg::msg::dds_::Type_`` names, XCDR1, the
-``ros_discovery_info`` publication the bridge routes by): a bare node publishing two topics,
+LANGNAV_BRIDGE; a bare ``pytest`` without it skips these tests. The robot side is made of ROS 2
+nodes on DDS as rmw_cyclonedds_cpp makes them (``sim_robot.adapters.dds``: ``rt/`` topics,
+``rq/``/``rr/`` services with the 16-byte request header, ``pkg::msg::dds_::Type_`` names, XCDR1,
+the ``ros_discovery_info`` publication the bridge routes by): a bare node publishing two topics,
 and the simulator in ``dds`` mode, whose NavigateToPose server the real navigator service drives
 through the bridge. Every payload is real ROS 2 CDR.
 
