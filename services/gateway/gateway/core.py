@@ -51,6 +51,7 @@ _STATUS_OF_CODE: Mapping[ErrorCode, int] = {
     ErrorCode.VLM_UNAVAILABLE: 503,
     ErrorCode.NAVIGATION_UNAVAILABLE: 503,
     ErrorCode.TIMEOUT: 504,
+    ErrorCode.VLM_TIMEOUT: 504,
     ErrorCode.RATE_LIMITED: 429,
 }
 # Any other code a coordinator reports is a failure behind the gateway.
