@@ -415,11 +415,17 @@ def _align4(offset: int) -> int:
 
 
 def _cdr_string_end(body: memoryview, at: int, endian: str) -> int:
-    """Return the offset just past the CDR string at ``at`` (uint32 length, then the bytes)."""
+    """Return the offset just past the CDR string at ``at`` (uint32 length, then the bytes).
+
+    The length counts a final NUL, as rosbags requires: without it a name lost its last
+    character unnoticed.
+    """
     length: int = struct.unpack_from(endian + "I", body, at)[0]
     end = at + 4 + length
     if end > len(body):
         raise IndexError(f"a string of {length} bytes runs past the message")
+    if length == 0 or body[end - 1] != 0:
+        raise IndexError(f"the string at byte {at} has no terminating NUL")
     return end
 
 
@@ -624,7 +630,7 @@ _TF_MIN_BYTES = 72
 def _cdr_string(body: memoryview, at: int, endian: str) -> tuple[str, int]:
     """Return the CDR string at ``at`` (its length counts the final NUL) and the offset after."""
     end = _cdr_string_end(body, at, endian)
-    return bytes(body[at + 4 : max(at + 4, end - 1)]).decode(), end
+    return bytes(body[at + 4 : end - 1]).decode(), end
 
 
 GoalStatusRecord = tuple[bytes, int, int, int]

@@ -324,8 +324,39 @@ def _rosbags_tf(cdr: bytes) -> list[ros.TfRecord]:
     return out
 
 
+def _without_nul(cdr: bytes, text: bytes) -> bytes:
+    """Return ``cdr`` with the NUL that ends the CDR string ``text`` made a letter."""
+    assert text + b"\x00" in cdr
+    return cdr.replace(text + b"\x00", text + b"X", 1)
+
+
+_JAZZY = CODECS[RosDistro.JAZZY]
+_TF_MAP = _JAZZY.encode(
+    ros.tf_message(
+        _JAZZY,
+        [
+            (
+                {"sec": 1, "nanosec": 0},
+                Transform(
+                    parent_frame="map",
+                    child_frame="odom",
+                    translation=Point3(x=1.0, y=0.0),
+                    rotation=Quaternion(),
+                ),
+            )
+        ],
+    )
+)
+_TF_EMPTY_STRING = (
+    b"\x00\x01\x00\x00" + struct.pack("<IiII", 1, 1, 2, 0) + b"\x02\0\0\0a\0" + bytes(62)
+)
+"""A TFMessage whose parent frame has length 0: CDR's empty string is 1 (its NUL)."""
+
+
 @FUZZ
 @given(cdr=payloads(ros.TF_MESSAGE))
+@example(cdr=_without_nul(_TF_MAP, b"map")).via("a name without its NUL lost its last letter")
+@example(cdr=_TF_EMPTY_STRING).via("a string of length 0")
 def test_read_tf_reads_what_rosbags_reads(cdr: bytes) -> None:
     ours = outcome(lambda: within_memory(lambda: ros.read_tf(cdr), cdr))
     theirs = outcome(lambda: _rosbags_tf(cdr))
@@ -391,6 +422,16 @@ def images(draw: st.DrawFn, encodings: list[str] = _ENCODINGS) -> bytes:
 
 
 _image_payloads = st.one_of(images(), images().flatmap(mangled), payloads(ros.IMAGE))
+
+
+@pytest.mark.parametrize("text", [b"cam", b"16UC1"])
+def test_a_crop_refuses_a_string_without_its_nul(text: bytes) -> None:
+    depth = np.ones((2, 3), np.float32)
+    cdr = _JAZZY.encode(ros.depth_image(_JAZZY, depth, {"sec": 1, "nanosec": 0}, "cam", "16UC1"))
+    with pytest.raises(ValueError, match="terminating NUL"):
+        ros.crop_image(_without_nul(cdr, text), (0, 0, 1, 1))
+    with pytest.raises(ValueError, match="terminator"):
+        _JAZZY.decode(_without_nul(cdr, text), ros.IMAGE)
 
 
 @FUZZ
