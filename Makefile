@@ -23,10 +23,12 @@ ZENOH_VERSION := 1.10.2
 export LANGNAV_COMPOSE_CLI ?= $(LANGNAV_CACHE)/bin/docker-compose-$(COMPOSE_VERSION)
 export LANGNAV_ZENOHD ?= $(LANGNAV_CACHE)/zenohd-$(ZENOH_VERSION)/bin/zenohd
 export LANGNAV_BRIDGE ?= $(LANGNAV_CACHE)/bridge-$(ZENOH_VERSION)/bin/langnav-bridge-ros2dds
+# zenohd's REST plugin, beside zenohd (where zenohd looks for plugins): the router image needs it.
+export LANGNAV_ZENOH_REST ?= $(LANGNAV_CACHE)/zenohd-$(ZENOH_VERSION)/bin/libzenoh_plugin_rest.so
 export CARGO_BUILD_JOBS ?= 2
 
 .PHONY: setup run test lint typecheck unit e2e browser fuzz eval bench clean compose-cli compose-check zenohd bridge \
-	zenoh-access up down logs
+	zenoh-access up down logs engine images containers zenoh-rest
 
 $(UV):
 	$(PYTHON) -m venv $(TOOLS)
@@ -62,7 +64,7 @@ browser:
 	  || echo "chromium is not installed: the chat-page test will be skipped"; }
 
 # The real router and bridge are built (once, into the cache) so their tests always run.
-test: lint typecheck browser compose-check zenohd bridge
+test: lint typecheck browser compose-check zenohd bridge containers
 	$(VENV)/bin/pytest
 
 # The fuzzers with a larger budget than make test's few seconds: LANGNAV_FUZZ_EXAMPLES examples
@@ -113,9 +115,10 @@ compose-check: $(LANGNAV_COMPOSE_CLI)
 	done
 
 # On an edge box with Docker: `make up PROFILE=robot`, `make logs [SERVICE=coordinator]`,
-# `make down`. Settings come from .env (copy .env.example first).
+# `make down`. Settings come from .env (copy .env.example first). `docker compose` if the engine's
+# CLI has it, else the Compose CLI built above (the same program, standalone).
 PROFILE ?= sim
-DOCKER_COMPOSE ?= docker compose
+DOCKER_COMPOSE ?= $(if $(shell docker compose version 2>/dev/null),docker compose,$(LANGNAV_COMPOSE_CLI))
 
 # The edge box's Zenoh credentials and access control (docs/security.md), from .env's robots:
 # the router's configuration, its user dictionary, one password per identity (made once and kept;
@@ -128,9 +131,36 @@ zenoh-access: setup
 	  --listen tcp/0.0.0.0:7447 --dictionary /etc/zenoh/secrets/users.txt \
 	  --bridge-config deploy/bridge/bridge.json5 $(if $(filter sim,$(PROFILE)),--simulator)
 
-up: zenoh-access
-	$(DOCKER_COMPOSE) --profile $(PROFILE) up --detach --build --wait
+# A Docker engine: as root, Debian's docker.io is installed and dockerd started when none answers.
+engine:
+	@deploy/images/engine.sh
 
+# The images of PROFILE: the bases (upstream's, or where no registry answers their local stand-ins:
+# deploy/images/bases.sh), then the Python services', one at a time so the first builds the
+# layers they all share and the others reuse them. docker build's cache makes a warm run quick.
+BASES = python zenoh $(if $(filter robot,$(PROFILE)),bridge)
+COMPOSE_BUILD_KEYS := LANGNAV_GATEWAY_API_KEY=$${LANGNAV_GATEWAY_API_KEY:-build} \
+	LANGNAV_VLM_API_KEY=$${LANGNAV_VLM_API_KEY:-build}
+images: engine zenohd zenoh-rest $(if $(filter robot,$(PROFILE)),bridge) \
+	$(if $(filter $(LANGNAV_COMPOSE_CLI),$(DOCKER_COMPOSE)),$(LANGNAV_COMPOSE_CLI))
+	@set -eo pipefail; bases=$$(deploy/images/bases.sh $(BASES)); \
+	  env $$bases $(COMPOSE_BUILD_KEYS) nice -n 10 $(DOCKER_COMPOSE) --profile $(PROFILE) \
+	    --parallel 1 build --quiet
+	@docker image ls --format '{{.Repository}}:{{.Tag}} {{.Size}}' | grep '^langnav/' | sort
+
+# `make test` runs the container e2e (tests/deploy/test_deploy_containers.py) where an engine
+# answers or can be started (root): it builds the images first; elsewhere that test skips.
+containers:
+	@if deploy/images/engine.sh; then $(MAKE) --no-print-directory images PROFILE=sim; \
+	  else echo "no Docker engine: the container e2e test will be skipped"; fi
+
+up: images zenoh-access
+	@set -eo pipefail; bases=$$(deploy/images/bases.sh --check $(BASES)); \
+	  env $$bases $(DOCKER_COMPOSE) --profile $(PROFILE) up --detach --no-build --wait \
+	    --wait-timeout 300
+
+# Stops and removes every container and network `make up` made (the engine keeps running; the
+# coordinator's journal volume stays: `docker compose down -v` forgets it too).
 down:
 	$(DOCKER_COMPOSE) --profile sim --profile robot down --remove-orphans
 
@@ -142,6 +172,17 @@ $(LANGNAV_ZENOHD):
 	nice -n 19 cargo install zenohd --locked --version $(ZENOH_VERSION) --root "$(abspath $(@D)/..)"
 
 zenohd: $(LANGNAV_ZENOHD)
+
+# zenohd's REST plugin (deploy/zenoh-plugin-rest), which the router image's healthcheck needs.
+ZENOH_REST_TARGET_DIR := $(LANGNAV_CACHE)/zenoh-rest-target
+$(LANGNAV_ZENOH_REST): deploy/zenoh-plugin-rest/Cargo.toml deploy/zenoh-plugin-rest/Cargo.lock \
+		deploy/zenoh-plugin-rest/src/lib.rs
+	@echo "building zenohd's REST plugin $(ZENOH_VERSION) (deploy/zenoh-plugin-rest; once, ~6 min)"
+	CARGO_TARGET_DIR="$(ZENOH_REST_TARGET_DIR)" nice -n 19 cargo build --release --locked \
+		--manifest-path deploy/zenoh-plugin-rest/Cargo.toml
+	install -D -m 644 "$(ZENOH_REST_TARGET_DIR)/release/liblangnav_zenoh_plugin_rest.so" "$@"
+
+zenoh-rest: $(LANGNAV_ZENOH_REST)
 
 # Our zenoh-bridge-ros2dds (deploy/bridge): CycloneDDS is built from source by the cyclors crate,
 # with cmake and bindgen (libclang).

@@ -29,13 +29,23 @@ x-python-service: &python-service
     start_period: 60s
     start_interval: 2s
 
+# Every Python service's image: deploy/Dockerfile with SERVICE = its package. The base image is
+# upstream's by default; `make images` (run by `make up`) sets a local stand-in where no
+# registry answers (docs/deploy.md, "Images").
+x-build: &build
+  context: .
+  dockerfile: deploy/Dockerfile
+  target: runtime
+x-build-args: &build-args
+  PYTHON_IMAGE: ${LANGNAV_EDGE_PYTHON_IMAGE:-python:3.11-slim-bookworm}
+
 x-zenoh-client: &zenoh-client
   LANGNAV_ZENOH_CONNECT: '["tcp/router:7447"]'
   LANGNAV_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_password
 
 services:
   router:
-    image: eclipse/zenoh:1.10.2
+    image: ${LANGNAV_EDGE_ZENOH_IMAGE:-eclipse/zenoh:1.10.2}
     # The REST plugin serves the admin space on the container's loopback only, for the healthcheck.
     # router.json5 (generated: shared.access) names /etc/zenoh/secrets/users.txt as its users.
     command: ["-c", "/etc/zenoh/secrets/router.json5", "--rest-http-port", "127.0.0.1:8000"]
@@ -56,7 +66,7 @@ services:
 
   vlm:
     <<: *python-service
-    build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: vlm } }
+    build: { <<: *build, args: { <<: *build-args, SERVICE: vlm } }
     image: langnav/vlm:${LANGNAV_EDGE_TAG:-latest}
     secrets: [{ source: zenoh_vlm, target: zenoh_password }]
     environment:
@@ -77,7 +87,7 @@ services:
 
   grounding:
     <<: *python-service
-    build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: grounding } }
+    build: { <<: *build, args: { <<: *build-args, SERVICE: grounding } }
     image: langnav/grounding:${LANGNAV_EDGE_TAG:-latest}
     secrets: [{ source: zenoh_grounding, target: zenoh_password }]
     environment:
@@ -95,7 +105,7 @@ services:
 
   navigator:
     <<: *python-service
-    build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: navigator } }
+    build: { <<: *build, args: { <<: *build-args, SERVICE: navigator } }
     image: langnav/navigator:${LANGNAV_EDGE_TAG:-latest}
     secrets: [{ source: zenoh_navigator, target: zenoh_password }]
     environment:
@@ -112,7 +122,7 @@ services:
 
   coordinator:
     <<: *python-service
-    build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: coordinator } }
+    build: { <<: *build, args: { <<: *build-args, SERVICE: coordinator } }
     image: langnav/coordinator:${LANGNAV_EDGE_TAG:-latest}
     secrets: [{ source: zenoh_coordinator, target: zenoh_password }]
     depends_on:
@@ -149,7 +159,7 @@ services:
 
   gateway:
     <<: *python-service
-    build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: gateway } }
+    build: { <<: *build, args: { <<: *build-args, SERVICE: gateway } }
     image: langnav/gateway:${LANGNAV_EDGE_TAG:-latest}
     secrets: [{ source: zenoh_gateway, target: zenoh_password }]
     depends_on:
@@ -179,7 +189,7 @@ services:
   sim_robot:
     <<: *python-service
     profiles: ["sim"]
-    build: { context: ., dockerfile: deploy/Dockerfile, target: runtime, args: { SERVICE: sim_robot } }
+    build: { <<: *build, args: { <<: *build-args, SERVICE: sim_robot } }
     image: langnav/sim_robot:${LANGNAV_EDGE_TAG:-latest}
     secrets: [{ source: zenoh_sim_robot, target: zenoh_password }]
     environment:
@@ -210,7 +220,7 @@ services:
   # --- profile robot: zenoh-bridge-ros2dds next to Nav2 (CycloneDDS) ------------------------------
   bridge:
     profiles: ["robot"]
-    image: eclipse/zenoh-bridge-ros2dds:1.10.2
+    image: ${LANGNAV_EDGE_BRIDGE_IMAGE:-eclipse/zenoh-bridge-ros2dds:1.10.2}
     # DDS discovery is UDP multicast on the robot's network: the bridge needs the host's network.
     # It reaches the router through the port published on this host's loopback.
     network_mode: host

@@ -285,6 +285,8 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
             Grant(SIMULATOR, Verb.PUT, tuple(keys.sim_robot_state(r.name) for r in robots)),
             Grant(SIMULATOR, Verb.SUBSCRIBE, (keys.sim_robot_state(),)),
             own_token(SIMULATOR, SIMULATOR),
+            # Its container's healthcheck (shared.health, as this identity) looks for them.
+            Grant(SIMULATOR, Verb.WATCH, (keys.alive(SIMULATOR),)),
             *public_api(TOOLS),
             Grant(TOOLS, Verb.QUERY, (keys.sim_pose(any_robot),)),
             Grant(TOOLS, Verb.SUBSCRIBE, (keys.sim_robot_state(),)),

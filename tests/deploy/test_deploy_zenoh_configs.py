@@ -139,8 +139,17 @@ def test_one_zenoh_version_everywhere() -> None:
     lock = tomllib.loads((repo / "uv.lock").read_text())
     [python] = [p["version"] for p in lock["package"] if p["name"] == "eclipse-zenoh"]
     compose = yaml.safe_load((repo / "compose.yaml").read_text())["services"]
-    assert compose["router"]["image"] == f"eclipse/zenoh:{python}"
-    assert compose["bridge"]["image"] == f"eclipse/zenoh-bridge-ros2dds:{python}"
+    # Upstream's images by default; `make images` may set local stand-ins of the same version.
+    assert compose["router"]["image"] == f"${{LANGNAV_EDGE_ZENOH_IMAGE:-eclipse/zenoh:{python}}}"
+    assert compose["bridge"]["image"] == (
+        f"${{LANGNAV_EDGE_BRIDGE_IMAGE:-eclipse/zenoh-bridge-ros2dds:{python}}}"
+    )
+    bases = (DEPLOY / "images" / "bases.sh").read_text()
+    for image in ("eclipse/zenoh", "langnav/zenoh", "eclipse/zenoh-bridge-ros2dds"):
+        assert f"{image}:{python}" in bases, image
     cargo = tomllib.loads((DEPLOY / "bridge" / "Cargo.toml").read_text())["dependencies"]
     for crate in ("zenoh", "zenoh-plugin-ros2dds"):
         assert cargo[crate]["version"] == f"={python}", crate
+    rest = tomllib.loads((DEPLOY / "zenoh-plugin-rest" / "Cargo.toml").read_text())
+    for crate in ("zenoh", "zenoh-plugin-rest", "zenoh-plugin-trait"):
+        assert rest["dependencies"][crate]["version"] == f"={python}", crate
