@@ -372,6 +372,7 @@ def crop_image(cdr: bytes | memoryview, region: tuple[int, int, int, int]) -> by
     data = body[step_at + 8 : step_at + 8 + size]
     if len(data) < size:
         raise ValueError(f"cannot decode sensor_msgs/msg/Image: {size} data bytes announced")
+    _check_end(body, step_at + 8 + size, IMAGE)
     col0, row0, col1, row1 = region
     if encoding not in _CHANNELS:
         raise ValueError(f"unsupported image encoding {encoding!r}")

@@ -424,6 +424,21 @@ def images(draw: st.DrawFn, encodings: list[str] = _ENCODINGS) -> bytes:
 _image_payloads = st.one_of(images(), images().flatmap(mangled), payloads(ros.IMAGE))
 
 
+@pytest.mark.parametrize("extra", [1, 3, 4, 9])
+def test_a_crop_refuses_bytes_after_the_image_as_rosbags_does(extra: int) -> None:
+    depth = np.ones((2, 3), np.float32)
+    cdr = _JAZZY.encode(ros.depth_image(_JAZZY, depth, {"sec": 1, "nanosec": 0}, "cam", "16UC1"))
+    cdr += b"\x07" * extra
+    if extra <= 3:  # the final alignment may follow
+        _JAZZY.decode(cdr, ros.IMAGE)
+        ros.crop_image(cdr, (0, 0, 1, 1))
+        return
+    with pytest.raises(ValueError, match="size mismatch"):
+        _JAZZY.decode(cdr, ros.IMAGE)
+    with pytest.raises(ValueError, match="bytes after the message"):
+        ros.crop_image(cdr, (0, 0, 1, 1))
+
+
 @pytest.mark.parametrize("text", [b"cam", b"16UC1"])
 def test_a_crop_refuses_a_string_without_its_nul(text: bytes) -> None:
     depth = np.ones((2, 3), np.float32)
