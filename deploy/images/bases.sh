@@ -106,12 +106,12 @@ for base in "$@"; do
       set -- python.Dockerfile ;;
     zenoh)
       name=LANGNAV_EDGE_ZENOH_IMAGE image=eclipse/zenoh:1.10.2 standin=langnav/zenoh:1.10.2
-      set -- zenoh.Dockerfile "${LANGNAV_ZENOHD:?}=zenohd" \
-        "${LANGNAV_ZENOH_REST:?}=libzenoh_plugin_rest.so" ;;
+      set -- zenoh.Dockerfile "${LANGNAV_ZENOHD:-\$LANGNAV_ZENOHD}=zenohd" \
+        "${LANGNAV_ZENOH_REST:-\$LANGNAV_ZENOH_REST}=libzenoh_plugin_rest.so" ;;
     bridge)
       name=LANGNAV_EDGE_BRIDGE_IMAGE image=eclipse/zenoh-bridge-ros2dds:1.10.2
       standin=langnav/zenoh-bridge-ros2dds:1.10.2
-      set -- bridge.Dockerfile "${LANGNAV_BRIDGE:?}=zenoh-bridge-ros2dds" ;;
+      set -- bridge.Dockerfile "${LANGNAV_BRIDGE:-\$LANGNAV_BRIDGE}=zenoh-bridge-ros2dds" ;;
     *) say "unknown base $base (python, zenoh or bridge)"; exit 2 ;;
   esac
   if ! upstream "$image"; then
