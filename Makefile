@@ -177,7 +177,7 @@ zenohd: $(LANGNAV_ZENOHD)
 ZENOH_REST_TARGET_DIR := $(LANGNAV_CACHE)/zenoh-rest-target
 $(LANGNAV_ZENOH_REST): deploy/zenoh-plugin-rest/Cargo.toml deploy/zenoh-plugin-rest/Cargo.lock \
 		deploy/zenoh-plugin-rest/src/lib.rs
-	@echo "building zenohd's REST plugin $(ZENOH_VERSION) (deploy/zenoh-plugin-rest; once, ~6 min)"
+	@echo "building zenohd's REST plugin $(ZENOH_VERSION) (deploy/zenoh-plugin-rest, once)"
 	CARGO_TARGET_DIR="$(ZENOH_REST_TARGET_DIR)" nice -n 19 cargo build --release --locked \
 		--manifest-path deploy/zenoh-plugin-rest/Cargo.toml
 	install -D -m 644 "$(ZENOH_REST_TARGET_DIR)/release/liblangnav_zenoh_plugin_rest.so" "$@"
