@@ -1,8 +1,10 @@
 //! zenoh-bridge-ros2dds for langnav: the `ros2dds` plugin of the zenoh-plugin-ros2dds crate,
 //! linked statically into a Zenoh runtime (router mode unless the configuration says otherwise).
 //!
-//! The flags follow upstream's zenoh-bridge-ros2dds where they overlap (-c, -l, -e, -m, -n, -d),
-//! plus zenohd's `--cfg KEY:VALUE`; each overrides the configuration file. As upstream does, the
+//! The flags follow upstream's zenoh-bridge-ros2dds where they overlap (-c, -l, -e, -m, -n, -d,
+//! --rest-http-port), plus zenohd's `--cfg KEY:VALUE`; each overrides the configuration file. As
+//! upstream, the REST plugin is linked in and runs when configured (`--rest-http-port` or
+//! `plugins/rest`). As upstream does, the
 //! bridge always timestamps publications (the publication cache of TRANSIENT_LOCAL topics needs
 //! them) and serves its admin space (`@/<id>/ros2/**`).
 
@@ -38,6 +40,10 @@ struct Args {
     /// DDS domain of the ROS 2 side.
     #[arg(short, long, env = "ROS_DOMAIN_ID")]
     domain: Option<u32>,
+    /// Serve the admin space over HTTP on this port or address (the REST plugin), e.g.
+    /// `127.0.0.1:8002`.
+    #[arg(long, value_name = "PORT | IP:PORT")]
+    rest_http_port: Option<String>,
     /// Any other configuration value as KEY:JSON5 (repeatable),
     /// e.g. `plugins/ros2dds/ros_localhost_only:true`.
     #[arg(long, value_name = "KEY:VALUE")]
@@ -71,6 +77,9 @@ fn build_config(args: &Args) -> Result<Config, String> {
     }
     if let Some(domain) = args.domain {
         insert(&mut config, "plugins/ros2dds/domain", json!(domain))?;
+    }
+    if let Some(port) = &args.rest_http_port {
+        insert(&mut config, "plugins/rest/http_port", json!(port))?;
     }
     for item in &args.cfg {
         let (key, value) = item
@@ -121,6 +130,9 @@ async fn main() -> ExitCode {
     );
 
     let mut plugins = PluginsManager::static_plugins_only();
+    if config.plugin("rest").is_some() {
+        plugins.declare_static_plugin::<zenoh_plugin_rest::RestPlugin, &str>("rest", true);
+    }
     plugins.declare_static_plugin::<zenoh_plugin_ros2dds::ROS2Plugin, &str>("ros2dds", true);
     let mut runtime = match RuntimeBuilder::new(config)
         .plugins_manager(plugins)
