@@ -210,14 +210,7 @@ class RequestPipeline:
             run.on_stop(lambda: inbox.put(None))
             command = NavigateCommand(request_id=run.request_id, goal=estimate.goal)
             try:
-                accepted = query_model(
-                    self._bus,
-                    keys.navigate(link.name),
-                    NavigateAccepted,
-                    encode(command),
-                    timeout=self._settings.navigate_timeout_s,
-                    service="navigator",
-                )
+                accepted = self._command(link, command)
             except BusError as exc:
                 error = self._navigator_error(exc)
                 if error.code is ErrorCode.STOP_UNCONFIRMED:
@@ -280,6 +273,17 @@ class RequestPipeline:
         link.nav.watch_goal(run.request_id, raw)
         return raw
 
+    def _command(self, link: RobotLink, command: NavigateCommand) -> NavigateAccepted:
+        """Send the navigator a command (a goal, or a goal to adopt); raises BusError."""
+        return query_model(
+            self._bus,
+            keys.navigate(link.name),
+            NavigateAccepted,
+            encode(command),
+            timeout=self._settings.navigate_timeout_s,
+            service="navigator",
+        )
+
     def _adopt(self, link: RobotLink, run: RequestRun) -> bool:
         """Ask a navigator to take over following the request's goal; whether one did."""
         goal = next((e.goal.goal for e in reversed(run.record().events) if e.goal), None)
@@ -287,14 +291,7 @@ class RequestPipeline:
             return False
         command = NavigateCommand(request_id=run.request_id, goal=goal, adopt_goal_id=run.goal_id)
         try:
-            accepted = query_model(
-                self._bus,
-                keys.navigate(link.name),
-                NavigateAccepted,
-                encode(command),
-                timeout=self._settings.navigate_timeout_s,
-                service="navigator",
-            )
+            accepted = self._command(link, command)
         except BusError as exc:
             log.info(
                 "%s: no navigator adopted %s: %s", link.name, run.request_id, exc.error.message
