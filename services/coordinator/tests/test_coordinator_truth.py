@@ -183,3 +183,20 @@ def test_a_goal_that_ended_while_the_coordinator_was_down_ends_as_the_robot_says
     first.links["bot1"].close()
     assert events[-1].stage is S.SUCCEEDED
     assert events[-1].message == "Arrived at the mailbox"
+
+
+def test_an_internal_error_while_driving_is_never_reported_as_stopped(
+    world, robot_action, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from coordinator.adapters.pipeline import RequestPipeline
+
+    def broken(*args: object) -> None:
+        raise RuntimeError("a bug while following")
+
+    monkeypatch.setattr(RequestPipeline, "_follow", broken)
+    navigating(world)
+    events = world.events.wait_terminal("r1")
+    assert events[-1].stage is S.FAILED
+    assert events[-1].error.code is ErrorCode.STOP_UNCONFIRMED
+    assert "may still be moving" in events[-1].message
+    world.navigator.wait_cancel("r1")  # it was asked to stop all the same

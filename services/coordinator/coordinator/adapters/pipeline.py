@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import queue
 import time
+from contextlib import suppress
 
 from coordinator.adapters.robot import NavigatorChange, NavMessage, RobotGoalStatus, RobotLink
 from coordinator.config import CoordinatorSettings
@@ -52,10 +53,27 @@ class RequestPipeline:
             self._run(link, run)
         except Exception:
             log.exception("%s: request %s failed unexpectedly", link.name, run.request_id)
-            if run.stage is RequestStage.NAVIGATING:
-                self._cancel_navigation(link, run)
+            if run.stage is not RequestStage.NAVIGATING:
+                run.fail(
+                    ErrorInfo(
+                        code=ErrorCode.INTERNAL, message="The coordinator hit an internal error"
+                    )
+                )
+                return
+            # The robot may have the goal and nobody follows it any more: ask it to stop, but
+            # do not claim that it did.
+            goal = run.goal_id
+            if not self._cancel_navigation(link, run) and goal is not None:
+                with suppress(ValueError):
+                    link.cancel_at_robot(
+                        goal_id_bytes(goal), timeout=self._settings.nav_cancel_timeout_s
+                    )
             run.fail(
-                ErrorInfo(code=ErrorCode.INTERNAL, message="The coordinator hit an internal error")
+                ErrorInfo(
+                    code=ErrorCode.STOP_UNCONFIRMED,
+                    message="The coordinator hit an internal error while the robot was on its "
+                    "way; it asked the robot to stop but cannot confirm it: it may still be moving",
+                )
             )
 
     def _run(self, link: RobotLink, run: RequestRun) -> None:
