@@ -14,13 +14,14 @@ from contextlib import suppress
 
 from coordinator.adapters.robot import NavigatorChange, NavMessage, RobotGoalStatus, RobotLink
 from coordinator.config import CoordinatorSettings
-from coordinator.core.frames import CaptureError, capture, depth_for_box
+from coordinator.core.frames import Capture, CaptureError, capture, depth_for_box
 from coordinator.core.lifecycle import RequestRun, choose_detection
 from shared import keys
 from shared.action import goal_id_bytes
 from shared.bus import Bus, BusError, Cancellation, query_model
 from shared.messages import (
     CancelReply,
+    Detection,
     ErrorCode,
     ErrorInfo,
     GoalEstimate,
@@ -77,11 +78,25 @@ class RequestPipeline:
             )
 
     def _run(self, link: RobotLink, run: RequestRun) -> None:
+        """The four stages in turn; each returns None once it has ended the request."""
+        view = self._capture(link, run)
+        if view is None:
+            return
+        detection = self._locate(link, run, view)
+        if detection is None:
+            return
+        estimate = self._ground(link, run, view, detection)
+        if estimate is None:
+            return
+        self._drive(link, run, detection, estimate)
+
+    def _capture(self, link: RobotLink, run: RequestRun) -> Capture | None:
+        """Stage ``capturing``: the robot's latest RGB-D pair and its pose in the map."""
         settings = self._settings
         if not run.advance(RequestStage.CAPTURING, "Looking through the robot's camera"):
-            return
+            return None
         try:
-            view = capture(
+            return capture(
                 link.frames,
                 link.tf,
                 map_frame=link.config.map_frame,
@@ -94,10 +109,12 @@ class RequestPipeline:
             )
         except CaptureError as exc:
             run.fail(exc.error)
-            return
+            return None
 
+    def _locate(self, link: RobotLink, run: RequestRun, view: Capture) -> Detection | None:
+        """Stage ``locating``: ask the vlm where the request's target is in the colour image."""
         if not run.advance(RequestStage.LOCATING, "Asking the vision model what you mean"):
-            return
+            return None
         abandon = Cancellation()
         run.on_stop(abandon.cancel)  # a canceled or preempted request frees its thread at once
         try:
@@ -113,7 +130,7 @@ class RequestPipeline:
                         compressed=link.config.color_compressed,
                     )
                 ),
-                timeout=settings.vlm_timeout_s,
+                timeout=self._settings.vlm_timeout_s,
                 service="vlm",
                 cancel=abandon,
             )
@@ -121,9 +138,9 @@ class RequestPipeline:
             if abandon.cancelled:
                 # Nobody wants the answer: let the vlm drop it and free its VLM server slot.
                 self._bus.publish(keys.vlm_cancel(run.request_id), b"", reliable=True)
-                return
+                return None
             run.fail(self._vlm_error(exc))
-            return
+            return None
         if not located.found or not located.detections:
             run.fail(
                 ErrorInfo(
@@ -133,7 +150,7 @@ class RequestPipeline:
                 ),
                 reply=located.reply,
             )
-            return
+            return None
         detection = choose_detection(located.detections)
         if not run.advance(
             RequestStage.GROUNDING,
@@ -141,10 +158,17 @@ class RequestPipeline:
             reply=located.reply,
             detection=detection,
         ):
-            return
+            return None
+        return detection
 
+    def _ground(
+        self, link: RobotLink, run: RequestRun, view: Capture, detection: Detection
+    ) -> GoalEstimate | None:
+        """Stage ``grounding``: the detection's box and depth to a navigation goal in the map."""
         try:
-            depth, offset = depth_for_box(view.pair.depth, detection.bbox, settings.depth_margin_px)
+            depth, offset = depth_for_box(
+                view.pair.depth, detection.bbox, self._settings.depth_margin_px
+            )
         except ValueError as exc:
             run.fail(
                 ErrorInfo(
@@ -152,7 +176,7 @@ class RequestPipeline:
                     message=f"The robot's depth image is unusable: {exc}",
                 )
             )
-            return
+            return None
         if view.base_in_map is None:
             log.warning(
                 "%s: no %s in %s at the image stamp; grounding measures from the camera",
@@ -161,7 +185,7 @@ class RequestPipeline:
                 link.config.map_frame,
             )
         try:
-            estimate = query_model(
+            return query_model(
                 self._bus,
                 keys.grounding_goal(),
                 GoalEstimate,
@@ -173,18 +197,23 @@ class RequestPipeline:
                         bbox=detection.bbox,
                         intrinsics=view.intrinsics,
                         camera_to_map=view.camera_to_map,
-                        method=settings.grounding_method,
+                        method=self._settings.grounding_method,
                         robot=link.name,
                         robot_position=view.base_in_map,
                         depth_offset=offset,
                     )
                 ),
-                timeout=settings.grounding_timeout_s,
+                timeout=self._settings.grounding_timeout_s,
                 service="grounding",
             )
         except BusError as exc:
             run.fail(exc.error)
-            return
+            return None
+
+    def _drive(
+        self, link: RobotLink, run: RequestRun, detection: Detection, estimate: GoalEstimate
+    ) -> None:
+        """Stage ``navigating``, or success right away when the request only asked for the goal."""
         position = estimate.goal.position
         if not run.navigate:
             run.succeed(
