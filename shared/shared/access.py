@@ -215,6 +215,8 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
             Verb.QUERY,
             (
                 keys.vlm_locate(),
+                keys.vlm_describe(),
+                keys.vlm_choose(),
                 keys.grounding_goal(),
                 keys.navigate(any_robot),
                 keys.nav_cancel(any_robot, keys.ANY),
@@ -238,11 +240,11 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
         ),
         own_token(NAVIGATOR, NAVIGATOR),
         Grant(NAVIGATOR, Verb.WATCH, (keys.alive(keys.ANY),)),
-        # grounding and vlm: one queryable each.
+        # grounding and vlm: their queryables.
         Grant(GROUNDING, Verb.ANSWER, (keys.grounding_goal(),)),
         own_token(GROUNDING, GROUNDING),
         Grant(GROUNDING, Verb.WATCH, (keys.alive(keys.ANY),)),
-        Grant(VLM, Verb.ANSWER, (keys.vlm_locate(),)),
+        Grant(VLM, Verb.ANSWER, (keys.vlm_locate(), keys.vlm_describe(), keys.vlm_choose())),
         Grant(VLM, Verb.SUBSCRIBE, (keys.vlm_cancel(),)),
         own_token(VLM, VLM),
         Grant(VLM, Verb.WATCH, (keys.alive(keys.ANY),)),

@@ -8,7 +8,9 @@ langnav's own keys, all under ``langnav/v1/`` (the public API for other apps)::
     robots/<robot>/requests/<id>/cancel    queryable  (no payload) -> CancelReply
     robots/<robot>/status                  queryable  (no payload) -> RobotStatus
     vlm/locate                             queryable  Image CDR + LocateQuery -> LocateResult
-    vlm/cancel/<id>                        publisher  (no payload): abandon request <id>'s locate
+    vlm/describe                           queryable  Image CDR + DescribeQuery -> SceneDescription
+    vlm/choose                             queryable  ChooseQuery -> ChooseResult
+    vlm/cancel/<id>                        publisher  (no payload): abandon request <id>'s VLM calls
     grounding/goal                         queryable  Image CDR + GoalQuery -> GoalEstimate
     robots/<robot>/navigate                queryable  NavigateCommand -> NavigateAccepted
     robots/<robot>/navigate/<id>/progress  publisher  NavProgress
@@ -98,8 +100,18 @@ def vlm_locate() -> str:
     return f"{ROOT}/vlm/locate"
 
 
+def vlm_describe() -> str:
+    """Return the VLM proxy's describe queryable (what a frame shows)."""
+    return f"{ROOT}/vlm/describe"
+
+
+def vlm_choose() -> str:
+    """Return the VLM proxy's choose queryable (which listed option a request means)."""
+    return f"{ROOT}/vlm/choose"
+
+
 def vlm_cancel(request_id: str = ANY) -> str:
-    """Return where the coordinator says a request's locate is no longer wanted."""
+    """Return where the coordinator says a request's VLM calls are no longer wanted."""
     return f"{ROOT}/vlm/cancel/{chunk(request_id)}"
 
 

@@ -182,6 +182,8 @@ class Detection(Model):
     label: str
     bbox: BBox
     score: float | None = None
+    description: str | None = None
+    """The VLM's short visual words for this instance ("blue mailbox", "small wooden chair")."""
 
 
 class LocateQuery(Model):
@@ -197,11 +199,67 @@ class LocateQuery(Model):
 
 
 class LocateResult(Model):
-    """The VLM's answer: the target's boxes (all matching instances) and a reply for the user."""
+    """The VLM's answer: the target's boxes (all visible instances) and a reply for the user.
+
+    The VLM sees the RGB image only: ``detections`` come in no depth order, and distance words
+    (nearest, farthest) are for the caller to judge from depth.
+    """
 
     found: bool
     target: str | None = None
     detections: list[Detection] = Field(default_factory=list)
+    reply: str
+    model: str
+    server_time_s: float = Field(ge=0.0)
+    selected: int | None = Field(default=None, ge=0)
+    """Index into ``detections`` of the instance the request's words pick by what the image
+    shows (left/right, colour, size, "next to X"); 0 when there is one; None when several are
+    visible and nothing in the words picks one."""
+    unmet: str | None = None
+    """An attribute the request asks for that no visible instance has, in words for the user
+    ("the mailbox I can see is blue, not red"); ``found`` stays True, ``selected`` is None."""
+
+    @model_validator(mode="after")
+    def _selected_in_range(self) -> Self:
+        if self.selected is not None and self.selected >= len(self.detections):
+            raise ValueError(
+                f"selected is {self.selected} but there are {len(self.detections)} detections"
+            )
+        return self
+
+
+class DescribeQuery(Model):
+    """Ask the VLM proxy what a frame shows (payload: ``sensor_msgs/Image`` CDR).
+
+    ``compressed``: the payload is a ``sensor_msgs/CompressedImage``, as for ``LocateQuery``.
+    """
+
+    request_id: str
+    compressed: bool = False
+
+
+class SceneDescription(Model):
+    """What the VLM sees in a frame: every object it can name, and a reply for the user."""
+
+    objects: list[Detection] = Field(default_factory=list)
+    reply: str
+    """One or two sentences for the user."""
+    model: str
+    server_time_s: float = Field(ge=0.0)
+
+
+class ChooseQuery(Model):
+    """Ask the VLM (text only) which of ``options`` (e.g. remembered objects) ``text`` means."""
+
+    request_id: str
+    text: str
+    options: list[str] = Field(min_length=1)
+
+
+class ChooseResult(Model):
+    """Which option the request refers to (None: none of them), and a reply for the user."""
+
+    index: int | None = Field(default=None, ge=0)
     reply: str
     model: str
     server_time_s: float = Field(ge=0.0)

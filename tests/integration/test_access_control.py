@@ -284,6 +284,7 @@ IMPOSTORS: dict[str, tuple[str, str, str]] = {
     # name: (impostor, the key's querier, key)
     "vlm answers grounding": (access.VLM, access.COORDINATOR, keys.grounding_goal()),
     "grounding answers vlm": (access.GROUNDING, access.COORDINATOR, keys.vlm_locate()),
+    "grounding answers vlm describe": (access.GROUNDING, access.COORDINATOR, keys.vlm_describe()),
     "gateway answers submit": (access.GATEWAY, access.CLIENT, keys.requests("bot1")),
     "client answers status": (access.CLIENT, access.GATEWAY, keys.robot_status("bot1")),
     "navigator answers record": (access.NAVIGATOR, access.GATEWAY, keys.request("bot1", "r1")),
@@ -303,6 +304,8 @@ OWNERS: dict[str, tuple[str, str, str]] = {
     # name: (owner, querier, key): the same keys, answered by their owner
     "grounding": (access.GROUNDING, access.COORDINATOR, keys.grounding_goal()),
     "vlm": (access.VLM, access.COORDINATOR, keys.vlm_locate()),
+    "vlm describe": (access.VLM, access.COORDINATOR, keys.vlm_describe()),
+    "vlm choose": (access.VLM, access.COORDINATOR, keys.vlm_choose()),
     "submit": (access.COORDINATOR, access.CLIENT, keys.requests("bot1")),
     "status of all": (access.COORDINATOR, access.GATEWAY, keys.robot_status("bot1")),
     "record": (access.COORDINATOR, access.TOOLS, keys.request("bot1", "r1")),

@@ -8,6 +8,9 @@ from pydantic import ValidationError
 from shared import keys
 from shared.messages import (
     BBox,
+    ChooseQuery,
+    Detection,
+    LocateResult,
     RequestStage,
     SubmitRequest,
     decode,
@@ -23,6 +26,8 @@ def test_key_space_is_hierarchical_and_versioned() -> None:
     assert keys.robot_status() == "langnav/v1/robots/*/status"
     assert keys.nav_result("bot1", "r1") == "langnav/v1/robots/bot1/navigate/r1/result"
     assert keys.alive("coordinator", "c1") == "langnav/v1/alive/coordinator/c1"
+    assert keys.vlm_describe() == "langnav/v1/vlm/describe"
+    assert keys.vlm_choose() == "langnav/v1/vlm/choose"
     assert keys.robot_of(keys.robot_status("bot7")) == "bot7"
     assert keys.nav_request_id(keys.nav_progress("bot1", "r-2")) == "r-2"
     assert keys.nav_request_id(keys.nav_result("bot1", "r1")) == "r1"
@@ -82,3 +87,20 @@ def test_terminal_stages() -> None:
         RequestStage.FAILED,
         RequestStage.CANCELED,
     }
+
+
+def test_a_locate_result_selects_one_of_its_detections_or_none() -> None:
+    chair = Detection(label="chair", bbox=BBox(x_min=1, y_min=1, x_max=9, y_max=9))
+    both = [chair, chair.model_copy(update={"description": "red chair"})]
+    result = LocateResult(found=True, detections=both, reply="r", model="m", server_time_s=0.1)
+    assert result.selected is None and result.unmet is None
+    assert LocateResult.model_validate({**result.model_dump(), "selected": 1}).selected == 1
+    for bad in (2, -1):
+        with pytest.raises(ValidationError):
+            LocateResult.model_validate({**result.model_dump(), "selected": bad})
+
+
+def test_a_choose_query_needs_options() -> None:
+    assert ChooseQuery(request_id="r1", text="the sofa", options=["sofa"]).options == ["sofa"]
+    with pytest.raises(ValidationError):
+        ChooseQuery(request_id="r1", text="the sofa", options=[])
