@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import time
 import uuid
+from collections.abc import Awaitable, Callable
 from importlib.metadata import version
 from pathlib import Path as FilePath
 from typing import Annotated, Any
@@ -185,18 +186,10 @@ class BodyLimitMiddleware:
         await self.app(scope, limited_receive, send)
 
 
-def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
-    """Wire the gateway's routes onto ``bus``."""
-    client = CoordinatorClient(bus, timeout=settings.query_timeout_s)
-    keys = KeyRing({name: key.get_secret_value() for name, key in settings.keys().items()})
-    gate = Gate(
-        keys=keys,
-        limiter=RateLimiter(settings.submit_rate_per_s, settings.submit_burst),
-        settings=settings,
-    )
+def _key_check(keys: KeyRing) -> Callable[[Request], Awaitable[None]]:
+    """A dependency that lets a request in with a configured key (its client's name kept)."""
 
     async def require_key(request: Request) -> None:
-        """Let the request in with a configured key (its client's name kept for the log)."""
         name = keys.identify(bearer_token(request.headers.get("authorization")))
         if name is None:
             raise ApiError(
@@ -204,26 +197,68 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
             )
         request.state.client_name = name
 
-    async def require_json(request: Request) -> None:
-        """Refuse a state-changing request that a cross-site form or beacon could send."""
-        if not is_json_media_type(request.headers.get("content-type")):
-            raise ApiError(
-                ErrorCode.INVALID_REQUEST,
-                "send 'Content-Type: application/json' (the body may be empty for a cancel)",
-                status=415,
-            )
+    return require_key
 
-    def client_of(request: Request) -> str:
-        name = getattr(request.state, "client_name", None)
-        if name is not None:
-            return str(name)
-        return f"address {request.client.host if request.client else 'unknown'}"
 
-    app = FastAPI(
-        title="langnav gateway",
-        version=version("langnav-gateway"),
-        description=_DESCRIPTION,
+async def require_json(request: Request) -> None:
+    """Refuse a state-changing request that a cross-site form or beacon could send."""
+    if not is_json_media_type(request.headers.get("content-type")):
+        raise ApiError(
+            ErrorCode.INVALID_REQUEST,
+            "send 'Content-Type: application/json' (the body may be empty for a cancel)",
+            status=415,
+        )
+
+
+def client_of(request: Request) -> str:
+    """Who sent ``request``: its key's name, else its address (rate limit and log)."""
+    name = getattr(request.state, "client_name", None)
+    if name is not None:
+        return str(name)
+    return f"address {request.client.host if request.client else 'unknown'}"
+
+
+async def on_api_error(request: Request, exc: ApiError) -> JSONResponse:
+    """An ``ApiError`` as the one error body (5xx logged, 401 with its challenge)."""
+    if exc.status >= 500:
+        log.warning(
+            "%s %s -> %d %s: %s",
+            request.method,
+            safe_path(request.scope),
+            exc.status,
+            exc.info.code.value,
+            exc.info.message,
+        )
+    headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+    return _error_response(exc, headers)
+
+
+async def on_validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+    """FastAPI's validation failure as ``invalid_request`` with the first problems in words."""
+    message = describe_validation_errors(exc.errors())
+    return _error_response(ApiError(ErrorCode.INVALID_REQUEST, message))
+
+
+async def on_http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    """Starlette's own 404/405/... in the one error body, naming the path."""
+    message = str(exc.detail)
+    if exc.status_code == 404:
+        message = f"no such resource: {safe_path(request.scope)}"
+    elif exc.status_code == 405:
+        message = f"{request.method} is not allowed on {safe_path(request.scope)}"
+    error = ApiError(code_for_status(exc.status_code), message, status=exc.status_code)
+    return _error_response(error, dict(exc.headers) if exc.headers else None)
+
+
+async def on_crash(request: Request, exc: Exception) -> JSONResponse:
+    """Anything unexpected: logged with its trace, answered 500 without details."""
+    log.error("%s %s failed", request.method, safe_path(request.scope), exc_info=exc)
+    return _error_response(
+        ApiError(ErrorCode.INTERNAL, "the gateway failed; see its log", status=500)
     )
+
+
+def _add_middleware(app: FastAPI, settings: GatewaySettings) -> None:
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     if settings.allowed_origins:
         app.add_middleware(
@@ -234,42 +269,16 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         )
     app.add_middleware(AccessLogMiddleware)
 
-    @app.exception_handler(ApiError)
-    async def on_api_error(request: Request, exc: ApiError) -> JSONResponse:
-        if exc.status >= 500:
-            log.warning(
-                "%s %s -> %d %s: %s",
-                request.method,
-                safe_path(request.scope),
-                exc.status,
-                exc.info.code.value,
-                exc.info.message,
-            )
-        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
-        return _error_response(exc, headers)
 
-    @app.exception_handler(RequestValidationError)
-    async def on_validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-        message = describe_validation_errors(exc.errors())
-        return _error_response(ApiError(ErrorCode.INVALID_REQUEST, message))
+def _add_error_handlers(app: FastAPI) -> None:
+    # The decorator form: it takes handlers typed with their own exception class.
+    app.exception_handler(ApiError)(on_api_error)
+    app.exception_handler(RequestValidationError)(on_validation_error)
+    app.exception_handler(StarletteHTTPException)(on_http_error)
+    app.exception_handler(Exception)(on_crash)
 
-    @app.exception_handler(StarletteHTTPException)
-    async def on_http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-        message = str(exc.detail)
-        if exc.status_code == 404:
-            message = f"no such resource: {safe_path(request.scope)}"
-        elif exc.status_code == 405:
-            message = f"{request.method} is not allowed on {safe_path(request.scope)}"
-        error = ApiError(code_for_status(exc.status_code), message, status=exc.status_code)
-        return _error_response(error, dict(exc.headers) if exc.headers else None)
 
-    @app.exception_handler(Exception)
-    async def on_crash(request: Request, exc: Exception) -> JSONResponse:
-        log.error("%s %s failed", request.method, safe_path(request.scope), exc_info=exc)
-        return _error_response(
-            ApiError(ErrorCode.INTERNAL, "the gateway failed; see its log", status=500)
-        )
-
+def _add_health(app: FastAPI, client: CoordinatorClient) -> None:
     @app.get("/health", tags=["health"], response_model=Health, responses={503: {"model": Health}})
     async def health() -> JSONResponse:
         """Report each service and each robot's camera: 200 ``ok`` only if a request could be
@@ -277,7 +286,10 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         report = await client.health()
         return JSONResponse(report.model_dump(mode="json"), 200 if report.status == "ok" else 503)
 
-    guarded = [Depends(_BEARER), Depends(require_key)] if not keys.open else []
+
+def _api_router(client: CoordinatorClient, gate: Gate, settings: GatewaySettings) -> APIRouter:
+    """The ``/api/v1`` REST routes, behind the key check when keys are configured."""
+    guarded = [Depends(_BEARER), Depends(_key_check(gate.keys))] if not gate.keys.open else []
     api = APIRouter(
         prefix="/api/v1",
         dependencies=guarded,
@@ -315,6 +327,7 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         request_id = uuid.uuid4().hex
         await client.submit(robot, text, request_id, navigate=navigate)
         log.info("request %s for %s by %s", request_id, robot, client_of(request))
+        app = request.app
         record_url = str(app.url_path_for("get_request", robot=robot, request_id=request_id))
         response.headers["Location"] = record_url
         return SubmissionAccepted(
@@ -356,8 +369,18 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         check_cancel_body(await request.body())
         return await client.cancel(robot, request_id)
 
-    app.include_router(api)
+    return api
 
+
+async def no_such_socket(websocket: WebSocket) -> None:
+    """Explain an unknown websocket path (else: a bare HTTP 403 to the handshake)."""
+    await websocket.accept()
+    error = ApiError(ErrorCode.NOT_FOUND, f"no websocket at {safe_path(websocket.scope)}")
+    await websocket.send_text(ErrorFrame(error=error.info).model_dump_json())
+    await websocket.close(code=4000 + error.status, reason=error.info.code.value)
+
+
+def _add_websockets(app: FastAPI, client: CoordinatorClient, gate: Gate) -> None:
     # On the app, not the router: the router's key check would refuse the handshake unexplained.
     @app.websocket("/api/v1/robots/{robot}/chat", name="chat")
     async def chat(websocket: WebSocket, robot: str) -> None:
@@ -365,13 +388,6 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         identity = await admit(websocket, robot, client, gate)
         if identity is not None:
             await ChatSession(websocket, robot, client, gate, identity).run()
-
-    async def no_such_socket(websocket: WebSocket) -> None:
-        """Explain an unknown websocket path (else: a bare HTTP 403 to the handshake)."""
-        await websocket.accept()
-        error = ApiError(ErrorCode.NOT_FOUND, f"no websocket at {safe_path(websocket.scope)}")
-        await websocket.send_text(ErrorFrame(error=error.info).model_dump_json())
-        await websocket.close(code=4000 + error.status, reason=error.info.code.value)
 
     # A route for every other path, ahead of the /static mount (which takes HTTP only) ...
     app.add_api_websocket_route("/{path:path}", no_such_socket)
@@ -386,10 +402,34 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
 
     app.router.default = unmatched
 
+
+def _add_page(app: FastAPI) -> None:
     @app.get("/", include_in_schema=False)
     async def page() -> FileResponse:
         """Serve the chat page."""
         return FileResponse(STATIC_DIR / "index.html", headers=_PAGE_HEADERS)
 
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+
+
+def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
+    """Wire the gateway's routes onto ``bus``."""
+    client = CoordinatorClient(bus, timeout=settings.query_timeout_s)
+    keys = KeyRing({name: key.get_secret_value() for name, key in settings.keys().items()})
+    gate = Gate(
+        keys=keys,
+        limiter=RateLimiter(settings.submit_rate_per_s, settings.submit_burst),
+        settings=settings,
+    )
+    app = FastAPI(
+        title="langnav gateway",
+        version=version("langnav-gateway"),
+        description=_DESCRIPTION,
+    )
+    _add_middleware(app, settings)
+    _add_error_handlers(app)
+    _add_health(app, client)
+    app.include_router(_api_router(client, gate, settings))
+    _add_websockets(app, client, gate)
+    _add_page(app)  # last: the /static mount
     return app
