@@ -18,7 +18,7 @@ from sim_robot.world import (
     parse_world,
 )
 
-SHIPPED = ["exp1_bus_stop", "exp2_person_mailbox", "exp3_kitchen", "house"]
+SHIPPED = ["exp1_bus_stop", "exp2_person_mailbox", "exp3_kitchen", "house", "two_chairs"]
 
 
 def _top(part: BoxPart | CylinderPart | SpherePart) -> float:
