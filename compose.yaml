@@ -183,7 +183,9 @@ services:
       - "${LANGNAV_EDGE_GATEWAY_BIND:-0.0.0.0:8000}:8000"
     healthcheck:
       <<: *python-health
-      test: ["CMD", "python", "-m", "shared.health", "--url", "http://127.0.0.1:8000/health"]
+      # Liveness: the gateway serves. Its /health is readiness (503 until every service and
+      # robot answers): a healthcheck on it would fail a robot profile started before its robot.
+      test: ["CMD", "python", "-m", "shared.health", "--url", "http://127.0.0.1:8000/health/live"]
 
   # --- profile sim: the simulated robot, its Nav2 stand-in and its VLM server -------------------
   sim_robot:

@@ -36,7 +36,7 @@ import httpx
 import pytest
 
 from shared.messages import RequestRecord, RequestStage
-from shared.stack import free_port
+from shared.stack import free_port, wait_until
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 
@@ -165,6 +165,12 @@ def project(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Project]:
         if up.returncode != 0:
             logs = project.run("logs", "--tail", "40").stdout
             pytest.fail(f"compose up failed: {up.stderr[-3000:]}\n{logs[-6000:]}")
+        # Healthy is live (the gateway's /health/live); ready is /health's 200.
+        wait_until(
+            lambda: httpx.get(f"{project.gateway_url}/health", timeout=5).status_code == 200,
+            timeout=60,
+            what="the gateway's /health ok",
+        )
         yield project
     finally:
         down = project.run("down", "--volumes", "--remove-orphans", "--timeout", "10", timeout=120)

@@ -286,6 +286,12 @@ def _add_health(app: FastAPI, client: CoordinatorClient) -> None:
         report = await client.health()
         return JSONResponse(report.model_dump(mode="json"), 200 if report.status == "ok" else 503)
 
+    @app.get("/health/live", tags=["health"])
+    async def live() -> dict[str, str]:
+        """Answer 200 while the gateway serves HTTP, whatever is behind it (liveness: the
+        container's healthcheck); whether a request could be served now is ``/health``'s."""
+        return {"status": "live"}
+
 
 def _api_router(client: CoordinatorClient, gate: Gate, settings: GatewaySettings) -> APIRouter:
     """The ``/api/v1`` REST routes, behind the key check when keys are configured."""

@@ -1,5 +1,6 @@
 """/health reports each service (liveliness tokens) and each robot's camera (its status), and is
-only ``ok`` (200) when a request could be served now (issue 13, item 2)."""
+only ``ok`` (200) when a request could be served now (issue 13, item 2); /health/live answers
+200 while the gateway serves (issue 15)."""
 
 from __future__ import annotations
 
@@ -66,6 +67,17 @@ def test_health_needs_no_key(make_client, coordinator):
     from gateway.config import GatewaySettings
 
     assert make_client(GatewaySettings(api_key="k")).get("/health").status_code == 200
+
+
+def test_liveness_answers_while_the_gateway_serves_whatever_is_behind_it(make_client, settings):
+    from gateway.config import GatewaySettings
+
+    # Nothing behind the gateway: not ready, but alive (the container healthcheck's probe).
+    gateway = make_client(settings)
+    assert gateway.get("/health").status_code == 503
+    live = gateway.get("/health/live")
+    assert live.status_code == 200 and live.json() == {"status": "live"}
+    assert make_client(GatewaySettings(api_key="k")).get("/health/live").status_code == 200
 
 
 def test_assess_health_counts_instances_and_ignores_other_tokens():
