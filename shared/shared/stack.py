@@ -244,6 +244,7 @@ class Stack:
                     folder / "coordinator-journal.sqlite3"
                 )
         env.update(c.env)
+        env.update(simulated_world_environment(env, c.robots))
         return env
 
     def identity_environment(self, name: str) -> dict[str, str]:
@@ -532,6 +533,38 @@ class Stack:
         self.stop()
 
 
+EXAMPLE_REQUESTS = 3
+"""How many of the world's case prompts the chat page's welcome text suggests."""
+
+
+def simulated_world_environment(env: Mapping[str, str], robots: Sequence[str]) -> dict[str, str]:
+    """Return what the simulated world adds to ``env`` (what ``env`` sets already stays):
+    the chat page's example requests (the world's case prompts) and, for several robots,
+    start poses in a row beside the world's start. A world that does not load adds nothing:
+    the simulator says what is wrong with it."""
+    from sim_robot.config import SimSettings
+    from sim_robot.starts import spread_starts
+    from sim_robot.world import WorldError, load_world
+
+    try:
+        world = load_world(env.get("LANGNAV_SIM_WORLD", SimSettings.model_fields["world"].default))
+    except WorldError:
+        return {}
+    added = {}
+    prompts = list(dict.fromkeys(case.prompt for case in world.cases))[:EXAMPLE_REQUESTS]
+    if prompts and "LANGNAV_GATEWAY_EXAMPLE_REQUESTS" not in env:
+        added["LANGNAV_GATEWAY_EXAMPLE_REQUESTS"] = json.dumps(prompts)
+    if len(robots) > 1 and "LANGNAV_SIM_START_POSES" not in env:
+        try:
+            starts = spread_starts(world, robots)
+        except ValueError as exc:
+            log.warning("%s", exc)
+        else:
+            poses = {name: pose.model_dump() for name, pose in starts.items()}
+            added["LANGNAV_SIM_START_POSES"] = json.dumps(poses)
+    return added
+
+
 def _alive(bus: Bus, service: str) -> bool:
     return bool(bus.alive(keys.alive(service), timeout=1.0))
 
@@ -566,7 +599,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--router-port", type=int, default=7447)
     parser.add_argument("--gateway-port", type=int, default=8000)
     parser.add_argument("--vlm-server-port", type=int, default=8001)
-    parser.add_argument("--robot", action="append", dest="robots", help="robot name (repeatable)")
+    parser.add_argument(
+        "--robot",
+        action="append",
+        dest="robots",
+        help="robot name (repeatable; several start side by side unless LANGNAV_SIM_START_POSES "
+        "places them)",
+    )
+    parser.add_argument(
+        "--world", help="simulated world: a shipped name or a .yaml path (LANGNAV_SIM_WORLD)"
+    )
     default = RestartPolicy()
     parser.add_argument(
         "--max-restarts",
@@ -586,6 +628,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             vlm_server_port=args.vlm_server_port,
             robots=tuple(args.robots or ["bot1"]),
             user_journal=True,
+            env={"LANGNAV_SIM_WORLD": args.world} if args.world else {},
             restart=RestartPolicy(
                 max_restarts=args.max_restarts,
                 window_s=args.restart_window,

@@ -7,6 +7,8 @@ launcher reap them, bring them back, or give up and stop everything.
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import signal
 import subprocess
@@ -21,6 +23,7 @@ import pytest
 from shared import keys
 from shared.stack import RestartPolicy, Stack, StackConfig, free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
+from sim_robot.world import load_world
 
 BACKOFF_S = 0.2
 
@@ -34,6 +37,29 @@ def test_log_tails_show_the_end_of_every_log(tmp_path: Path) -> None:
 
 def test_log_tails_without_a_log_dir_say_where_the_logs_went() -> None:
     assert "terminal" in Stack(StackConfig()).log_tails()
+
+
+def test_several_robots_start_side_by_side_in_the_world_run() -> None:
+    env = Stack(
+        StackConfig(robots=("bot1", "bot2"), env={"LANGNAV_SIM_WORLD": "house"})
+    ).environment()
+    starts = json.loads(env["LANGNAV_SIM_START_POSES"])
+    world = load_world("house")
+    assert starts["bot1"] == world.robot.start.model_dump()
+    assert (
+        math.dist(
+            (starts["bot1"]["x"], starts["bot1"]["y"]), (starts["bot2"]["x"], starts["bot2"]["y"])
+        )
+        > 0.44
+    )
+    assert json.loads(env["LANGNAV_GATEWAY_EXAMPLE_REQUESTS"])[0] == world.cases[0].prompt
+
+
+def test_start_poses_and_examples_given_are_kept_and_one_robot_gets_none() -> None:
+    given = {"LANGNAV_SIM_START_POSES": "{}", "LANGNAV_GATEWAY_EXAMPLE_REQUESTS": "[]"}
+    env = Stack(StackConfig(robots=("bot1", "bot2"), env=given)).environment()
+    assert {k: env[k] for k in given} == given
+    assert "LANGNAV_SIM_START_POSES" not in Stack(StackConfig()).environment()
 
 
 def _state(pid: int) -> str | None:
