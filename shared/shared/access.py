@@ -160,7 +160,8 @@ def latched_read(key: str) -> tuple[str, str]:
 
 
 def public_api(identity: str) -> list[Grant]:
-    """Return the README's public API: submit, record, cancel, status, events, liveliness."""
+    """Return the README's public API: submit, record, cancel, status, history, events,
+    liveliness."""
     any_robot = keys.ANY
     return [
         Grant(
@@ -171,6 +172,7 @@ def public_api(identity: str) -> list[Grant]:
                 keys.request(any_robot, keys.ANY),
                 keys.request_cancel(any_robot, keys.ANY),
                 keys.robot_status(any_robot),
+                keys.request_history(any_robot),
             ),
         ),
         Grant(identity, Verb.SUBSCRIBE, (keys.request_events(any_robot),)),
@@ -207,6 +209,7 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
                 keys.request(any_robot, keys.ANY),
                 keys.request_cancel(any_robot, keys.ANY),
                 keys.robot_status(any_robot),
+                keys.request_history(any_robot),
             ),
         ),
         Grant(COORDINATOR, Verb.PUT, (keys.request_events(any_robot), keys.vlm_cancel())),

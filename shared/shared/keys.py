@@ -7,6 +7,7 @@ langnav's own keys, all under ``langnav/v1/`` (the public API for other apps)::
     robots/<robot>/requests/<id>/events    publisher  RequestEvent
     robots/<robot>/requests/<id>/cancel    queryable  (no payload) -> CancelReply
     robots/<robot>/status                  queryable  (no payload) -> RobotStatus
+    robots/<robot>/history                 queryable  HistoryQuery (or none) -> RequestPage
     vlm/locate                             queryable  Image CDR + LocateQuery -> LocateResult
     vlm/describe                           queryable  Image CDR + DescribeQuery -> SceneDescription
     vlm/choose                             queryable  ChooseQuery -> ChooseResult
@@ -85,6 +86,11 @@ def request_cancel(robot: str, request_id: str) -> str:
 def robot_status(robot: str = ANY) -> str:
     """Return the status queryable of a robot (``*`` to list all robots)."""
     return f"{robot_root(robot)}/status"
+
+
+def request_history(robot: str) -> str:
+    """Return the queryable of a robot's request history (the journal, newest first)."""
+    return f"{robot_root(robot)}/history"
 
 
 def robot_of(key: str) -> str:

@@ -449,6 +449,26 @@ class RequestRecord(Model):
     """The robot's action goal id, once Nav2 accepted the request's goal."""
 
 
+HISTORY_LIMIT_MAX = 100
+"""Most records one history page holds."""
+
+
+class HistoryQuery(Model):
+    """Which page of a robot's request history to return (the query's payload; none: defaults)."""
+
+    limit: int = Field(default=20, ge=1, le=HISTORY_LIMIT_MAX)
+    before: float | None = Field(default=None, gt=0)
+    """Only requests created before this time (the previous page's ``next_before``)."""
+
+
+class RequestPage(Model):
+    """A page of a robot's requests from the coordinator's journal, newest first."""
+
+    records: list[RequestRecord]
+    next_before: float | None = None
+    """Pass as ``before`` for the next (older) page; None when this page is the last."""
+
+
 class SimSetPose(Model):
     """Place a simulated robot at ``pose`` (its current goal, if any, is aborted)."""
 

@@ -287,6 +287,7 @@ IMPOSTORS: dict[str, tuple[str, str, str]] = {
     "grounding answers vlm describe": (access.GROUNDING, access.COORDINATOR, keys.vlm_describe()),
     "gateway answers submit": (access.GATEWAY, access.CLIENT, keys.requests("bot1")),
     "client answers status": (access.CLIENT, access.GATEWAY, keys.robot_status("bot1")),
+    "gateway answers history": (access.GATEWAY, access.CLIENT, keys.request_history("bot1")),
     "navigator answers record": (access.NAVIGATOR, access.GATEWAY, keys.request("bot1", "r1")),
     "coordinator answers bot1 goals": (access.COORDINATOR, access.NAVIGATOR, BOT1.action.send_goal),
     "bridge-bot2 answers bot1 goals": ("bridge-bot2", access.NAVIGATOR, BOT1.action.send_goal),
@@ -310,6 +311,7 @@ OWNERS: dict[str, tuple[str, str, str]] = {
     "status of all": (access.COORDINATOR, access.GATEWAY, keys.robot_status("bot1")),
     "record": (access.COORDINATOR, access.TOOLS, keys.request("bot1", "r1")),
     "cancel": (access.COORDINATOR, access.CLIENT, keys.request_cancel("bot1", "r1")),
+    "history": (access.COORDINATOR, access.GATEWAY, keys.request_history("bot1")),
     "sim pose": (access.SIMULATOR, access.TOOLS, keys.sim_pose("bot1")),
     "latched map": ("bridge-bot1", access.GROUNDING, BOT1.map),
 }

@@ -24,6 +24,7 @@ def test_key_space_is_hierarchical_and_versioned() -> None:
     assert keys.request_events("bot1", "abc") == "langnav/v1/robots/bot1/requests/abc/events"
     assert keys.request_events("bot1") == "langnav/v1/robots/bot1/requests/*/events"
     assert keys.robot_status() == "langnav/v1/robots/*/status"
+    assert keys.request_history("bot1") == "langnav/v1/robots/bot1/history"
     assert keys.nav_result("bot1", "r1") == "langnav/v1/robots/bot1/navigate/r1/result"
     assert keys.alive("coordinator", "c1") == "langnav/v1/alive/coordinator/c1"
     assert keys.vlm_describe() == "langnav/v1/vlm/describe"

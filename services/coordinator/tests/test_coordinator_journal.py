@@ -127,6 +127,33 @@ def test_records_come_back_after_a_reopen(path: Path) -> None:
     assert again.restore("other-robot") == []
 
 
+def test_history_pages_go_newest_first_with_their_events(path: Path) -> None:
+    journal = open_journal(path)
+    kept = Journaled(journal)
+    runs = [kept.open(f"r{i}", navigate=False, created=10.0 + i) for i in range(5)]
+    for run in runs[:4]:
+        run.fail(ErrorInfo(code=ErrorCode.NO_FRAME, message="x"))
+    navigating(runs[4])  # the active request heads the first page
+    Journaled(journal, "bot2").open("other", created=99.0)
+    try:
+        first = journal.history(ROBOT, limit=2)
+        assert [r.request_id for r in first.records] == ["r4", "r3"]
+        assert first.records[0] == runs[4].record()
+        assert first.records[1].stage is S.FAILED
+        assert first.next_before == 13.0
+        second = journal.history(ROBOT, limit=2, before=first.next_before)
+        assert [r.request_id for r in second.records] == ["r2", "r1"]
+        last = journal.history(ROBOT, limit=2, before=second.next_before)
+        assert [r.request_id for r in last.records] == ["r0"]
+        assert last.next_before is None
+        exact = journal.history(ROBOT, limit=5)
+        assert len(exact.records) == 5 and exact.next_before is None
+        assert journal.history(ROBOT, limit=5, before=10.0).records == []
+        assert journal.history("nobody", limit=5).records == []
+    finally:
+        journal.close()
+
+
 def test_a_pending_cancel_and_a_goal_id_are_kept_when_they_are_set(path: Path) -> None:
     journal = open_journal(path)
     run = Journaled(journal).open("r1")

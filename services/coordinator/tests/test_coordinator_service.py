@@ -14,13 +14,16 @@ from shared.bus import BusError, InMemoryBus, Sample, query_model
 from shared.messages import (
     CancelReply,
     ErrorCode,
+    HistoryQuery,
     NavOutcome,
     RequestEvent,
+    RequestPage,
     RequestRecord,
     RequestStage,
     RobotStatus,
     SubmitReply,
     decode,
+    encode,
 )
 from shared.settings import RobotConfig
 from shared.stack import wait_until
@@ -106,6 +109,42 @@ def test_record_queries(world) -> None:
     assert [r.key for r in replies] == [keys.request(ROBOT, "r1"), keys.request(ROBOT, "r2")]
     listed = [RequestRecord.model_validate_json(r.payload).text for r in replies]
     assert listed == ["first", "second"]
+
+
+def history(world, payload: bytes | None = None) -> RequestPage:
+    return query_model(
+        world.bus,
+        keys.request_history(ROBOT),
+        RequestPage,
+        payload,
+        timeout=5.0,
+        service="coordinator",
+    )
+
+
+def test_history_pages_the_journal_newest_first(world) -> None:
+    world.start()
+    for i in range(3):
+        world.submit(f"request {i}", f"r{i}")
+        world.events.wait_terminal(f"r{i}")
+    everything = history(world)
+    assert [r.text for r in everything.records] == ["request 2", "request 1", "request 0"]
+    assert everything.records[0] == record(world, "r2")
+    assert everything.next_before is None
+    first = history(world, encode(HistoryQuery(limit=2)))
+    assert [r.request_id for r in first.records] == ["r2", "r1"]
+    assert first.next_before == first.records[-1].created
+    rest = history(world, encode(HistoryQuery(limit=2, before=first.next_before)))
+    assert [r.request_id for r in rest.records] == ["r0"]
+    assert rest.next_before is None
+
+
+@pytest.mark.parametrize(
+    "payload", [b"not json", b'{"limit": 0}', b'{"limit": 101}', b'{"before": -1}', b'{"x": 1}']
+)
+def test_bad_history_queries_are_refused(world, payload: bytes) -> None:
+    world.start()
+    assert error_code(lambda: history(world, payload)) is ErrorCode.INVALID_REQUEST
 
 
 def test_journal_is_bounded(world) -> None:

@@ -30,7 +30,14 @@ from typing import Any
 from pydantic import ValidationError
 
 from coordinator.core.lifecycle import RequestRun
-from shared.messages import RequestEvent, RequestRecord, RequestStage, decode, encode
+from shared.messages import (
+    RequestEvent,
+    RequestPage,
+    RequestRecord,
+    RequestStage,
+    decode,
+    encode,
+)
 
 log = logging.getLogger(__name__)
 
@@ -363,18 +370,40 @@ class RequestJournal:
         A row that cannot be read back is left out with a warning: a request without its
         request row, an event that does not parse or does not belong where it is filed.
         """
+        return self._read(robot, "ORDER BY id", ())
+
+    def history(self, robot: str, *, limit: int, before: float | None = None) -> RequestPage:
+        """Return a page of the robot's requests, newest first, created before ``before``.
+
+        A failed read is logged and answers an empty page (as :meth:`restore` does).
+        """
+        since = "" if before is None else "AND created < ? "
+        # One more than asked: whether an older page follows.
+        kept = self._read(
+            robot,
+            f"{since}ORDER BY created DESC, id DESC LIMIT ?",
+            (() if before is None else (before,)) + (limit + 1,),
+        )
+        records = [k.record for k in kept[:limit]]
+        more = len(kept) > limit and records
+        return RequestPage(records=records, next_before=records[-1].created if more else None)
+
+    def _read(self, robot: str, order: str, params: tuple[Any, ...]) -> list[JournaledRequest]:
+        """Return the robot's requests chosen by the ``WHERE … ORDER BY`` tail ``order``."""
         with self._lock:
             self._db.text_factory = bytes
             try:
                 heads = self._db.execute(
                     "SELECT request_id, text, created, navigate, goal_id, cancel_reason "
-                    "FROM requests WHERE robot = ? ORDER BY id",
-                    (robot,),
+                    f"FROM requests WHERE robot = ? {order}",
+                    (robot, *params),
                 ).fetchall()
+                # The same choice again (under the same lock): a page's events, not all.
                 rows = self._db.execute(
-                    "SELECT request_id, seq, event FROM events WHERE robot = ? "
+                    "SELECT request_id, seq, event FROM events WHERE robot = ? AND request_id IN "
+                    f"(SELECT request_id FROM requests WHERE robot = ? {order}) "
                     "ORDER BY request_id, seq",
-                    (robot,),
+                    (robot, robot, *params),
                 ).fetchall()
             except sqlite3.Error as exc:
                 log.error("the journal could not be read for %s: %s", robot, exc)

@@ -1,4 +1,4 @@
-"""The coordinator's public keys: submit, record, cancel and status per robot.
+"""The coordinator's public keys: submit, record, cancel, status and history per robot.
 
 Each accepted request runs its pipeline on a worker thread; its events are journaled and
 published on ``requests/<id>/events`` as they happen, in order, by the :class:`EventPublisher`.
@@ -36,6 +36,7 @@ from shared.messages import (
     CancelReply,
     ErrorCode,
     ErrorInfo,
+    HistoryQuery,
     RequestEvent,
     RequestStage,
     SubmitReply,
@@ -233,6 +234,7 @@ class CoordinatorService:
                     keys.request_cancel(name, keys.ANY), self._bind(self._on_cancel, link)
                 ),
                 self._bus.serve(keys.robot_status(name), self._bind(self._on_status, link)),
+                self._bus.serve(keys.request_history(name), self._bind(self._on_history, link)),
             ]
         # A navigation whose navigator vanishes follows the robot's own status instead.
         self._handles.append(self._bus.watch_tokens(keys.alive("navigator"), self._on_navigator))
@@ -401,6 +403,17 @@ class CoordinatorService:
 
     def _on_status(self, link: RobotLink, query: Query) -> None:
         reply_model(query, link.status())
+
+    def _on_history(self, link: RobotLink, query: Query) -> None:
+        try:
+            page = decode(HistoryQuery, query.payload) if query.payload else HistoryQuery()
+        except ValidationError as exc:
+            reply_error(query, ErrorCode.INVALID_REQUEST, f"invalid HistoryQuery: {_reason(exc)}")
+            return
+        if self._journal is None:
+            reply_error(query, ErrorCode.SERVICE_UNAVAILABLE, "the journal is not open")
+            return
+        reply_model(query, self._journal.history(link.name, limit=page.limit, before=page.before))
 
     # ------------------------------------------------------------ plumbing
 
