@@ -13,9 +13,10 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, FastAPI, Path, Request, Response, WebSocket
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.security import HTTPBearer
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -40,6 +41,7 @@ from gateway.core import (
     parse_json,
     request_navigate,
     request_text,
+    welcome_page,
 )
 from shared.bus import Bus
 from shared.messages import CancelReply, ErrorCode, RequestRecord, RobotStatus, ServiceError
@@ -409,11 +411,13 @@ def _add_websockets(app: FastAPI, client: CoordinatorClient, gate: Gate) -> None
     app.router.default = unmatched
 
 
-def _add_page(app: FastAPI) -> None:
+def _add_page(app: FastAPI, settings: GatewaySettings) -> None:
+    html = welcome_page((STATIC_DIR / "index.html").read_text(), settings.example_requests)
+
     @app.get("/", include_in_schema=False)
-    async def page() -> FileResponse:
+    async def page() -> HTMLResponse:
         """Serve the chat page."""
-        return FileResponse(STATIC_DIR / "index.html", headers=_PAGE_HEADERS)
+        return HTMLResponse(html, headers=_PAGE_HEADERS)
 
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
 
@@ -427,7 +431,9 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
         limiter=RateLimiter(settings.submit_rate_per_s, settings.submit_burst),
         settings=settings,
     )
-    app = FastAPI(
+    # Swagger UI at /docs and ReDoc at /redoc from the package's own copies of their scripts
+    # (under /static-offline-docs): no CDN, so they render on a robot's offline network.
+    app = FastAPIOffline(
         title="langnav gateway",
         version=version("langnav-gateway"),
         description=_DESCRIPTION,
@@ -437,5 +443,5 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
     _add_health(app, client)
     app.include_router(_api_router(client, gate, settings))
     _add_websockets(app, client, gate)
-    _add_page(app)  # last: the /static mount
+    _add_page(app, settings)  # last: the /static mount
     return app

@@ -55,6 +55,9 @@ class GatewaySettings(BaseSettings):
     record_retry_s: float = Field(default=300.0, gt=0.0)
     """How long a followed request's record may stay out of reach (no coordinator, router down)
     before the socket gets an error frame for it; meanwhile it is asked every ``event_check_s``."""
+    example_requests: list[str] = Field(default_factory=list, max_length=10)
+    """Requests the chat page's welcome text suggests (the launcher sets the simulated world's
+    case prompts, JSON list); empty: no example."""
     log_level: str = "INFO"
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
 

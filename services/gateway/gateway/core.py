@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import html
 import ipaddress
 import json
 import math
@@ -432,6 +433,22 @@ class RateLimiter:
             f"retry in {wait:.1f} s",
             headers={"Retry-After": str(max(1, math.ceil(wait)))},
         )
+
+
+# ---------------------------------------------------------------- chat page
+
+EXAMPLES_MARKER = "<!-- examples -->"
+"""Where the chat page's welcome sentence takes its example requests."""
+
+
+def welcome_page(page: str, examples: Sequence[str]) -> str:
+    """Return the chat page with ``examples`` suggested in its welcome sentence (escaped)."""
+    quoted_examples = [f"<q>{html.escape(e)}</q>" for e in examples]
+    if not quoted_examples:
+        return page
+    listed = ", ".join(quoted_examples[:-1])
+    listed = f"{listed} or {quoted_examples[-1]}" if listed else quoted_examples[-1]
+    return page.replace(EXAMPLES_MARKER, f", for example {listed}", 1)
 
 
 # ---------------------------------------------------------------- websocket frames
