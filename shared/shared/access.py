@@ -20,6 +20,11 @@ therefore granted by name.
 identity (made once, kept on later runs) and, given the bridge's configuration, each robot's
 ``bridge-<namespace>.json5`` with its credentials. ``python -m shared.access table`` prints the
 README's permission table.
+
+A second router (a robot's own, a GPU host's) meshes with the edge box's (:class:`MeshedRouter`):
+the identities it serves log in to it instead, it logs in to the edge box's router as
+``router-<name>``, and each router keeps its own deny-by-default access control, granting the
+other router's session exactly the grants of the identities behind it (:func:`meshed_grants`).
 """
 
 from __future__ import annotations
@@ -28,14 +33,14 @@ import argparse
 import json
 import os
 import secrets
-from collections.abc import Iterable, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
 import zenoh
-from pydantic import Field
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from shared import keys
@@ -311,10 +316,16 @@ def identities(robots: Sequence[RobotConfig], *, simulator: bool) -> list[str]:
     return list(dict.fromkeys(g.identity for g in grants(robots, simulator=simulator)))
 
 
-def access_control(robots: Sequence[RobotConfig], *, simulator: bool) -> dict[str, Any]:
-    """Return the router's ``access_control`` section: deny all but the grants."""
+def access_control(
+    granted: Sequence[Grant], *, subjects: Mapping[str, dict[str, Any]] | None = None
+) -> dict[str, Any]:
+    """Return a router's ``access_control`` section: deny all but the ``granted``.
+
+    Each identity is a subject matched by its user name, unless ``subjects`` says otherwise
+    (a meshed router's edge router, matched by its Zenoh ID: it does not log in there).
+    """
     merged: dict[tuple[str, str, str], dict[str, None]] = {}
-    for grant in grants(robots, simulator=simulator):
+    for grant in granted:
         for flow, messages in VERB_MESSAGES[grant.verb]:
             for message in messages:
                 merged.setdefault((grant.identity, flow, message), {}).update(
@@ -334,11 +345,12 @@ def access_control(robots: Sequence[RobotConfig], *, simulator: bool) -> dict[st
                 "key_exprs": list(key_exprs),
             }
         )
+    matched = subjects or {}
     return {
         "enabled": True,
         "default_permission": "deny",
         "rules": rules,
-        "subjects": [{"id": name, "usernames": [name]} for name in owned],
+        "subjects": [{"id": name, **matched.get(name, {"usernames": [name]})} for name in owned],
         "policies": [
             {"id": name, "subjects": [name], "rules": rule_ids} for name, rule_ids in owned.items()
         ],
@@ -346,23 +358,113 @@ def access_control(robots: Sequence[RobotConfig], *, simulator: bool) -> dict[st
 
 
 def router_config(
-    robots: Sequence[RobotConfig],
+    granted: Sequence[Grant],
     *,
-    simulator: bool,
     listen: Sequence[str],
     dictionary_file: str,
+    zid: str | None = None,
+    connect: Sequence[str] = (),
+    login: tuple[str, str] | None = None,
+    subjects: Mapping[str, dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """Return a whole router configuration: endpoints, authentication and access control."""
+    """Return a whole router configuration: endpoints, authentication and access control.
+
+    ``zid``: the router's fixed Zenoh ID; ``connect`` and ``login`` (user, password): the
+    router it meshes with and how it authenticates there.
+    """
+    usrpwd: dict[str, str] = {"dictionary_file": dictionary_file}
+    if login is not None:
+        usrpwd |= {"user": login[0], "password": login[1]}
     return {
         "mode": "router",
+        **({"id": zid} if zid is not None else {}),
         "listen": {"endpoints": list(listen)},
+        **({"connect": {"endpoints": list(connect)}} if connect else {}),
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"dictionary_file": dictionary_file}}},
-        "access_control": access_control(robots, simulator=simulator),
+        "transport": {"auth": {"usrpwd": usrpwd}},
+        "access_control": access_control(granted, subjects=subjects),
     }
 
 
-def write_credentials(folder: Path, names: Iterable[str], spare: Iterable[str] = ()) -> Path:
+# ---------------------------------------------------------------- routers meshed with the edge's
+
+
+class MeshedRouter(BaseModel):
+    """A router meshed with the edge box's: a robot's own, or a GPU host's.
+
+    The ``identities`` it serves log in to it, not to the edge box's router (their passwords
+    are in its dictionary only); it connects to the edge box's router (``connect``) and logs
+    in there as :func:`router_identity`.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: str = Field(min_length=1)
+    identities: tuple[str, ...] = Field(min_length=1)
+    listen: tuple[str, ...] = ("tcp/0.0.0.0:7447",)
+    connect: tuple[str, ...] = Field(min_length=1)
+    """The edge box's router, as this router reaches it."""
+    dictionary_file: str | None = None
+    """Its user dictionary's path as this router sees it; None: the file written here."""
+
+    @field_validator("name")
+    @classmethod
+    def _chunk(cls, name: str) -> str:
+        return keys.chunk(name)
+
+
+EDGE_ROUTER = "edge-router"
+"""The edge box's router, as a meshed router's access control names it."""
+EDGE_ZID = "router.zid"
+"""The edge box's router's Zenoh ID, in the credentials folder: made once, kept."""
+
+
+def router_identity(name: str) -> str:
+    """Return the identity a meshed router logs in to the edge box's router as."""
+    return f"router-{keys.chunk(name)}"
+
+
+def meshed_file(folder: Path, name: str) -> Path:
+    """Return where a meshed router's configuration is written."""
+    return folder / f"{router_identity(name)}.json5"
+
+
+def meshed_grants(
+    everyone: Sequence[Grant], served: Collection[str], peers: Mapping[str, Collection[str]]
+) -> list[Grant]:
+    """Return the grants one router of a mesh enforces: those of the identities it ``served``,
+    and for each peer router every grant of the identities reached through it, as its own.
+
+    A router so trusts each peer with exactly what lives behind that peer: a meshed router's
+    session may publish a camera only if it serves that robot's bridge.
+    """
+    out = [g for g in everyone if g.identity in served]
+    for peer, behind in peers.items():
+        out += [Grant(peer, g.verb, g.keys) for g in everyone if g.identity in behind]
+    return out
+
+
+def _mesh_placement(everyone: Collection[str], meshed: Sequence[MeshedRouter]) -> set[str]:
+    """Check that meshed routers serve known identities, none twice; return those they serve."""
+    names = [router.name for router in meshed]
+    if len(set(names)) != len(names):
+        raise ValueError(f"two meshed routers have the same name: {names}")
+    placed: dict[str, str] = {}
+    for router in meshed:
+        for identity in router.identities:
+            if identity not in everyone:
+                raise ValueError(f"meshed router {router.name}: no identity {identity!r} here")
+            if identity in placed:
+                raise ValueError(
+                    f"{identity!r} is behind two routers: {placed[identity]}, {router.name}"
+                )
+            placed[identity] = router.name
+    return set(placed)
+
+
+def write_credentials(
+    folder: Path, names: Iterable[str], spare: Iterable[str] = (), *, dictionary: str = DICTIONARY
+) -> Path:
     """Give every identity a password in ``folder`` (kept if it has one); write the dictionary
     of ``names`` (``spare`` ones get a password file only, for a file compose mounts anyway).
 
@@ -379,9 +481,9 @@ def write_credentials(folder: Path, names: Iterable[str], spare: Iterable[str] =
             _write(path, secrets.token_urlsafe(32) + "\n")
     for name in names:
         lines.append(f"{name}:{read_password(password_file(folder, name))}\n")
-    dictionary = folder / DICTIONARY
-    _write(dictionary, "".join(lines))
-    return dictionary
+    path = folder / dictionary
+    _write(path, "".join(lines))
+    return path
 
 
 def _write(path: Path, text: str) -> None:
@@ -440,24 +542,44 @@ def write_deployment(
     listen: Sequence[str],
     dictionary_file: str | None = None,
     bridge_base: Path | None = None,
+    meshed: Sequence[MeshedRouter] = (),
 ) -> Path:
     """Write credentials and the router configuration into ``folder``; return the config's path.
 
     ``dictionary_file``: the dictionary's path as the router sees it (inside its container);
     the file written here by default. ``bridge_base``: also write each robot's bridge
-    configuration (:func:`bridge_file`) from this one.
+    configuration (:func:`bridge_file`) from this one. ``meshed``: routers meshed with this
+    one, each written as :func:`meshed_file` with its own dictionary (``users-<name>.txt``);
+    this router then has a fixed Zenoh ID (:data:`EDGE_ZID`), by which they know it.
     """
-    dictionary = write_credentials(
-        folder, identities(robots, simulator=simulator), identities(robots, simulator=True)
-    )
+    everyone = grants(robots, simulator=simulator)
+    names = identities(robots, simulator=simulator)
+    elsewhere = _mesh_placement(names, meshed)
+    peers = {router_identity(r.name): r.identities for r in meshed}
+    served = [name for name in names if name not in elsewhere]
+    dictionary = write_credentials(folder, [*served, *peers], identities(robots, simulator=True))
+    zid = _edge_zid(folder) if meshed else None
     config = router_config(
-        robots,
-        simulator=simulator,
+        meshed_grants(everyone, served, peers),
         listen=listen,
         dictionary_file=dictionary_file or str(dictionary.resolve()),
+        zid=zid,
     )
     path = folder / ROUTER_CONFIG
     _write(path, json.dumps(config, indent=2) + "\n")
+    for router in meshed:
+        own = write_credentials(folder, router.identities, dictionary=f"users-{router.name}.txt")
+        identity = router_identity(router.name)
+        behind_edge = [name for name in names if name not in router.identities]
+        meshed_config = router_config(
+            meshed_grants(everyone, router.identities, {EDGE_ROUTER: behind_edge}),
+            listen=router.listen,
+            dictionary_file=router.dictionary_file or str(own.resolve()),
+            connect=router.connect,
+            login=(identity, read_password(password_file(folder, identity))),
+            subjects={EDGE_ROUTER: {"zids": [zid]}},
+        )
+        _write(meshed_file(folder, router.name), json.dumps(meshed_config, indent=2) + "\n")
     if bridge_base is not None:
         for robot in robots:
             password = read_password(password_file(folder, bridge_identity(robot.name)))
@@ -466,6 +588,16 @@ def write_deployment(
             target.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
             _write(target, json.dumps(bridge, indent=2) + "\n")
     return path
+
+
+def _edge_zid(folder: Path) -> str:
+    """Return the edge router's Zenoh ID kept in ``folder``, made (random) the first time."""
+    path = folder / EDGE_ZID
+    zid = path.read_text().strip() if path.is_file() else ""
+    if not zid:
+        zid = secrets.token_hex(16)
+        _write(path, zid + "\n")
+    return zid
 
 
 # ---------------------------------------------------------------- the README's table
@@ -526,6 +658,9 @@ def _robots(text: str | None, env_file: Path | None) -> list[RobotConfig]:
     return EdgeSettings(_env_file=env_file).robots
 
 
+_MESHED = TypeAdapter(list[MeshedRouter])
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Write a deployment's credentials and router configuration, or print the table."""
     parser = argparse.ArgumentParser(prog="python -m shared.access", description=__doc__)
@@ -541,6 +676,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     gen.add_argument(
         "--bridge-config", type=Path, help="write each robot's bridge-<namespace>.json5 from this"
     )
+    gen.add_argument(
+        "--meshed",
+        help="JSON list of routers meshed with this one, each {name, identities, connect, "
+        "listen, dictionary_file}: writes router-<name>.json5 and users-<name>.txt",
+    )
     table = sub.add_parser("table", help="print the README's permission table")
     table.add_argument("--robots", help="JSON list of RobotConfig (default: bot1)")
     args = parser.parse_args(argv)
@@ -552,6 +692,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             parser.error(f"no such env file: {args.env_file}")
         robot_list = _robots(args.robots, args.env_file)
         simulator = bool(args.simulator)
+        meshed = _MESHED.validate_json(args.meshed) if args.meshed else []
         path = write_deployment(
             args.out,
             robot_list,
@@ -559,6 +700,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             listen=args.listen or ["tcp/0.0.0.0:7447"],
             dictionary_file=args.dictionary,
             bridge_base=args.bridge_config,
+            meshed=meshed,
         )
     except (
         ValueError,
@@ -567,6 +709,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         parser.error(str(exc))
     names = "\n".join(f"  {name}" for name in identities(robot_list, simulator=simulator))
     print(f"wrote {path} and the passwords of:\n{names}")  # noqa: T201 - CLI output
+    for router in meshed:
+        print(f"wrote {meshed_file(args.out, router.name)}")  # noqa: T201 - CLI output
 
 
 if __name__ == "__main__":

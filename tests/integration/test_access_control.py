@@ -43,12 +43,14 @@ class Deployment:
 
     endpoint: str
     secrets: Path
+    elsewhere: dict[str, str] = field(default_factory=dict)
+    """Identities that log in to another router of a mesh: its endpoint."""
     buses: dict[str, ZenohBus] = field(default_factory=dict)
     sessions: list[zenoh.Session] = field(default_factory=list)
 
     def settings(self, identity: str) -> ZenohSettings:
         return ZenohSettings(
-            connect=[self.endpoint],
+            connect=[self.elsewhere.get(identity, self.endpoint)],
             user=identity,
             password_file=access.password_file(self.secrets, identity),
         )
@@ -555,3 +557,116 @@ def test_the_real_bridge_gets_in_with_its_generated_configuration_only(
     finally:
         admitted.terminate()
         admitted.wait(timeout=10)
+
+
+# ---------------------------------------------------------------- two routers, meshed
+
+BEHIND = ("bridge-bot1", access.SIMULATOR, access.VLM)
+"""The robot's own router serves bot1's robot side and the vlm; the edge router the rest."""
+
+
+@pytest.fixture(scope="module")
+def mesh(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
+    """The edge box's router and a robot's own, meshed (Python routers: zenohd's engine)."""
+    edge_port, robot_port = free_port(), free_port()
+    edge, robot = f"tcp/127.0.0.1:{edge_port}", f"tcp/127.0.0.1:{robot_port}"
+    secrets = tmp_path_factory.mktemp("zenoh-mesh")
+    meshed = access.MeshedRouter(name="bot1", identities=BEHIND, listen=(robot,), connect=(edge,))
+    config = access.write_deployment(
+        secrets, ROBOTS, simulator=True, listen=[edge], meshed=[meshed]
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LANGNAV_")}
+    procs = []
+    try:
+        for path, endpoint, port in (
+            (config, edge, edge_port),
+            (access.meshed_file(secrets, "bot1"), robot, robot_port),
+        ):
+            routed = env | {
+                "LANGNAV_ROUTER_CONFIG": str(path),
+                "LANGNAV_ROUTER_LISTEN": json.dumps([endpoint]),
+            }
+            procs.append(_run_router([sys.executable, "-m", "shared.router"], port, routed))
+        deployed = Deployment(edge, secrets, elsewhere=dict.fromkeys(BEHIND, robot))
+        try:
+            yield deployed
+        finally:
+            deployed.close()
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+            proc.wait(timeout=10)
+
+
+def test_each_side_logs_in_to_its_own_router_only(mesh: Deployment) -> None:
+    edge, robot = mesh.endpoint, mesh.elsewhere[access.VLM]
+    for identity, wrong in ((access.VLM, edge), (access.NAVIGATOR, robot), ("client", robot)):
+        settings = mesh.settings(identity).model_copy(update={"connect": [wrong]})
+        with pytest.raises(zenoh.ZError, match="cannot join"):
+            open_session(settings)
+    # The robot's router logs in to the edge's as router-bot1 and carries its side's tokens.
+    vlm_token = keys.alive(access.VLM, "mesh-1")
+    assert token_seen(mesh, declarer=access.VLM, watcher=access.COORDINATOR, key=vlm_token)
+
+
+def test_the_request_paths_cross_the_link(mesh: Deployment) -> None:
+    assert delivered(
+        mesh,
+        sender="bridge-bot1",
+        receiver=access.COORDINATOR,
+        key=BOT1.images[0],
+        owner="bridge-bot1",
+    )
+    for querier, server, key in (
+        (access.COORDINATOR, access.VLM, keys.vlm_locate()),
+        (access.NAVIGATOR, "bridge-bot1", BOT1.action.send_goal),
+        (access.COORDINATOR, access.SIMULATOR, BOT1.action.cancel_goal),
+    ):
+        assert answered(mesh, querier=querier, server=server, serve_key=key) == (True, 1), key
+
+
+PATH_OWNERS = {
+    keys.navigate("bot1"): (access.COORDINATOR, access.NAVIGATOR),
+    BOT1.action.send_goal: (access.NAVIGATOR, "bridge-bot1"),
+    keys.grounding_goal(): (access.COORDINATOR, access.GROUNDING),
+    keys.vlm_locate(): (access.COORDINATOR, access.VLM),
+}
+"""Who asks, and who answers, each key below."""
+
+
+@pytest.mark.parametrize(
+    "querier, server, key",
+    [
+        # The robot's side cannot drive or pose as a service of the edge box, nor the reverse.
+        (access.VLM, access.NAVIGATOR, keys.navigate("bot1")),
+        (access.SIMULATOR, "bridge-bot1", BOT1.action.send_goal),
+        (access.CLIENT, "bridge-bot1", BOT1.action.send_goal),
+        (access.COORDINATOR, "bridge-bot1", BOT1.action.send_goal),
+        (access.COORDINATOR, "bridge-bot1", keys.grounding_goal()),
+        (access.COORDINATOR, access.GROUNDING, keys.vlm_locate()),
+        ("bridge-bot2", "bridge-bot1", BOT1.action.send_goal),
+    ],
+    ids=lambda v: v.rsplit("/", 1)[-1] if "/" in v else v,
+)
+def test_a_forged_path_across_the_link_is_refused(
+    mesh: Deployment, querier: str, server: str, key: str
+) -> None:
+    assert answered(mesh, querier=querier, server=server, serve_key=key) == (False, 0)
+    owner_querier, owner = PATH_OWNERS[key]  # while the key's own path works
+    assert answered(mesh, querier=owner_querier, server=owner, serve_key=key) == (True, 1)
+
+
+def test_the_robot_side_forges_no_result_or_event_on_the_edge(mesh: Deployment) -> None:
+    result = keys.nav_result("bot1", "r1")
+    assert not delivered(
+        mesh, sender=access.VLM, receiver=access.COORDINATOR, key=result, owner=access.NAVIGATOR
+    )
+    event = keys.request_events("bot1", "r1")
+    assert not delivered(
+        mesh,
+        sender="bridge-bot1",
+        receiver=access.GATEWAY,
+        key=event,
+        owner=access.COORDINATOR,
+        sub_key=keys.request_events("bot1"),
+    )

@@ -100,6 +100,8 @@ def test_a_namespace_that_is_no_file_name_is_refused(tmp_path: Path) -> None:
         ["generate", "--robots", "not json"],
         ["generate", "--robots", '[{"name": "bad name"}]'],
         ["generate", "--env-file", "/nonexistent/.env"],
+        ["generate", "--meshed", '[{"name": "gpu", "identities": ["vlm"]}]'],  # no connect
+        ["generate", "--meshed", '[{"name": "gpu", "identities": ["nobody"], "connect": ["x"]}]'],
     ],
 )
 def test_bad_command_lines_are_usage_errors(tmp_path: Path, args: list[str]) -> None:
@@ -114,3 +116,89 @@ def test_the_robots_come_from_the_env_file_as_compose_reads_them(tmp_path: Path)
     access.main(["generate", "--out", str(tmp_path / "out"), "--env-file", str(env)])
     users = (tmp_path / "out" / "users.txt").read_text()
     assert "bridge-bot7:" in users and "bridge-bot1:" not in users
+
+
+def _meshed(name: str, *identities: str) -> access.MeshedRouter:
+    return access.MeshedRouter(
+        name=name, identities=identities, listen=("tcp/127.0.0.1:7448",), connect=("tcp/e:7447",)
+    )
+
+
+def _users(path: Path) -> dict[str, str]:
+    return dict(line.split(":", 1) for line in path.read_text().split())
+
+
+def test_a_meshed_router_serves_its_side_and_logs_in_to_the_edge(tmp_path: Path) -> None:
+    behind = ("bridge-bot1", access.VLM)
+    edge_path = access.write_deployment(
+        tmp_path,
+        ROBOTS,
+        simulator=False,
+        listen=["tcp/0.0.0.0:7447"],
+        meshed=[_meshed("r1", *behind)],
+    )
+    edge = zenoh.Config.from_file(str(edge_path))
+    robot = zenoh.Config.from_file(str(access.meshed_file(tmp_path, "r1")))
+    zid = (tmp_path / access.EDGE_ZID).read_text().strip()
+    assert json.loads(edge.get_json("id")) == zid
+    # Each router's dictionary holds its own side only; the robot's router is a user of the edge.
+    edge_users = _users(tmp_path / "users.txt")
+    assert set(edge_users) == {
+        *(set(access.identities(ROBOTS, simulator=False)) - set(behind)),
+        "router-r1",
+    }
+    assert set(_users(tmp_path / "users-r1.txt")) == set(behind)
+    assert json.loads(robot.get_json("connect/endpoints")) == ["tcp/e:7447"]
+    usrpwd = json.loads(robot.get_json("transport/auth/usrpwd"))
+    assert (usrpwd["user"], usrpwd["password"]) == ("router-r1", edge_users["router-r1"])
+    assert usrpwd["dictionary_file"] == str((tmp_path / "users-r1.txt").resolve())
+    # Deny by default on both; the robot's router knows the edge's by its Zenoh ID.
+    for conf in (edge, robot):
+        acl = json.loads(conf.get_json("access_control"))
+        assert acl["enabled"] and acl["default_permission"] == "deny"
+    subjects = json.loads(robot.get_json("access_control"))["subjects"]
+    [edge_router] = [s for s in subjects if s["id"] == access.EDGE_ROUTER]
+    assert edge_router["zids"] == [zid] and edge_router["usernames"] is None
+    # The ID and the passwords are kept when the folder is written again.
+    access.write_deployment(
+        tmp_path,
+        ROBOTS,
+        simulator=False,
+        listen=["tcp/0.0.0.0:7447"],
+        meshed=[_meshed("r1", *behind)],
+    )
+    assert (tmp_path / access.EDGE_ZID).read_text().strip() == zid
+    assert _users(tmp_path / "users.txt") == edge_users
+
+
+def test_a_peer_router_gets_exactly_the_grants_of_who_is_behind_it() -> None:
+    everyone = access.grants(ROBOTS, simulator=True)
+    behind = {"bridge-bot1", access.VLM}
+    here = access.meshed_grants(everyone, {access.COORDINATOR}, {"router-r1": behind})
+
+    def granted(identities: set[str], grants: list[access.Grant]) -> set[tuple[str, str]]:
+        return {(g.verb, k) for g in grants if g.identity in identities for k in g.keys}
+
+    assert granted({"router-r1"}, here) == granted(behind, everyone)
+    assert granted({access.COORDINATOR}, here) == granted({access.COORDINATOR}, everyone)
+    assert {g.identity for g in here} == {access.COORDINATOR, "router-r1"}
+    # Not a navigator's grant: the robot's router cannot send a goal on the edge box.
+    assert (access.Verb.QUERY, access.robot_keys(ROBOTS[0]).action.send_goal) not in granted(
+        {"router-r1"}, here
+    )
+
+
+@pytest.mark.parametrize(
+    "meshed, error",
+    [
+        ([("r1", "nobody")], "no identity 'nobody'"),
+        ([("r1", access.VLM), ("r2", access.VLM)], "behind two routers"),
+        ([("r1", access.VLM), ("r1", "bridge-bot1")], "same name"),
+    ],
+)
+def test_a_bad_mesh_is_refused(tmp_path: Path, meshed: list[tuple[str, ...]], error: str) -> None:
+    routers = [_meshed(name, *identities) for name, *identities in meshed]
+    with pytest.raises(ValueError, match=error):
+        access.write_deployment(
+            tmp_path, ROBOTS, simulator=True, listen=["tcp/e:1"], meshed=routers
+        )
