@@ -119,10 +119,13 @@ class RobotKeys:
 
     images: tuple[str, ...]
     """Colour (raw, and the JPEG one when the robot is read compressed) and depth."""
+    color: str
+    """The colour topic langnav reads (one of ``images``)."""
     camera_info: str
     tf: str
     tf_static: str
     map: str
+    plan: str
     action: keys.ActionKeys
 
     @property
@@ -135,6 +138,7 @@ class RobotKeys:
             self.tf,
             self.tf_static,
             self.map,
+            self.plan,
             a.feedback,
             a.status,
         )
@@ -151,10 +155,12 @@ def robot_keys(robot: RobotConfig) -> RobotKeys:
     colors = dict.fromkeys([topics.color_image, robot.color_topic])
     return RobotKeys(
         images=tuple(keys.ros_key(ns, t) for t in (*colors, topics.depth_image)),
+        color=keys.ros_key(ns, robot.color_topic),
         camera_info=keys.ros_key(ns, topics.camera_info),
         tf=keys.ros_key(ns, topics.tf),
         tf_static=keys.ros_key(ns, topics.tf_static),
         map=keys.ros_key(ns, topics.map),
+        plan=keys.ros_key(ns, topics.plan),
         action=keys.action_keys(ns, topics.navigate_to_pose),
     )
 
@@ -285,6 +291,9 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
             Grant(NAVIGATOR, Verb.QUERY, (a.send_goal, a.get_result, a.cancel_goal, *status)),
             Grant(GROUNDING, Verb.SUBSCRIBE, (rk.map,)),
             Grant(GROUNDING, Verb.QUERY, latched_read(rk.map)),
+            # The chat page's camera view and map (only while a page watches them).
+            Grant(GATEWAY, Verb.SUBSCRIBE, (rk.color, rk.map, rk.plan)),
+            Grant(GATEWAY, Verb.QUERY, latched_read(rk.map)),
             *robot_side(bridge_identity(robot.name), robot),
             Grant(bridge_identity(robot.name), Verb.TOKEN, (BRIDGE_ROUTES,)),
         ]

@@ -29,6 +29,7 @@ COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
+PATH = "nav_msgs/msg/Path"
 GOAL_STATUS_ARRAY = "action_msgs/msg/GoalStatusArray"
 NTP = "nav2_msgs/action/NavigateToPose"
 NTP_SEND_GOAL_REQUEST = f"{NTP}_SendGoal_Request"
@@ -732,3 +733,26 @@ def pose_stamped(pose: Pose2D, stamp: dict[str, int]) -> dict[str, Any]:
             "orientation": yaw_to_quaternion(pose.yaw).model_dump(),
         },
     }
+
+
+def path_message(
+    codec: RosCodec, points: Iterable[tuple[float, float]], stamp: dict[str, int], frame_id: str
+) -> Any:
+    """Build a ``nav_msgs/Path`` through ``points`` (x, y), each pose facing the next one."""
+    xy = list(points)
+    poses = []
+    for i, (x, y) in enumerate(xy):
+        # Towards the next point; the last one keeps the heading it arrived with.
+        (ax, ay), (bx, by) = (
+            (xy[i], xy[i + 1]) if i + 1 < len(xy) else (xy[i - 1 if i else 0], xy[i])
+        )
+        yaw = math.atan2(by - ay, bx - ax) if (ax, ay) != (bx, by) else 0.0
+        poses.append(pose_stamped(Pose2D(frame_id=frame_id, x=x, y=y, yaw=yaw), stamp))
+    return codec.build(PATH, {"header": {"stamp": stamp, "frame_id": frame_id}, "poses": poses})
+
+
+def read_path(message: Any) -> tuple[str, list[tuple[float, float]]]:
+    """Return a decoded ``nav_msgs/Path``'s frame and its points (x, y)."""
+    return str(message.header.frame_id), [
+        (float(p.pose.position.x), float(p.pose.position.y)) for p in message.poses
+    ]

@@ -74,6 +74,8 @@ class RobotTopics(BaseModel):
     tf: str = "/tf"
     tf_static: str = "/tf_static"
     map: str = "/map"
+    plan: str = "/plan"
+    """Nav2's global path (``nav_msgs/Path``, planner_server's ``plan``), for the chat page."""
     navigate_to_pose: str = "/navigate_to_pose"
 
 

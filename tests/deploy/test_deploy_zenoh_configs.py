@@ -107,7 +107,7 @@ def test_bridge_routes_exactly_what_langnav_uses() -> None:
     assert set(allow) == {"publishers", "action_servers"}
     for topics in (RobotTopics(), REALSENSE_4):
         published = [topics.color_image, topics.camera_info, topics.depth_image]
-        published += [topics.tf, topics.tf_static, topics.map]
+        published += [topics.tf, topics.tf_static, topics.map, topics.plan]
         # The robot's JPEG colour, for a robot with color_compressed.
         published.append(RobotConfig(name="r", topics=topics, color_compressed=True).color_topic)
         for name in published:

@@ -65,8 +65,11 @@ def test_a_compressed_colour_is_read_where_the_robot_publishes_it() -> None:
     tb3 = ROBOTS[1]
     key = keys.ros_key(tb3.bridge_namespace, tb3.color_topic)
     assert key == "lab/tb3/camera/color/image_raw/compressed"
-    assert _who(access.Verb.SUBSCRIBE, key) == {access.COORDINATOR}
+    # The coordinator for requests, the gateway for the chat page's camera view.
+    assert _who(access.Verb.SUBSCRIBE, key) == {access.COORDINATOR, access.GATEWAY}
     assert _who(access.Verb.PUT, key) == {"bridge-tb3", access.SIMULATOR}
+    raw = keys.ros_key(tb3.bridge_namespace, tb3.topics.color_image)
+    assert _who(access.Verb.SUBSCRIBE, raw) == {access.COORDINATOR}
 
 
 def test_the_router_configuration_is_valid_zenoh(tmp_path: Path) -> None:

@@ -38,6 +38,7 @@ from shared.ros import (
     NTP_SEND_GOAL_REQUEST,
     NTP_SEND_GOAL_RESPONSE,
     OCCUPANCY_GRID,
+    PATH,
     TF_MESSAGE,
     GoalStatus,
     RosCodec,
@@ -46,6 +47,7 @@ from shared.ros import (
     intrinsics_from_camera_info,
     now_stamp,
     pose_stamped,
+    read_path,
     stamp_to_seconds,
     transforms_from_tf,
 )
@@ -234,7 +236,8 @@ def test_sensors_tf_and_latched_topics(client: ZenohBus, node: RobotNode, sim: S
 
 
 def test_send_goal_get_result_feedback_and_status(client: ZenohBus, node: RobotNode) -> None:
-    got = Collector(client, [node.action.feedback, node.action.status])
+    plan_key = keys.ros_key(node.robot.bridge_namespace, node.robot.topics.plan)
+    got = Collector(client, [node.action.feedback, node.action.status, plan_key])
     try:
         start = node.nav.pose
         gid = _send_goal(client, node, start.x + 1.0, start.y)
@@ -253,8 +256,17 @@ def test_send_goal_get_result_feedback_and_status(client: ZenohBus, node: RobotN
         got.wait(finished)
         payloads = got.samples[node.action.feedback]
         feedback = [codec.decode(p, NTP_FEEDBACK_MESSAGE) for p in payloads]
+        plans = [read_path(codec.decode(p, PATH)) for p in got.samples[plan_key]]
     finally:
         got.close()
+    # Nav2's global path, from the robot to the goal, as the planner server publishes it.
+    assert plans, "no plan published"
+    frame, points = plans[0]
+    assert frame == "map"
+    # It starts where the robot was then: on its way (a loaded machine ticks late).
+    assert start.x - 0.1 <= points[0][0] <= start.x + 1.0
+    assert points[0][1] == pytest.approx(start.y, abs=0.1)
+    assert points[-1] == pytest.approx((start.x + 1.0, start.y), abs=0.1)
     mine = [f.feedback for f in feedback if bytes(f.goal_id.uuid) == gid]
     assert mine, "no feedback for the goal"
     assert all(f.number_of_recoveries == 0 for f in mine)

@@ -4,10 +4,12 @@ ROS side (CDR, by ROS name; on the bridge's Zenoh keys or as a ROS 2 node on DDS
 ``ros_link``): colour + aligned depth images (same stamp) at ``frame_rate``; /tf (map → odom,
 odom → base_link) at ``tf_rate``; /tf_static, camera_info and the map, latched, every second;
 NavigateToPose's send_goal / get_result / cancel_goal services, its feedback (10 Hz) and its
-status (latched). Rates are in wall-clock time, every stamp is simulated time
-(:class:`SimClock`). On the bus, whatever the link: publishes its pose as
-:class:`SimRobotState` and treats every other robot's (from this process or another) as an
-obstacle and draws it in its images; serves ``keys.sim_pose`` to place the robot. Three
+status (latched); the global path on /plan (``nav_msgs/Path``, from the robot on) at each new
+plan and every second while a goal executes, as Nav2's planner server does. Rates are in
+wall-clock time, every stamp is simulated time (:class:`SimClock`). On the bus, whatever the
+link: publishes its pose as :class:`SimRobotState` and treats every other robot's (from this
+process or another) as an obstacle and draws it in its images; serves ``keys.sim_pose`` to
+place the robot. Three
 threads: motion (steps the NavCore, publishes TF, feedback, status, state), planner (computes
 the paths the NavCore asks for, :class:`PlanWorker`: a long plan never holds the motion up) and
 camera (renders and publishes frames).
@@ -42,12 +44,14 @@ from shared.ros import (
     NTP_SEND_GOAL_REQUEST,
     NTP_SEND_GOAL_RESPONSE,
     OCCUPANCY_GRID,
+    PATH,
     TF_MESSAGE,
     GoalStatus,
     RosCodec,
     compressed_image,
     depth_image,
     goal_status_array,
+    path_message,
     pose_stamped,
     rgb_image,
     seconds_to_stamp,
@@ -78,6 +82,8 @@ log = logging.getLogger(__name__)
 
 LATCHED_PERIOD_S = 1.0
 FEEDBACK_PERIOD_S = 0.1
+PLAN_PERIOD_S = 1.0
+"""Nav2's default behaviour tree re-plans (and its planner publishes ``plan``) at 1 Hz."""
 OTHERS_TTL_S = 2.0
 """A robot whose state has not been heard of for this long (wall s) is gone."""
 
@@ -231,6 +237,7 @@ class RobotNode:
         self._publish_tf = publisher(topics.tf, TF_MESSAGE)
         self._publish_tf_static = publisher(topics.tf_static, TF_MESSAGE, latched=True)
         self._publish_map = publisher(topics.map, OCCUPANCY_GRID, latched=True)
+        self._publish_plan = publisher(topics.plan, PATH)
         self._publish_feedback = publisher(f"{action}/feedback", NTP_FEEDBACK_MESSAGE)
         # Transient local in ROS 2 (rcl_action's status QoS).
         self._publish_goal_status = publisher(f"{action}/status", GOAL_STATUS_ARRAY, latched=True)
@@ -334,9 +341,11 @@ class RobotNode:
         last = self.clock.now()
         next_latched = time.monotonic() + LATCHED_PERIOD_S
         next_feedback = time.monotonic()
+        next_plan = time.monotonic()
+        planned: object = None
 
         def tick() -> None:
-            nonlocal last, next_latched, next_feedback
+            nonlocal last, next_latched, next_feedback, next_plan, planned
             obstacles = self._obstacles()
             wall = time.monotonic()
             with self._cond:
@@ -348,12 +357,19 @@ class RobotNode:
                 self._planner.want(self.nav.awaited_plan)
                 pose = self.nav.pose
                 feedback = None
+                plan = None
                 active = self.nav.active
                 if active is not None and active.status == GoalStatus.EXECUTING:
                     if wall >= next_feedback:
                         feedback = self.nav.feedback()
                         # On the beat (every other tick at 20 Hz), but never a burst.
                         next_feedback = max(next_feedback + FEEDBACK_PERIOD_S, wall)
+                    if active.path is not None and (
+                        active.path is not planned or wall >= next_plan
+                    ):
+                        planned, next_plan = active.path, wall + PLAN_PERIOD_S
+                        # From the robot on, as a re-plan from where it is would be.
+                        plan = active.path.points[active.path_index :]
                 self._view = (pose, now)
                 self._cond.notify_all()
             last = now
@@ -394,6 +410,10 @@ class RobotNode:
                     },
                 )
                 self._publish_feedback(self._codec.encode(message))
+            if plan is not None:
+                points = [(pose.x, pose.y), *((float(x), float(y)) for x, y in plan)]
+                path = path_message(self._codec, points, stamp, self.robot.map_frame)
+                self._publish_plan(self._codec.encode(path))
             self._publish_status()
             if wall >= next_latched:
                 next_latched = wall + LATCHED_PERIOD_S
