@@ -231,6 +231,7 @@ class Stack:
                 "LANGNAV_NAVIGATOR_ROBOTS": robots,
                 "LANGNAV_COORDINATOR_ROBOTS": robots,
                 "LANGNAV_GROUNDING_ROBOTS": robots,
+                "LANGNAV_GATEWAY_ROBOTS": robots,
                 "LANGNAV_GATEWAY_PORT": str(c.gateway_port),
                 "PYTHONUNBUFFERED": "1",
                 "MALLOC_ARENA_MAX": "2",  # as in the containers (deploy/Dockerfile)

@@ -10,7 +10,7 @@ from importlib.metadata import version
 from pathlib import Path as FilePath
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, FastAPI, Path, Request, Response, WebSocket
+from fastapi import APIRouter, Depends, FastAPI, Path, Query, Request, Response, WebSocket
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import HTMLResponse, JSONResponse
@@ -23,6 +23,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from gateway.adapters.chat import ChatSession, Gate, admit
 from gateway.adapters.coordinator import CoordinatorClient
+from gateway.adapters.robot_view import RobotViews
 from gateway.config import GatewaySettings
 from gateway.core import (
     ID_PATTERN,
@@ -43,6 +44,7 @@ from gateway.core import (
     request_text,
     welcome_page,
 )
+from gateway.view import MapView, SceneView
 from shared.bus import Bus
 from shared.messages import CancelReply, ErrorCode, RequestRecord, RobotStatus, ServiceError
 
@@ -73,9 +75,10 @@ failure (4401 bad key, 4403 foreign origin, 4404 unknown robot or path, 4503 no 
 """
 
 _PAGE_HEADERS = {
-    # The page only loads its own script and style and talks to this origin.
+    # The page only loads its own script and style and talks to this origin (blob: images are
+    # the camera frames and the map it fetched with its key).
     "Content-Security-Policy": (
-        "default-src 'self'; connect-src 'self' ws: wss:; img-src 'self' data:; "
+        "default-src 'self'; connect-src 'self' ws: wss:; img-src 'self' data: blob:; "
         "frame-ancestors 'none'"
     ),
     "X-Content-Type-Options": "nosniff",
@@ -295,7 +298,84 @@ def _add_health(app: FastAPI, client: CoordinatorClient) -> None:
         return {"status": "live"}
 
 
-def _api_router(client: CoordinatorClient, gate: Gate, settings: GatewaySettings) -> APIRouter:
+def _image(media_type: str, description: str) -> dict[int | str, dict[str, Any]]:
+    """Document a 200 answer that is an image, not JSON."""
+    return {200: {"content": {media_type: {}}, "description": description}}
+
+
+def _image_response(
+    request: Request, body: bytes, media_type: str, tag: str, headers: dict[str, str]
+) -> Response:
+    """Answer an image the page polls: 304 without a body when it has this one already."""
+    headers = {"ETag": f'"{tag}"', "Cache-Control": "no-cache", **headers}
+    if request.headers.get("if-none-match") == headers["ETag"]:
+        return Response(status_code=304, headers=headers)
+    return Response(body, media_type=media_type, headers=headers)
+
+
+def _view_routes(views: RobotViews) -> APIRouter:
+    """What the chat page shows of a robot: its camera, its map and what moves on it."""
+    view = APIRouter(tags=["view"])
+
+    @view.get(
+        "/robots/{robot}/camera.jpg",
+        response_class=Response,
+        responses={
+            **_image("image/jpeg", "The latest frame, `X-Source-Width`/`-Height` its full size."),
+            **_responses(404, 422, 502, 503),
+        },
+    )
+    async def camera(
+        robot: RobotName,
+        request: Request,
+        width: Annotated[int, Query(ge=32, le=1280, description="Largest width (px).")] = 480,
+        quality: Annotated[int, Query(ge=10, le=95, description="JPEG quality.")] = 70,
+    ) -> Response:
+        """Return the robot's latest camera frame as a JPEG, shrunk to at most ``width``.
+
+        Detections of the request events are in the pixels of the full frame, whose size the
+        ``X-Source-Width`` and ``X-Source-Height`` headers give; ``X-Frame-Age`` says how old
+        the frame is (s). The gateway receives frames only while pages ask for them.
+        """
+        frame = await views.camera(robot, width, quality)
+        headers = {
+            "X-Source-Width": str(frame.source_width),
+            "X-Source-Height": str(frame.source_height),
+            "X-Frame-Age": f"{frame.age_s:.3f}",
+        }
+        return _image_response(request, frame.jpeg, "image/jpeg", frame.tag, headers)
+
+    @view.get("/robots/{robot}/map", responses=_responses(404, 422, 502, 503, 504))
+    async def robot_map(robot: RobotName, request: Request) -> MapView:
+        """Describe the robot's occupancy grid (``/map``); its picture is at ``image``."""
+        image = request.app.url_path_for("map_png", robot=robot)
+        return (await views.map(robot, image)).view
+
+    @view.get(
+        "/robots/{robot}/map.png",
+        name="map_png",
+        response_class=Response,
+        responses={
+            **_image("image/png", "The grid, north up: free light, occupied dark, unknown grey."),
+            **_responses(404, 422, 502, 503, 504),
+        },
+    )
+    async def map_png(robot: RobotName, request: Request) -> Response:
+        """Return the robot's occupancy grid as a greyscale PNG, one pixel a cell."""
+        picture = await views.map(robot, request.app.url_path_for("map_png", robot=robot))
+        return _image_response(request, picture.png, "image/png", picture.view.version, {})
+
+    @view.get("/robots/{robot}/scene", responses=_responses(404, 422))
+    async def scene(robot: RobotName) -> SceneView:
+        """Return the robot's pose, the other robots on its map and its latest planned path."""
+        return await views.scene(robot)
+
+    return view
+
+
+def _api_router(
+    client: CoordinatorClient, gate: Gate, settings: GatewaySettings, views: RobotViews
+) -> APIRouter:
     """The ``/api/v1`` REST routes, behind the key check when keys are configured."""
     guarded = [Depends(_BEARER), Depends(_key_check(gate.keys))] if not gate.keys.open else []
     api = APIRouter(
@@ -377,6 +457,7 @@ def _api_router(client: CoordinatorClient, gate: Gate, settings: GatewaySettings
         check_cancel_body(await request.body())
         return await client.cancel(robot, request_id)
 
+    api.include_router(_view_routes(views))
     return api
 
 
@@ -441,7 +522,15 @@ def create_app(bus: Bus, settings: GatewaySettings) -> FastAPI:
     _add_middleware(app, settings)
     _add_error_handlers(app)
     _add_health(app, client)
-    app.include_router(_api_router(client, gate, settings))
+    views = RobotViews(
+        bus,
+        settings.robots,
+        client,
+        idle_s=settings.view_idle_s,
+        plan_max_age_s=settings.plan_max_age_s,
+        query_timeout_s=settings.query_timeout_s,
+    )
+    app.include_router(_api_router(client, gate, settings, views))
     _add_websockets(app, client, gate)
     _add_page(app, settings)  # last: the /static mount
     return app

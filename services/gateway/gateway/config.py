@@ -10,7 +10,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from gateway.core import ID_PATTERN, is_loopback
 from shared.messages import MAX_TEXT_LENGTH
-from shared.settings import ZenohSettings
+from shared.settings import RobotConfig, ZenohSettings, default_robots
 
 DEFAULT_KEY_NAME = "default"
 """The client name of the single ``API_KEY``."""
@@ -58,6 +58,14 @@ class GatewaySettings(BaseSettings):
     example_requests: list[str] = Field(default_factory=list, max_length=10)
     """Requests the chat page's welcome text suggests (the launcher sets the simulated world's
     case prompts, JSON list); empty: no example."""
+    robots: list[RobotConfig] = Field(default_factory=default_robots)
+    """The robots whose camera, map and path the chat page shows (their bridge keys)."""
+    view_idle_s: float = Field(default=15.0, gt=0.0)
+    """Drop the subscription to a robot's camera, map or path this long after a page last
+    asked for it: a gateway nobody watches receives no frames."""
+    plan_max_age_s: float = Field(default=5.0, gt=0.0)
+    """Show a robot's planned path while it is at most this old (Nav2 re-plans every second
+    while it drives)."""
     log_level: str = "INFO"
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
 

@@ -101,8 +101,9 @@ class CoordinatorDouble:
     (as a fast coordinator may), then — unless ``hold`` — the rest of the script.
     ``publish_order`` permutes what is published (the record keeps seq order); ``drop_seqs``
     are recorded but never published (lost events); ``frames_ok`` is what each robot's status
-    says of its camera. With ``peers`` it also declares the liveliness tokens of the services a
-    request needs (vlm, grounding, navigator), as they would on the bus.
+    says of its camera, ``poses`` where each robot is. With ``peers`` it also declares the
+    liveliness tokens of the services a request needs (vlm, grounding, navigator), as they
+    would on the bus.
     """
 
     def __init__(
@@ -111,6 +112,7 @@ class CoordinatorDouble:
         self.bus = bus
         self.robots = robots
         self.frames_ok = dict.fromkeys(robots, True)
+        self.poses: dict[str, Pose2D] = {}
         self.hold = False
         self.busy_when_active = True
         self.refuse_with: ErrorInfo | None = None
@@ -252,7 +254,13 @@ class CoordinatorDouble:
                 (i for i, r in self.requests.items() if r.robot == robot and r.active), None
             )
         reply_model(
-            query, RobotStatus(robot=robot, frames_ok=self.frames_ok[robot], active_request=active)
+            query,
+            RobotStatus(
+                robot=robot,
+                frames_ok=self.frames_ok[robot],
+                pose=self.poses.get(robot),
+                active_request=active,
+            ),
         )
 
 
