@@ -19,6 +19,7 @@ from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from gateway.adapters.chat import ChatSession, Gate, admit
@@ -46,7 +47,15 @@ from gateway.core import (
 )
 from gateway.view import MapView, SceneView
 from shared.bus import Bus
-from shared.messages import CancelReply, ErrorCode, RequestRecord, RobotStatus, ServiceError
+from shared.messages import (
+    HISTORY_LIMIT_MAX,
+    CancelReply,
+    ErrorCode,
+    RequestPage,
+    RequestRecord,
+    RobotStatus,
+    ServiceError,
+)
 
 log = logging.getLogger(__name__)
 access_log = logging.getLogger("gateway.access")
@@ -64,14 +73,16 @@ Natural-language navigation requests for langnav robots.
 
 **Chat websocket** `/api/v1/robots/{robot}/chat`: with keys configured, send the key in an
 `Authorization: Bearer` header or as the first frame `{"type": "auth", "api_key": "<key>"}`
-(never in the URL). Then send `{"text": "...", "ref": "<optional>"}` to submit,
-`{"type": "cancel", "request_id": "..."}` to cancel, or `{"type": "resume", "request_id": "...",
-"seq": <last seq received>}` to follow a request again after a reconnect; the server answers
-`{"type": "accepted", "request_id", ...}`, `{"type": "resumed", ...}` or
-`{"type": "error", "error": {...}}`, then streams `{"type": "event", "event": <RequestEvent>}` in
-`seq` order, each once, up to the terminal event. Close codes are 4000 + the HTTP status of the
-failure (4401 bad key, 4403 foreign origin, 4404 unknown robot or path, 4503 no coordinator,
-4408 idle).
+(never in the URL). Then send `{"text": "...", "ref": "<optional>"}` to submit, `{"type":
+"cancel", "request_id": "..."}` to cancel, `{"type": "resume", "request_id": "...", "seq": <last
+seq received>}` to follow a request again after a reconnect, or `{"type": "follow"}` to get
+every request of the robot, whoever made it; the server answers `{"type": "accepted",
+"request_id", ...}`, `{"type": "resumed", ...}`, `{"type": "following", "robot"}` or `{"type":
+"error", "error": {...}}`, then streams `{"type": "event", "event": <RequestEvent>}` in `seq`
+order, each once, up to the terminal event. After `follow`, each request the socket did not make
+or resume (the active one first) comes as `{"type": "followed", "record": <RequestRecord>}`,
+then the events after the record's last. Close codes are 4000 + the HTTP status of the failure
+(4401 bad key, 4403 foreign origin, 4404 unknown robot or path, 4503 no coordinator, 4408 idle).
 """
 
 _PAGE_HEADERS = {
@@ -249,10 +260,28 @@ async def on_http_error(request: Request, exc: StarletteHTTPException) -> JSONRe
     message = str(exc.detail)
     if exc.status_code == 404:
         message = f"no such resource: {safe_path(request.scope)}"
-    elif exc.status_code == 405:
+    headers = dict(exc.headers) if exc.headers else {}
+    if exc.status_code == 405:
         message = f"{request.method} is not allowed on {safe_path(request.scope)}"
+        # Starlette names the methods of the first route on the path only (GET and POST of
+        # `/requests` are two routes).
+        allowed = _methods_on(request)
+        if allowed:
+            headers["Allow"] = ", ".join(allowed)
     error = ApiError(code_for_status(exc.status_code), message, status=exc.status_code)
-    return _error_response(error, dict(exc.headers) if exc.headers else None)
+    return _error_response(error, headers or None)
+
+
+def _methods_on(request: Request) -> list[str]:
+    """Every method some route serves at the request's path."""
+    return [
+        method
+        for method in ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE")
+        if any(
+            route.matches({**request.scope, "type": "http", "method": method})[0] is Match.FULL
+            for route in request.app.router.routes
+        )
+    ]
 
 
 async def on_crash(request: Request, exc: Exception) -> JSONResponse:
@@ -425,6 +454,30 @@ def _api_router(
             cancel=str(app.url_path_for("cancel_request", robot=robot, request_id=request_id)),
             websocket=str(app.url_path_for("chat", robot=robot)),
         )
+
+    @api.get(
+        "/robots/{robot}/requests",
+        tags=["requests"],
+        name="list_requests",
+        responses=_responses(404, 422, 502, 503, 504),
+    )
+    async def list_requests(
+        robot: RobotName,
+        limit: Annotated[
+            int, Query(ge=1, le=HISTORY_LIMIT_MAX, description="Most requests on the page.")
+        ] = 20,
+        before: Annotated[
+            float | None,
+            Query(
+                gt=0,
+                description="Only requests created before this time: the previous page's "
+                "`next_before`.",
+            ),
+        ] = None,
+    ) -> RequestPage:
+        """List the robot's requests from the coordinator's journal, newest first (the running
+        one too); pass ``next_before`` as ``before`` for the next page (null: no more)."""
+        return await client.history(robot, limit=limit, before=before)
 
     @api.get(
         "/robots/{robot}/requests/{request_id}",

@@ -27,6 +27,7 @@ from shared.messages import (
     ErrorInfo,
     RequestEvent,
     RequestId,
+    RequestRecord,
     RequestStage,
     RobotStatus,
     ServiceError,
@@ -482,19 +483,27 @@ class ResumeFrame:
 
 
 @dataclass(frozen=True)
+class FollowFrame:
+    """A client's ask to receive every request of the socket's robot, whoever made it."""
+
+    ref: str | None = None
+
+
+@dataclass(frozen=True)
 class AuthFrame:
     """A client's API key, sent as the first frame (browsers cannot set headers)."""
 
     api_key: str
 
 
-ClientFrame = SubmitFrame | CancelFrame | ResumeFrame | AuthFrame
+ClientFrame = SubmitFrame | CancelFrame | ResumeFrame | FollowFrame | AuthFrame
 
 _REF_MAX = 64
 _FIELDS = {
     "submit": frozenset({"type", "text", "ref", "navigate"}),
     "cancel": frozenset({"type", "request_id", "ref"}),
     "resume": frozenset({"type", "request_id", "seq", "ref"}),
+    "follow": frozenset({"type", "ref"}),
     "auth": frozenset({"type", "api_key"}),
 }
 
@@ -509,7 +518,7 @@ def _frame_request_id(data: Mapping[str, object], kind: str) -> str:
 
 
 def parse_client_frame(raw: str, max_text_length: int) -> ClientFrame:
-    """Validate one client frame: submit (``{"text"}``), cancel, resume or auth."""
+    """Validate one client frame: submit (``{"text"}``), cancel, resume, follow or auth."""
     data = parse_json(raw)
     if not isinstance(data, dict):
         raise ApiError(ErrorCode.INVALID_REQUEST, f"expected a JSON object like {_EXAMPLE}")
@@ -546,6 +555,8 @@ def parse_client_frame(raw: str, max_text_length: int) -> ClientFrame:
                 "'seq' must be the last event seq received (an integer, -1 for none)",
             )
         return ResumeFrame(request_id=_frame_request_id(data, kind), seq=seq, ref=ref)
+    if kind == "follow":
+        return FollowFrame(ref=ref)
     api_key = data.get("api_key")
     if not isinstance(api_key, str) or not api_key:
         raise ApiError(ErrorCode.INVALID_REQUEST, "an auth frame needs the 'api_key' string")
@@ -586,6 +597,21 @@ class ResumedFrame(BaseModel):
     stage: RequestStage
     seq: int
     ref: str | None = None
+
+
+class FollowingFrame(BaseModel):
+    """Server frame: every request of ``robot`` is sent from now on (a ``followed`` frame each)."""
+
+    type: Literal["following"] = "following"
+    robot: str
+    ref: str | None = None
+
+
+class FollowedFrame(BaseModel):
+    """Server frame: a request this socket did not make; its events after the record's follow."""
+
+    type: Literal["followed"] = "followed"
+    record: RequestRecord
 
 
 class AuthenticatedFrame(BaseModel):

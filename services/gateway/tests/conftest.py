@@ -31,11 +31,13 @@ from shared.messages import (
     Detection,
     ErrorCode,
     ErrorInfo,
+    HistoryQuery,
     NavOutcome,
     NavProgress,
     NavResult,
     Pose2D,
     RequestEvent,
+    RequestPage,
     RequestRecord,
     RequestStage,
     RobotStatus,
@@ -95,7 +97,7 @@ class _Request:
 
 
 class CoordinatorDouble:
-    """An in-test coordinator on the bus: submit, record, cancel, status, and RequestEvents.
+    """An in-test coordinator on the bus: submit, record, cancel, status, history, RequestEvents.
 
     On submit it records the request and publishes its ``accepted`` event *before* replying
     (as a fast coordinator may), then — unless ``hold`` — the rest of the script.
@@ -140,6 +142,7 @@ class CoordinatorDouble:
                 self.bus.serve(keys.request_cancel(robot, keys.ANY), self._on_cancel),
                 # Bound to the robot: a wildcard status query carries "*" as its key.
                 self.bus.serve(keys.robot_status(robot), partial(self._on_status, robot)),
+                self.bus.serve(keys.request_history(robot), partial(self._on_history, robot)),
             ]
         self._handles.append(self.bus.declare_token(keys.alive("coordinator", "test")))
 
@@ -214,6 +217,17 @@ class CoordinatorDouble:
             self.run_script(request_id)
         reply_model(query, SubmitReply(request_id=request_id, accepted=True))
 
+    def _record_of(self, request_id: str, request: _Request) -> RequestRecord:
+        return RequestRecord(
+            request_id=request_id,
+            robot=request.robot,
+            text=request.text,
+            created=request.created,
+            stage=request.stage,
+            reply=next((e.reply for e in request.events if e.reply), None),
+            events=list(request.events),
+        )
+
     def _on_record(self, query: Query) -> None:
         request_id = query.key.rsplit("/", 1)[1]
         with self._lock:
@@ -221,16 +235,26 @@ class CoordinatorDouble:
             if request is None:
                 reply_error(query, ErrorCode.UNKNOWN_REQUEST, f"no request {request_id}")
                 return
-            record = RequestRecord(
-                request_id=request_id,
-                robot=request.robot,
-                text=request.text,
-                created=request.created,
-                stage=request.stage,
-                reply=next((e.reply for e in request.events if e.reply), None),
-                events=list(request.events),
-            )
+            record = self._record_of(request_id, request)
         reply_model(query, record)
+
+    def _on_history(self, robot: str, query: Query) -> None:
+        try:
+            page = HistoryQuery.model_validate_json(query.payload or b"{}")
+        except ValidationError as exc:
+            reply_error(query, ErrorCode.INVALID_REQUEST, str(exc))
+            return
+        with self._lock:
+            records = [
+                self._record_of(request_id, request)
+                for request_id, request in self.requests.items()
+                if request.robot == robot and (page.before is None or request.created < page.before)
+            ]
+        records.sort(key=lambda r: r.created, reverse=True)
+        more = len(records) > page.limit
+        records = records[: page.limit]
+        next_before = records[-1].created if more else None
+        reply_model(query, RequestPage(records=records, next_before=next_before))
 
     def _on_cancel(self, query: Query) -> None:
         request_id = query.key.split("/")[-2]

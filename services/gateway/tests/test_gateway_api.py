@@ -164,6 +164,8 @@ def test_unknown_path_and_method_use_the_error_shape(client):
     assert_error(client.get("/api/v1/nothing"), 404, "not_found")
     assert_error(client.get("/static/missing.js"), 404, "not_found")
     assert_error(client.delete(SUBMIT), 405, "method_not_allowed")
+    # Every method of the path, though GET and POST are two routes.
+    assert client.delete(SUBMIT).headers["allow"] == "GET, POST"
 
 
 # ---------------------------------------------------------------- robot and coordinator errors

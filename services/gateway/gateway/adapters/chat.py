@@ -1,8 +1,10 @@
-"""One chat websocket: admission, then submissions, cancels and resumes in, frames out.
+"""One chat websocket: admission, then submissions, cancels, resumes and follows in, frames out.
 
 Every submission, cancel and resume runs as its own task, so several requests proceed at once on
 one socket; frames are written under a lock so they never interleave. A bad frame gets an error
-frame and nothing else: the socket and the requests it follows carry on.
+frame and nothing else: the socket and the requests it follows carry on. A socket that sent
+``follow`` also gets every other request of its robot (another tab's, curl's, a Zenoh app's):
+its record, then its events, each request once.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from collections.abc import Coroutine
 from dataclasses import dataclass
 from typing import Any
 
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 from starlette.types import Message
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketDisconnected
 
@@ -32,6 +34,9 @@ from gateway.core import (
     CancelReplyFrame,
     ErrorFrame,
     EventFrame,
+    FollowedFrame,
+    FollowFrame,
+    FollowingFrame,
     KeyRing,
     RateLimiter,
     ResumedFrame,
@@ -42,12 +47,15 @@ from gateway.core import (
     parse_client_frame,
     quoted,
 )
-from shared.messages import ErrorCode, ErrorInfo
+from shared.messages import ErrorCode, ErrorInfo, RequestEvent, decode
 
 log = logging.getLogger(__name__)
 
 # Close codes: 4000 + the HTTP status of the same failure.
 CLOSE_IDLE = 4408
+_SEEN_MAX = 1000
+"""Request ids a socket remembers having streamed (a followed robot's late events of an ended
+request must not bring it back)."""
 
 
 def close_code(error: ApiError) -> int:
@@ -172,6 +180,9 @@ class ChatSession:
         self._following: dict[str, object] = {}
         """Requests whose events this socket streams, each by the task that claimed it (each
         request once: one terminal event)."""
+        self._seen: dict[str, None] = {}
+        """Every request claimed here, oldest first, at most ``_SEEN_MAX``."""
+        self._follows_robot = False
 
     async def send(self, frame: BaseModel) -> None:
         """Write one frame (JSON text)."""
@@ -235,6 +246,8 @@ class ChatSession:
             self._spawn(self._cancel(frame))
         elif isinstance(frame, ResumeFrame):
             self._spawn(self._resume(frame))
+        elif isinstance(frame, FollowFrame):
+            await self._follow_robot(frame)
         elif self._gate.keys.open:
             # A page still holding a key from when keys were configured: anyone is let in.
             await self.send(AuthenticatedFrame(client=self._identity))
@@ -268,6 +281,9 @@ class ChatSession:
         if request_id in self._following:
             return None
         claim = self._following[request_id] = object()
+        self._seen[request_id] = None
+        if len(self._seen) > _SEEN_MAX:
+            del self._seen[next(iter(self._seen))]
         return claim
 
     def _release(self, request_id: str, claim: object) -> None:
@@ -357,6 +373,60 @@ class ChatSession:
             await self._stream(subscription, claim, frame.ref, after=frame.seq)
         finally:
             self._release(frame.request_id, claim)
+            subscription.close()
+
+    async def _follow_robot(self, frame: FollowFrame) -> None:
+        if self._follows_robot:
+            await self.send(FollowingFrame(robot=self._robot, ref=frame.ref))
+            return
+        self._follows_robot = True
+        # Subscribed before the active request is asked for: a request begun in between
+        # is seen on the subscription.
+        subscription = self._client.subscribe_robot(self._robot, asyncio.get_running_loop())
+        self._spawn(self._watch_robot(subscription, frame.ref))
+
+    async def _watch_robot(self, subscription: EventSubscription, ref: str | None) -> None:
+        """Adopt the robot's active request, then each request whose event shows up."""
+        try:
+            await self.send(FollowingFrame(robot=self._robot, ref=ref))
+            status = await self._client.status(self._robot)
+            if status is not None and status.active_request:
+                self._adopt(status.active_request)
+            while True:
+                payload = await subscription.get(timeout=self._settings.ws_idle_timeout_s)
+                if payload is None:
+                    continue
+                try:
+                    event = decode(RequestEvent, payload)
+                except ValidationError as exc:
+                    log.warning("dropping an invalid RequestEvent: %s", exc.errors()[:1])
+                    continue
+                self._adopt(event.request_id)
+        finally:
+            subscription.close()
+
+    def _adopt(self, request_id: str) -> None:
+        if request_id in self._seen:
+            return  # streamed here already, or being streamed
+        claim = self._claim(request_id)
+        if claim is not None:
+            self._spawn(self._stream_adopted(request_id, claim))
+
+    async def _stream_adopted(self, request_id: str, claim: object) -> None:
+        # As a resume: subscribed before the record is read, so nothing in between is missed.
+        subscription = self._subscribe(request_id)
+        try:
+            try:
+                record = await self._client.record(self._robot, request_id)
+            except ApiError as exc:
+                log.info("could not follow request %s of %s: %s", request_id, self._robot, exc)
+                return
+            await self.send(FollowedFrame(record=record))
+            if not record.stage.terminal:
+                last = record.events[-1].seq if record.events else -1
+                await self._stream(subscription, claim, None, after=last)
+        finally:
+            self._release(request_id, claim)
             subscription.close()
 
     async def _cancel(self, frame: CancelFrame) -> None:

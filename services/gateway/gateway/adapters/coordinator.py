@@ -32,7 +32,9 @@ from shared.messages import (
     CancelReply,
     ErrorCode,
     ErrorInfo,
+    HistoryQuery,
     RequestEvent,
+    RequestPage,
     RequestRecord,
     RobotStatus,
     ServiceError,
@@ -204,6 +206,22 @@ class CoordinatorClient:
             )
         return _first(replies, RequestRecord)
 
+    async def history(self, robot: str, *, limit: int, before: float | None = None) -> RequestPage:
+        """Return a page of the robot's requests from the coordinator's journal, newest first."""
+        query = HistoryQuery(limit=limit, before=before)
+        replies, timed_out = await self._query(keys.request_history(robot), encode(query))
+        if not replies:
+            raise await self._explain_silence(
+                robot,
+                "for the history",
+                timed_out,
+                ApiError(
+                    ErrorCode.SERVICE_UNAVAILABLE,
+                    f"no coordinator keeps a history for robot {robot!r}",
+                ),
+            )
+        return _first(replies, RequestPage)
+
     async def cancel(self, robot: str, request_id: str) -> CancelReply:
         """Ask the coordinator to cancel one request."""
         replies, timed_out = await self._query(keys.request_cancel(robot, request_id))
@@ -218,6 +236,10 @@ class CoordinatorClient:
     ) -> EventSubscription:
         """Start receiving one request's events (before submitting it, so none is missed)."""
         return EventSubscription(self._events, robot, request_id, loop)
+
+    def subscribe_robot(self, robot: str, loop: asyncio.AbstractEventLoop) -> EventSubscription:
+        """Start receiving the events of every request of ``robot``, whoever made it."""
+        return EventSubscription(self._events, robot, keys.ANY, loop)
 
     async def follow(
         self,
@@ -297,7 +319,8 @@ def _unknown_request(robot: str, request_id: str) -> ApiError:
 class EventHub:
     """Each robot's request events from one subscription, handed to the requests followed.
 
-    A request may be followed by several subscriptions at once (two sockets resuming it).
+    A request may be followed by several subscriptions at once (two sockets resuming it); a
+    subscription for request ``*`` gets every request's events of its robot.
     """
 
     def __init__(self, bus: Bus) -> None:
@@ -380,13 +403,17 @@ class EventHub:
             log.warning("dropping an event on an unexpected key %r", sample.key[:200])
             return
         with self._lock:
-            followers = list(self._followed.get((robot, request_id), ()))
+            followers = [
+                *self._followed.get((robot, request_id), ()),
+                *self._followed.get((robot, keys.ANY), ()),
+            ]
         for subscription in followers:  # none: a request nobody here follows (another app's)
             subscription.on_sample(sample)
 
 
 class EventSubscription:
-    """One request's events, bridged from the bus's threads into an asyncio queue."""
+    """One request's events (``*``: every request's), bridged from the bus's threads into an
+    asyncio queue."""
 
     def __init__(
         self, hub: EventHub, robot: str, request_id: str, loop: asyncio.AbstractEventLoop
