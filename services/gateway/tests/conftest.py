@@ -48,18 +48,20 @@ from shared.messages import (
 REPLY = "I'll take you to the mailbox."
 
 
+def progress(left: float, recoveries: int = 0) -> NavProgress:
+    """Nav2 feedback with ``left`` metres to go."""
+    return NavProgress(
+        request_id="x",
+        current_pose=Pose2D(x=1.0, y=2.0),
+        distance_remaining=left,
+        navigation_time_s=1.0,
+        estimated_time_remaining_s=left / 0.26,
+        number_of_recoveries=recoveries,
+    )
+
+
 def script_events() -> list[dict[str, Any]]:
     """Return the stages of a successful request after ``accepted`` (seq 1..4)."""
-
-    def progress(left: float) -> NavProgress:
-        return NavProgress(
-            request_id="x",
-            current_pose=Pose2D(x=1.0, y=2.0),
-            distance_remaining=left,
-            navigation_time_s=1.0,
-            estimated_time_remaining_s=left / 0.26,
-            number_of_recoveries=0,
-        )
 
     return [
         {
@@ -177,6 +179,10 @@ class CoordinatorDouble:
         for event in self.publish_order(events):
             if event.seq not in self.drop_seqs:
                 publish_model(self.bus, keys.request_events(event.robot, event.request_id), event)
+
+    def emit(self, request_id: str, stage: RequestStage, message: str, **fields: Any) -> None:
+        """Record and publish one more event of a request."""
+        self._publish([self._record(request_id, stage, message=message, **fields)])
 
     def run_script(self, request_id: str) -> None:
         """Record and publish the rest of a request's script (to its terminal event)."""

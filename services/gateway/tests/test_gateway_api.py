@@ -262,9 +262,11 @@ def test_page_serves_the_chat(client):
     assert response.headers["content-type"].startswith("text/html")
     assert '<form id="chat-form"' in response.text
     assert "default-src 'self'" in response.headers["content-security-policy"]
-    script = client.get("/static/app.js")
-    assert script.status_code == 200
-    assert "innerHTML" not in script.text
+    for name in ("app.js", "requests.js"):
+        script = client.get(f"/static/{name}")
+        assert script.status_code == 200
+        assert f'src="/static/{name}"' in response.text
+        assert "innerHTML" not in script.text
     assert client.get("/static/style.css").status_code == 200
 
 
