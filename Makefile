@@ -107,7 +107,7 @@ compose-cli: $(LANGNAV_COMPOSE_CLI)
 # The real Compose CLI resolves compose.yaml for each profile (no Docker engine needed), with
 # .env.example and test values for the secrets; tests/deploy checks what it resolved.
 compose-check: $(LANGNAV_COMPOSE_CLI)
-	@set -e; for profile in "" sim robot; do \
+	@set -e; for profile in "" sim robot robot-sim; do \
 	  LANGNAV_GATEWAY_API_KEY=check LANGNAV_VLM_API_KEY=check \
 	    "$(LANGNAV_COMPOSE_CLI)" --env-file .env.example $${profile:+--profile $$profile} \
 	    config --quiet; \
@@ -115,21 +115,22 @@ compose-check: $(LANGNAV_COMPOSE_CLI)
 	done
 
 # On an edge box with Docker: `make up PROFILE=robot`, `make logs [SERVICE=coordinator]`,
-# `make down`. Settings come from .env (copy .env.example first). `docker compose` if the engine's
-# CLI has it, else the Compose CLI built above (the same program, standalone).
+# `make down`; PROFILE=robot-sim puts the simulator on DDS behind the robot profile's bridge.
+# Settings come from .env (copy .env.example first). `docker compose` if the engine's CLI has
+# it, else the Compose CLI built above (the same program, standalone).
 PROFILE ?= sim
 DOCKER_COMPOSE ?= $(if $(shell docker compose version 2>/dev/null),docker compose,$(LANGNAV_COMPOSE_CLI))
 
 # The edge box's Zenoh credentials and access control (docs/security.md), from .env's robots:
 # the router's configuration, its user dictionary, one password per identity (made once and kept;
 # delete the folder to change them all) and each robot's bridge configuration. A private folder,
-# never committed; the simulator's identities are only let in with PROFILE=sim.
+# never committed; the simulator's identities are only let in with PROFILE=sim or robot-sim.
 ZENOH_SECRETS := deploy/zenoh/secrets
 zenoh-access: setup
 	@test -f .env || { echo "no .env: cp .env.example .env and set the secrets in it" >&2; exit 1; }
 	$(VENV)/bin/python -m shared.access generate --out $(ZENOH_SECRETS) --env-file .env \
 	  --listen tcp/0.0.0.0:7447 --dictionary /etc/zenoh/secrets/users.txt \
-	  --bridge-config deploy/bridge/bridge.json5 $(if $(filter sim,$(PROFILE)),--simulator)
+	  --bridge-config deploy/bridge/bridge.json5 $(if $(filter sim robot-sim,$(PROFILE)),--simulator)
 
 # A Docker engine: as root, Debian's docker.io is installed and dockerd started when none answers.
 engine:
@@ -138,10 +139,11 @@ engine:
 # The images of PROFILE: the bases (upstream's, or where no registry answers their local stand-ins:
 # deploy/images/bases.sh), then the Python services', one at a time so the first builds the
 # layers they all share and the others reuse them. docker build's cache makes a warm run quick.
-BASES = python zenoh $(if $(filter robot,$(PROFILE)),bridge)
+BRIDGED = $(filter robot robot-sim,$(PROFILE))
+BASES = python zenoh $(if $(BRIDGED),bridge)
 COMPOSE_BUILD_KEYS := LANGNAV_GATEWAY_API_KEY=$${LANGNAV_GATEWAY_API_KEY:-build} \
 	LANGNAV_VLM_API_KEY=$${LANGNAV_VLM_API_KEY:-build}
-images: engine zenohd zenoh-rest $(if $(filter robot,$(PROFILE)),bridge) \
+images: engine zenohd zenoh-rest $(if $(BRIDGED),bridge) \
 	$(if $(filter $(LANGNAV_COMPOSE_CLI),$(DOCKER_COMPOSE)),$(LANGNAV_COMPOSE_CLI))
 	@set -eo pipefail; bases=$$(deploy/images/bases.sh $(BASES)); \
 	  env $$bases $(COMPOSE_BUILD_KEYS) nice -n 10 $(DOCKER_COMPOSE) --profile $(PROFILE) \
@@ -162,10 +164,10 @@ up: images zenoh-access
 # Stops and removes every container and network `make up` made (the engine keeps running; the
 # coordinator's journal volume stays: `docker compose down -v` forgets it too).
 down:
-	$(DOCKER_COMPOSE) --profile sim --profile robot down --remove-orphans
+	$(DOCKER_COMPOSE) --profile sim --profile robot --profile robot-sim down --remove-orphans
 
 logs:
-	$(DOCKER_COMPOSE) --profile sim --profile robot logs --follow --tail=200 $(SERVICE)
+	$(DOCKER_COMPOSE) --profile sim --profile robot --profile robot-sim logs --follow --tail=200 $(SERVICE)
 
 $(LANGNAV_ZENOHD):
 	@echo "building zenohd $(ZENOH_VERSION) from crates.io (once, ~6 min)"

@@ -1,6 +1,7 @@
 # langnav on an edge box. Copy .env.example to .env, fill in the secrets, then
 #   docker compose --profile sim up -d     # everything on the simulator (no robot needed)
 #   docker compose --profile robot up -d   # next to a real Nav2, through zenoh-bridge-ros2dds
+#   docker compose --profile robot-sim up -d   # the same bridge in front of the simulator on DDS
 # (`make up PROFILE=sim|robot`, `make logs`, `make down`). docs/deploy.md explains each setting;
 # .env.example documents every variable this file reads. The Python services share one image
 # pattern (deploy/Dockerfile, build arg SERVICE = the package) and get their settings as the
@@ -69,6 +70,9 @@ services:
     build: { <<: *build, args: { <<: *build-args, SERVICE: vlm } }
     image: langnav/vlm:${LANGNAV_EDGE_TAG:-latest}
     secrets: [{ source: zenoh_vlm, target: zenoh_password }]
+    # A VLM server on this host itself (Ollama, llama.cpp, or profile robot-sim's simulator) is
+    # http://host.docker.internal:<port>/v1 from the container.
+    extra_hosts: ["host.docker.internal:host-gateway"]
     environment:
       <<: *zenoh-client
       LANGNAV_ZENOH_USER: vlm
@@ -195,7 +199,7 @@ services:
     build: { <<: *build, args: { <<: *build-args, SERVICE: sim_robot } }
     image: langnav/sim_robot:${LANGNAV_EDGE_TAG:-latest}
     secrets: [{ source: zenoh_sim_robot, target: zenoh_password }]
-    environment:
+    environment: &sim-environment
       <<: *zenoh-client
       LANGNAV_ZENOH_USER: sim_robot
       LANGNAV_SIM_ROBOTS: '${LANGNAV_EDGE_ROBOTS:-[{"name": "bot1"}]}'
@@ -220,9 +224,42 @@ services:
         - --url
         - http://127.0.0.1:8001/health
 
+  # --- profile robot-sim: the simulator as a robot on DDS, in front of the bridge -----------------
+  # Stands in for a robot's computer: the simulator in `dds` mode, its robot a ROS 2 node on
+  # CycloneDDS (domain ROS_DOMAIN_ID) in the host's network, where profile robot's bridge finds
+  # it by DDS discovery as it finds a real Nav2 (docs/deploy.md, "Rehearse on the simulator").
+  # Only its own keys (its token, pose, state) go to the router directly, through the port
+  # published on this host's loopback; its VLM server listens on the host's
+  # LANGNAV_EDGE_SIM_VLM_PORT (vlm: LANGNAV_VLM_BASE_URL=http://host.docker.internal:8001/v1).
+  robot_sim:
+    <<: *python-service
+    profiles: ["robot-sim"]
+    build: { <<: *build, args: { <<: *build-args, SERVICE: sim_robot } }
+    image: langnav/sim_robot:${LANGNAV_EDGE_TAG:-latest}
+    network_mode: host
+    secrets: [{ source: zenoh_sim_robot, target: zenoh_password }]
+    environment:
+      <<: *sim-environment
+      LANGNAV_ZENOH_CONNECT: '["tcp/${LANGNAV_EDGE_BRIDGE_ROUTER:-127.0.0.1:7447}"]'
+      LANGNAV_SIM_ROS_TRANSPORT: dds
+      LANGNAV_SIM_DDS_DOMAIN: ${ROS_DOMAIN_ID:-0}
+      LANGNAV_SIM_VLM_PORT: ${LANGNAV_EDGE_SIM_VLM_PORT:-8001}
+    healthcheck:
+      <<: *python-health
+      test:
+        - CMD
+        - python
+        - -m
+        - shared.health
+        - sim_robot
+        - --instance
+        - "*"
+        - --url
+        - http://127.0.0.1:${LANGNAV_EDGE_SIM_VLM_PORT:-8001}/health
+
   # --- profile robot: zenoh-bridge-ros2dds next to Nav2 (CycloneDDS) ------------------------------
   bridge:
-    profiles: ["robot"]
+    profiles: ["robot", "robot-sim"]
     image: ${LANGNAV_EDGE_BRIDGE_IMAGE:-eclipse/zenoh-bridge-ros2dds:1.10.2}
     # DDS discovery is UDP multicast on the robot's network: the bridge needs the host's network.
     # It reaches the router through the port published on this host's loopback.

@@ -37,7 +37,7 @@ from shared.stack import IDENTITIES
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE_FILE = REPO / "compose.yaml"
 ENV_EXAMPLE = REPO / ".env.example"
-PROFILES = ("sim", "robot")
+PROFILES = ("sim", "robot", "robot-sim")
 SECRETS = {"LANGNAV_GATEWAY_API_KEY": "gateway-key", "LANGNAV_VLM_API_KEY": "vlm-key"}
 OPTIONAL_SECRETS = {"LANGNAV_GATEWAY_API_KEYS"}
 """Secret settings that may stay unset: more keys beside a required one (passed through)."""
@@ -220,7 +220,7 @@ def defaults(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------- tests
 
 
-@pytest.mark.parametrize("profiles", [(), ("sim",), ("robot",), PROFILES])
+@pytest.mark.parametrize("profiles", [(), *((p,) for p in PROFILES), PROFILES])
 def test_the_compose_cli_accepts_the_file(profiles: tuple[str, ...]) -> None:
     command = [str(compose_cli()), "-f", str(COMPOSE_FILE), "--env-file", str(ENV_EXAMPLE)]
     for profile in profiles:
@@ -270,7 +270,8 @@ def _packages() -> list[str]:
 
 
 def test_every_service_package_is_deployed(example: dict[str, Any]) -> None:
-    assert sorted(package for _, package, _ in python_services(example)) == _packages()
+    # Profile robot-sim runs the sim_robot package once more, in dds mode.
+    assert sorted({package for _, package, _ in python_services(example)}) == _packages()
 
 
 def test_every_build_target_and_command_exist(example: dict[str, Any]) -> None:
@@ -397,8 +398,17 @@ def test_robots_and_bridge_agree(defaults: dict[str, Any], monkeypatch: pytest.M
     published = services["router"]["ports"][0]
     assert connect == f"tcp/{published['host_ip']}:{published['published']}"
     assert published["target"] == 7447
-    for _, _, service in python_services(defaults):
-        assert json.loads(service["environment"]["LANGNAV_ZENOH_CONNECT"]) == ["tcp/router:7447"]
+    for name, _, service in python_services(defaults):
+        # In the host's network (profile robot-sim's simulator) through the published port, as
+        # the bridge; on compose's network by the router's name.
+        host = service.get("network_mode") == "host"
+        router = connect if host else "tcp/router:7447"
+        assert json.loads(service["environment"]["LANGNAV_ZENOH_CONNECT"]) == [router], name
+    # Profile robot-sim: the bridge finds the simulator's robot on its own DDS domain.
+    sim = services["robot_sim"]["environment"]
+    assert sim["LANGNAV_SIM_ROS_TRANSPORT"] == "dds"
+    assert sim["LANGNAV_SIM_DDS_DOMAIN"] == services["bridge"]["environment"]["ROS_DOMAIN_ID"]
+    assert services["robot_sim"]["network_mode"] == services["bridge"]["network_mode"] == "host"
 
 
 def test_each_container_joins_the_bus_as_its_own_identity(example: dict[str, Any]) -> None:
