@@ -23,9 +23,13 @@ from vlm.core import (
     ImageFormat,
     encode_image,
     finish_call,
+    finish_choose,
+    finish_describe,
     locate_result,
     map_box,
     prepare_call,
+    prepare_choose,
+    prepare_describe,
 )
 from vlm.errors import VlmError
 from vlm.prompts import ModelFamily, answer_schema, system_prompt
@@ -106,7 +110,7 @@ def test_ollama_call_uses_the_native_chat_shape() -> None:
 def test_gemini_schema_uses_box_2d_and_internvl_gets_none() -> None:
     gemini = body_of(config(model="gemini-2.5-flash"))
     items = gemini["response_format"]["json_schema"]["schema"]["properties"]["objects"]["items"]
-    assert items["required"] == ["box_2d", "label"]
+    assert items["required"] == ["box_2d", "label", "description"]
     assert "[ymin, xmin, ymax, xmax]" in gemini["messages"][0]["content"]
     internvl = body_of(config(model="OpenGVLab/InternVL3-8B"))
     assert "response_format" not in internvl
@@ -385,3 +389,116 @@ def test_ollama_base_url_drops_the_openai_suffix() -> None:
 def test_settings_reject_bad_values(kwargs: dict[str, object]) -> None:
     with pytest.raises(ValidationError):
         VlmSettings(**kwargs)  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------- several alike, describe, choose
+
+CHAIRS = {
+    "target": "chair",
+    "found": True,
+    "reply": "I have located two chairs.",
+    "objects": [
+        {"bbox_2d": [10, 100, 100, 300], "label": "chair", "description": "red wooden chair"},
+        {"bbox_2d": [0, 0, 0, 0], "label": "chair", "description": "a broken box"},
+        {"bbox_2d": [20, 20, 60, 60], "label": "mailbox", "description": "blue mailbox"},
+        {"bbox_2d": [400, 100, 500, 300], "label": "chair", "description": "green chair"},
+    ],
+}
+
+
+@pytest.mark.parametrize(
+    ("selected", "expected"),
+    [(0, 0), (3, 1), (1, None), (2, None), (None, None), (9, None), ("3", 1), (True, None)],
+)
+def test_the_selected_instance_follows_its_box_into_the_detections(
+    selected: object, expected: int | None
+) -> None:
+    # Object 1 has an empty box and object 2 another label: both are dropped, so the model's
+    # index 3 is detection 1, and a pick of a dropped or absent object picks none.
+    result = _result(parse_answer(json.dumps({**CHAIRS, "selected": selected, "unmet": None})))
+    assert [d.description for d in result.detections] == ["red wooden chair", "green chair"]
+    assert result.selected == expected and result.unmet is None
+
+
+def test_an_unmet_attribute_keeps_what_was_seen_and_selects_none() -> None:
+    answer = {**CHAIRS, "selected": 0, "unmet": "the chairs I can see are red and green"}
+    result = _result(parse_answer(json.dumps(answer)))
+    assert result.found and len(result.detections) == 2
+    assert result.selected is None and result.unmet == "the chairs I can see are red and green"
+    one = {**answer, "objects": CHAIRS["objects"][:1], "unmet": "the chair is red, not blue"}
+    result = _result(parse_answer(json.dumps(one)))
+    assert result.selected is None and result.unmet == "the chair is red, not blue"
+
+
+def test_one_instance_is_selected_even_when_the_model_says_nothing() -> None:
+    answer = {**CHAIRS, "objects": CHAIRS["objects"][3:]}  # an answer of before: no "selected"
+    result = _result(parse_answer(json.dumps(answer)))
+    assert result.selected == 0 and result.unmet is None
+    assert result.detections[0].description == "green chair"
+    not_found = _result(parse_answer(json.dumps({**answer, "found": False, "objects": []})))
+    assert not_found.selected is None and not_found.unmet is None
+
+
+def test_internvl_names_its_pick_and_what_is_unmet_on_lines_of_their_own() -> None:
+    answer = parse_answer(
+        "Target: chair\nReply: I found two chairs.\nSelected: 1\nUnmet: none\n"
+        "<ref>chair</ref><box>[[10, 100, 100, 300], [400, 100, 500, 300]]</box>"
+    )
+    assert (answer.selected, answer.unmet) == (1, None)
+    answer = parse_answer(
+        "Target: mailbox\nReply: I found a mailbox.\nSelected: none\n"
+        "Unmet: the mailbox I can see is blue, not red\n"
+        "<ref>mailbox</ref><box>[[1, 2, 30, 40]]</box>"
+    )
+    assert answer.selected is None and answer.unmet == "the mailbox I can see is blue, not red"
+
+
+def test_describe_asks_for_every_object_and_keeps_every_valid_box() -> None:
+    call_config = config()
+    call = prepare_describe(call_config, FRAME)
+    body = json.loads(call.body)
+    assert "Describe to a person what the robot sees" in body["messages"][0]["content"]
+    assert body["response_format"]["json_schema"]["name"] == "scene_description"
+    assert body["messages"][1]["content"][0]["type"] == "image_url"
+    scene = finish_describe(call_config, call, completion_of(json.dumps(CHAIRS)), 0.5)
+    assert [d.label for d in scene.objects] == ["chair", "mailbox", "chair"]
+    assert scene.reply == "I have located two chairs." and scene.server_time_s == 0.5
+    silent = finish_describe(call_config, call, completion_of('{"objects": []}'), 0.5)
+    assert silent.objects == [] and silent.reply.startswith("I cannot make out anything")
+
+
+@pytest.mark.parametrize("backend", list(Backend))
+def test_choose_is_a_text_only_call_in_every_backend(backend: Backend) -> None:
+    call_config = config(backend=backend)
+    body = json.loads(prepare_choose(call_config, "I want to sit", ["sofa", "tv"]).body)
+    user = body["messages"][1]
+    assert "images" not in user and "image_url" not in json.dumps(user)
+    assert "0: sofa\n1: tv" in json.dumps(user["content"]).replace("\\n", "\n")
+    assert "which one of them the request refers to" in body["messages"][0]["content"]
+
+
+@pytest.mark.parametrize(
+    ("content", "index", "reply"),
+    [
+        ('{"index": 0, "reply": "The sofa."}', 0, "The sofa."),
+        ('```json\n{"index": "1", "reply": "The tv."}\n```', 1, "The tv."),
+        ("{'index': None, 'reply': 'None fits.'}", None, "None fits."),
+        ('{"index": 5, "reply": "The fifth."}', None, "The fifth."),
+        ('{"index": -1}', None, "None of those fits."),
+        ('{"index": 1}', 1, "You mean the tv."),
+    ],
+)
+def test_a_choice_is_read_within_the_options(content: str, index: int | None, reply: str) -> None:
+    call_config = config()
+    result = finish_choose(call_config, completion_of(content), ["sofa", "tv"], 0.1)
+    assert (result.index, result.reply) == (index, reply)
+
+
+def test_an_answer_that_is_no_choice_is_a_bad_answer() -> None:
+    with pytest.raises(VlmError) as info:
+        finish_choose(config(), completion_of("I think the sofa"), ["sofa"], 0.1)
+    assert info.value.code is ErrorCode.VLM_BAD_ANSWER and "no choice JSON" in info.value.message
+
+
+def completion_of(content: str) -> dict[str, Any]:
+    return {"model": "qwen", "choices": [{"message": {"content": content}}]}

@@ -100,8 +100,8 @@ def test_user_text_is_the_agreed_request_line() -> None:
 @pytest.mark.parametrize("convention", list(BoxConvention))
 def test_schema_uses_the_convention_key(convention: BoxConvention) -> None:
     schema = answer_schema(convention)
-    assert schema["required"] == ["target", "found", "reply", "objects"]
+    assert schema["required"] == ["target", "found", "reply", "objects", "selected", "unmet"]
     item = schema["properties"]["objects"]["items"]
-    assert set(item["properties"]) == {convention.key, "label"}
+    assert set(item["properties"]) == {convention.key, "label", "description"}
     assert item["properties"][convention.key]["minItems"] == 4
     assert schema["additionalProperties"] is False and item["additionalProperties"] is False

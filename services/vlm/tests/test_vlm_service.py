@@ -16,10 +16,19 @@ from PIL import Image
 
 from shared import keys
 from shared.bus import BusError, InMemoryBus, query_model
-from shared.messages import ErrorCode, LocateQuery, LocateResult, encode
+from shared.messages import (
+    ChooseQuery,
+    ChooseResult,
+    DescribeQuery,
+    ErrorCode,
+    LocateQuery,
+    LocateResult,
+    SceneDescription,
+    encode,
+)
 from shared.ros import RosCodec, compressed_image, depth_image, rgb_image
 from vlm.adapters.abort import AbortReason
-from vlm.adapters.locate_service import Cancellations, serve_locate
+from vlm.adapters.queryables import Cancellations, serve_vlm
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
 
@@ -48,7 +57,7 @@ def bus(vlm_server: VlmServerState) -> Iterator[InMemoryBus]:
     memory = InMemoryBus()
     settings = VlmSettings(base_url=vlm_server.base_url, timeout_s=5.0, retry_backoff_s=0.01)
     with VlmClient(settings) as client:
-        served = serve_locate(memory, client, CODEC)
+        served = serve_vlm(memory, client, CODEC)
         yield memory
         served.close()
     memory.close()
@@ -146,7 +155,7 @@ def test_unreachable_server_over_the_bus(closed_port: int) -> None:
         base_url=f"http://127.0.0.1:{closed_port}/v1", timeout_s=5.0, max_retries=0
     )
     with VlmClient(settings) as client:
-        served = serve_locate(memory, client, CODEC)
+        served = serve_vlm(memory, client, CODEC)
         try:
             code, message = error_of(memory, rgb_payload(), QUERY)
         finally:
@@ -243,3 +252,118 @@ def test_cancellations_forget_each_locate_when_it_ends() -> None:
     assert cancellations.cancel("r2") == 0  # it ended: nothing left to abandon
     with cancellations.track("r2") as late:
         assert late.reason is AbortReason.CANCELED  # but a late one for r2 is refused
+
+
+# ---------------------------------------------------------------- describe and choose
+
+SCENE_ANSWER = json.dumps(
+    {
+        "reply": "I can see a red chair on the right and a person at the top left.",
+        "objects": [
+            {"bbox_2d": [322, 238, 644, 476], "label": "chair", "description": "red chair"},
+            {"bbox_2d": [0, 0, 161, 119], "label": "person", "description": "a man"},
+        ],
+    }
+)
+
+
+def describe(bus: InMemoryBus, payload: bytes, attachment: bytes | None) -> SceneDescription:
+    return query_model(
+        bus,
+        keys.vlm_describe(),
+        SceneDescription,
+        payload,
+        attachment=attachment,
+        timeout=10.0,
+        service="vlm",
+    )
+
+
+def choose(bus: InMemoryBus, payload: bytes) -> ChooseResult:
+    return query_model(bus, keys.vlm_choose(), ChooseResult, payload, timeout=10.0, service="vlm")
+
+
+def test_describe_over_the_bus(vlm_server: VlmServerState, bus: InMemoryBus) -> None:
+    vlm_server.content = SCENE_ANSWER
+    scene = describe(bus, rgb_payload(), encode(DescribeQuery(request_id="r1")))
+    assert scene.reply.startswith("I can see a red chair")
+    assert [(d.label, d.description) for d in scene.objects] == [
+        ("chair", "red chair"),
+        ("person", "a man"),
+    ]
+    assert scene.objects[0].bbox.x_min == pytest.approx(320.0)
+    schema = vlm_server.requests[0]["response_format"]["json_schema"]
+    assert schema["name"] == "scene_description"
+    assert "image_url" in vlm_server.requests[0]["messages"][1]["content"][0]
+
+
+def test_describe_needs_its_query_and_a_colour_frame(bus: InMemoryBus) -> None:
+    for payload, attachment, expected in [
+        (rgb_payload(), None, "missing DescribeQuery attachment"),
+        (rgb_payload(), b'{"request_id": 3}', "not a DescribeQuery"),
+        (b"\x00garbage", encode(DescribeQuery(request_id="r1")), "sensor_msgs/Image"),
+    ]:
+        with pytest.raises(BusError) as info:
+            describe(bus, payload, attachment)
+        assert info.value.error.code is ErrorCode.INVALID_REQUEST
+        assert expected in info.value.error.message
+
+
+def test_choose_over_the_bus_is_text_only(vlm_server: VlmServerState, bus: InMemoryBus) -> None:
+    vlm_server.content = '{"index": 1, "reply": "You mean the sofa."}'
+    query = ChooseQuery(request_id="r1", text="I want to watch TV", options=["chair", "sofa"])
+    result = choose(bus, encode(query))
+    assert (result.index, result.reply) == (1, "You mean the sofa.")
+    [message] = [m for m in vlm_server.requests[0]["messages"] if m["role"] == "user"]
+    assert message["content"] == [
+        {"type": "text", "text": "Request: I want to watch TV\nObjects:\n0: chair\n1: sofa"}
+    ]
+    vlm_server.content = '{"index": 7, "reply": "The seventh."}'  # no such option
+    assert choose(bus, encode(query)).index is None
+
+
+@pytest.mark.parametrize(
+    ("payload", "expected"),
+    [
+        (b"not json", "payload is not a ChooseQuery"),
+        (b'{"request_id": "r1", "text": "x", "options": []}', "options"),
+        (b'{"request_id": "r1", "text": " ", "options": ["a"]}', "the request text is empty"),
+        (b'{"request_id": "r1", "text": "x", "options": ["a", " "]}', "option 1 is empty"),
+        (
+            encode(ChooseQuery(request_id="r1", text="x", options=["a"] * 101)),
+            "101 options, more than 100",
+        ),
+    ],
+)
+def test_bad_choose_queries_are_invalid_requests(
+    vlm_server: VlmServerState, bus: InMemoryBus, payload: bytes, expected: str
+) -> None:
+    with pytest.raises(BusError) as info:
+        choose(bus, payload)
+    assert info.value.error.code is ErrorCode.INVALID_REQUEST
+    assert expected in info.value.error.message
+    assert vlm_server.requests == []
+
+
+@pytest.mark.parametrize("call", ["describe", "choose"])
+def test_a_cancel_abandons_a_describe_or_choose_in_flight(
+    vlm_server: VlmServerState, bus: InMemoryBus, call: str
+) -> None:
+    vlm_server.hold = True
+
+    def ask() -> BusError:
+        with pytest.raises(BusError) as info:
+            if call == "describe":
+                describe(bus, rgb_payload(), encode(DescribeQuery(request_id="r7")))
+            else:
+                choose(bus, encode(ChooseQuery(request_id="r7", text="x", options=["a"])))
+        return info.value
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending = pool.submit(ask)
+        assert vlm_server.wait_in_flight(1)
+        bus.publish(keys.vlm_cancel("r7"), b"")
+        error = pending.result(timeout=5)
+    assert error.error.code is ErrorCode.INTERRUPTED
+    noun = "description" if call == "describe" else "choice"
+    assert error.error.message == f"the {noun} was abandoned: its request was cancelled"

@@ -52,7 +52,7 @@ def test_service_process_answers_and_stops_cleanly(router: str, vlm_server: VlmS
                     lambda: (
                         bus.alive(keys.alive("vlm"), timeout=1.0) == [keys.alive("vlm", "itest")]
                     ),
-                    timeout=8,
+                    timeout=30,  # the start-up imports take 10+ s on a loaded machine
                     what="the vlm liveliness token",
                 )
                 image = rgb_image(
@@ -103,7 +103,7 @@ def test_a_cancel_published_over_zenoh_abandons_the_locate(
             try:
                 wait_until(
                     lambda: bool(bus.alive(keys.alive("vlm"), timeout=1.0)),
-                    timeout=8,
+                    timeout=30,  # the start-up imports take 10+ s on a loaded machine
                     what="the vlm liveliness token",
                 )
                 image = rgb_image(

@@ -44,6 +44,7 @@ class AnswerObject:
 
     label: str
     box: tuple[float, float, float, float]
+    description: str | None = None
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,17 @@ class VlmAnswer:
     found: bool
     reply: str
     objects: tuple[AnswerObject, ...]
+    selected: int | None = None
+    """Index into ``objects`` of the instance the request's words pick, as the model said."""
+    unmet: str | None = None
+
+
+@dataclass(frozen=True)
+class VlmChoice:
+    """The VLM's answer to a choice among numbered options."""
+
+    index: int | None
+    reply: str
 
 
 class _RawObject(BaseModel):
@@ -61,6 +73,7 @@ class _RawObject(BaseModel):
 
     box: tuple[float, float, float, float]
     label: str | None = None
+    description: str | None = None
 
     @model_validator(mode="before")
     @classmethod
@@ -69,7 +82,13 @@ class _RawObject(BaseModel):
             key = next((k for k in BOX_KEYS if k in data), None)
             if key is None:
                 raise ValueError(f"no box under any of {', '.join(BOX_KEYS)}")
-            return {"box": data[key], "label": data.get("label")}
+            description = data.get("description")
+            return {
+                "box": data[key],
+                "label": data.get("label"),
+                # A model may write a number or a list here: words only, else none.
+                "description": description if isinstance(description, str) else None,
+            }
         return data
 
 
@@ -80,9 +99,19 @@ class _RawAnswer(BaseModel):
     found: bool | None = None
     reply: str | None = None
     objects: list[Any] | None = None
+    selected: Any = None
+    unmet: Any = None
+
+
+class _RawChoice(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+
+    index: Any = None
+    reply: str | None = None
 
 
 _ANSWER_KEYS = frozenset({"target", "found", "reply", "objects", *BOX_KEYS})
+_CHOICE_KEYS = frozenset({"index"})
 _FENCE = re.compile(r"```[A-Za-z0-9_-]*[ \t]*\n?(.*?)(?:```|\Z)", re.DOTALL)
 _THINK = re.compile(r"<think>.*?(?:</think>|\Z)", re.DOTALL | re.IGNORECASE)
 _CLOSERS = {"{": "}", "[": "]"}
@@ -104,6 +133,12 @@ _TARGET_LINE = re.compile(
 _REPLY_LINE = re.compile(
     r"^(?:[^\S\n]|[*#-])*reply\**[^\S\n]*:\**[^\S\n]*(.*)$", re.MULTILINE | re.IGNORECASE
 )
+_SELECTED_LINE = re.compile(
+    r"^(?:[^\S\n]|[*#-])*selected\**[^\S\n]*:\**[^\S\n]*(.*)$", re.MULTILINE | re.IGNORECASE
+)
+_UNMET_LINE = re.compile(
+    r"^(?:[^\S\n]|[*#-])*unmet\**[^\S\n]*:\**[^\S\n]*(.*)$", re.MULTILINE | re.IGNORECASE
+)
 
 
 def normalize_label(label: str) -> str:
@@ -113,12 +148,7 @@ def normalize_label(label: str) -> str:
 
 def parse_answer(content: str) -> VlmAnswer:
     """Parse the VLM's answer text; raise :class:`VlmError` (VLM_BAD_ANSWER) if it has none."""
-    if len(content) > MAX_ANSWER_CHARS:
-        raise VlmError(
-            ErrorCode.VLM_BAD_ANSWER,
-            f"VLM answer is {len(content)} characters long, more than {MAX_ANSWER_CHARS}: "
-            f"{quote(content)}",
-        )
+    _check_length(content)
     text = _THINK.sub("", content)
     if "<box>" in text.lower():
         return _parse_ref_boxes(text)
@@ -129,6 +159,11 @@ def parse_answer(content: str) -> VlmAnswer:
         raise VlmError(
             ErrorCode.VLM_BAD_ANSWER, f"VLM answer holds no answer JSON: {quote(content)}"
         )
+    return _answer_of(value, content)
+
+
+def _answer_of(value: dict[Any, Any] | list[Any], content: str) -> VlmAnswer:
+    """Read an answer-shaped JSON value (``content`` is the text it came from, for errors)."""
     if isinstance(value, list):
         raw = _RawAnswer(objects=value)
     elif "objects" not in value and any(k in value for k in BOX_KEYS):
@@ -143,6 +178,8 @@ def parse_answer(content: str) -> VlmAnswer:
             ) from None
     target = _clean(raw.target)
     objects: list[AnswerObject] = []
+    kept: dict[int, int] = {}
+    """Index in the model's list → index in ``objects`` (some are dropped)."""
     for index, item in enumerate(raw.objects or []):
         try:
             obj = _RawObject.model_validate(item)
@@ -153,13 +190,52 @@ def parse_answer(content: str) -> VlmAnswer:
         if label is None:
             log.warning("dropped object %d of the VLM answer: it has no label", index)
             continue
-        objects.append(AnswerObject(label=label, box=obj.box))
+        kept[index] = len(objects)
+        objects.append(AnswerObject(label=label, box=obj.box, description=_clean(obj.description)))
+    selected = _index(raw.selected)
     if target is None and objects:
         target = objects[0].label
     found = raw.found if raw.found is not None else bool(objects)
     return VlmAnswer(
-        target=target, found=found, reply=(raw.reply or "").strip(), objects=tuple(objects)
+        target=target,
+        found=found,
+        reply=(raw.reply or "").strip(),
+        objects=tuple(objects),
+        selected=kept.get(selected) if selected is not None else None,
+        unmet=_clean(raw.unmet) if isinstance(raw.unmet, str) else None,
     )
+
+
+def parse_choice(content: str) -> VlmChoice:
+    """Parse the answer to a choice (``{"index", "reply"}``); raise VLM_BAD_ANSWER if none."""
+    _check_length(content)
+    value = _find_answer_value(_THINK.sub("", content), _CHOICE_KEYS)
+    if not isinstance(value, dict):
+        raise VlmError(
+            ErrorCode.VLM_BAD_ANSWER, f"VLM answer holds no choice JSON: {quote(content)}"
+        )
+    raw = _RawChoice.model_validate(value)
+    return VlmChoice(index=_index(raw.index), reply=(raw.reply or "").strip())
+
+
+def _check_length(content: str) -> None:
+    if len(content) > MAX_ANSWER_CHARS:
+        raise VlmError(
+            ErrorCode.VLM_BAD_ANSWER,
+            f"VLM answer is {len(content)} characters long, more than {MAX_ANSWER_CHARS}: "
+            f"{quote(content)}",
+        )
+
+
+def _index(value: Any) -> int | None:
+    """Read an index a model wrote (``1``, ``"1"``, ``1.0``); None for null or anything else."""
+    if isinstance(value, str) and value.strip().isdigit():
+        return int(value.strip())
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+        return value
+    return None
 
 
 def _parse_ref_boxes(text: str) -> VlmAnswer:
@@ -168,20 +244,36 @@ def _parse_ref_boxes(text: str) -> VlmAnswer:
     reply_line = _REPLY_LINE.search(text)
     target = _clean(target_line.group(1).strip().strip("\"'")) if target_line else None
     objects: list[AnswerObject] = []
+    kept: dict[int, int] = {}
+    """Index among the boxes written → index in ``objects`` (some are dropped)."""
+    written = 0
     for index, match in enumerate(_REF_BOX.finditer(text)):
         label = _clean(match.group(1)) or target
         if label is None:
             log.warning("dropped <box> %d of the VLM answer: it has no <ref> label", index)
+            written += 1
             continue
         for box in _boxes_in(match.group(2)):
+            written += 1
             if box is None:
                 log.warning("dropped <box> %d of the VLM answer: %r", index, match.group(2))
                 continue
+            kept[written - 1] = len(objects)
             objects.append(AnswerObject(label=label, box=box))
     if target is None and objects:
         target = objects[0].label
     reply = reply_line.group(1).strip().strip("\"'") if reply_line else ""
-    return VlmAnswer(target=target, found=bool(objects), reply=reply, objects=tuple(objects))
+    selected_line = _SELECTED_LINE.search(text)
+    unmet_line = _UNMET_LINE.search(text)
+    selected = _index(selected_line.group(1).strip(" .")) if selected_line else None
+    return VlmAnswer(
+        target=target,
+        found=bool(objects),
+        reply=reply,
+        objects=tuple(objects),
+        selected=kept.get(selected) if selected is not None else None,
+        unmet=_clean(unmet_line.group(1).strip().strip("\"'")) if unmet_line else None,
+    )
 
 
 def _boxes_in(text: str) -> Iterator[tuple[float, float, float, float] | None]:
@@ -207,13 +299,16 @@ def _boxes_in(text: str) -> Iterator[tuple[float, float, float, float] | None]:
             yield None
 
 
-def _find_answer_value(content: str) -> dict[Any, Any] | list[Any] | None:
-    """Return the first JSON (or loose literal) value in ``content`` shaped like an answer."""
+def _find_answer_value(
+    content: str, answer_keys: frozenset[str] = _ANSWER_KEYS
+) -> dict[Any, Any] | list[Any] | None:
+    """Return the first JSON (or loose literal) value in ``content`` shaped like an answer
+    (a dict with one of ``answer_keys``, or a list of boxes)."""
     fenced = [m.group(1) for m in _FENCE.finditer(content)]
     budget = _LiteralBudget()
     for candidate in [*fenced, content]:
         for value in _values_in(candidate.strip(), budget):
-            if isinstance(value, dict | list) and _is_answer_shaped(value):
+            if isinstance(value, dict | list) and _is_answer_shaped(value, answer_keys):
                 return value
     return None
 
@@ -264,9 +359,9 @@ def _literal(text: str) -> Any:
         return ast.literal_eval(python)
 
 
-def _is_answer_shaped(value: dict[Any, Any] | list[Any]) -> bool:
+def _is_answer_shaped(value: dict[Any, Any] | list[Any], answer_keys: frozenset[str]) -> bool:
     if isinstance(value, dict):
-        return bool(_ANSWER_KEYS & value.keys())
+        return bool(answer_keys & value.keys())
     return all(isinstance(item, dict) and any(k in item for k in BOX_KEYS) for item in value)
 
 

@@ -61,13 +61,14 @@ class ChatRequest:
     model: str
     system: str
     text: str
-    image_b64: str
-    """The image's base64; ``core.prepare_call`` passes a random token, replaced after
-    serializing."""
+    image_b64: str | None
+    """The image's base64 (None: a text-only call); ``core`` passes a random token, replaced
+    after serializing."""
     image_mime: str
     max_tokens: int
     schema: dict[str, Any] | None
     """The answer's JSON schema when the server should enforce it, else None."""
+    schema_name: str = SCHEMA_NAME
 
 
 def build_body(
@@ -79,7 +80,8 @@ def build_body(
             "model": request.model,
             "messages": [
                 {"role": "system", "content": request.system},
-                {"role": "user", "content": request.text, "images": [request.image_b64]},
+                {"role": "user", "content": request.text}
+                | ({"images": [request.image_b64]} if request.image_b64 is not None else {}),
             ],
             "stream": False,
             "options": {"temperature": 0.0, "num_predict": request.max_tokens},
@@ -87,24 +89,21 @@ def build_body(
         if request.schema is not None:
             body["format"] = request.schema
     else:
-        url = f"data:{request.image_mime};base64,{request.image_b64}"
+        parts: list[dict[str, Any]] = [{"type": "text", "text": request.text}]
+        if request.image_b64 is not None:
+            url = f"data:{request.image_mime};base64,{request.image_b64}"
+            parts.insert(0, {"type": "image_url", "image_url": {"url": url}})
         body = {
             "model": request.model,
             "messages": [
                 {"role": "system", "content": request.system},
-                {
-                    "role": "user",
-                    "content": [
-                        {"type": "image_url", "image_url": {"url": url}},
-                        {"type": "text", "text": request.text},
-                    ],
-                },
+                {"role": "user", "content": parts},
             ],
             "temperature": 0.0,
             "max_tokens": request.max_tokens,
         }
         if request.schema is not None:
-            body.update(_structured_output(backend, request.schema))
+            body.update(_structured_output(backend, request.schema, request.schema_name))
     for key, value in (extra or {}).items():
         if isinstance(value, dict) and isinstance(body.get(key), dict):
             body[key] = {**body[key], **value}
@@ -113,7 +112,7 @@ def build_body(
     return body
 
 
-def _structured_output(backend: Backend, schema: dict[str, Any]) -> dict[str, Any]:
+def _structured_output(backend: Backend, schema: dict[str, Any], name: str) -> dict[str, Any]:
     if backend is Backend.VLLM:
         return {"structured_outputs": {"json": schema}}
     if backend is Backend.LLAMACPP:
@@ -122,7 +121,7 @@ def _structured_output(backend: Backend, schema: dict[str, Any]) -> dict[str, An
     return {
         "response_format": {
             "type": "json_schema",
-            "json_schema": {"name": SCHEMA_NAME, "strict": True, "schema": schema},
+            "json_schema": {"name": name, "strict": True, "schema": schema},
         }
     }
 

@@ -1,9 +1,14 @@
 """The VLM proxy's pure logic: what to send for a frame and how the answer becomes a result.
 
-``prepare_call`` turns a frame and a request into the request body for the configured backend,
-family and box convention (:mod:`vlm.prompts`, :mod:`vlm.backends`); ``finish_call`` parses the
-answer (:mod:`vlm.answers`) and maps every box from the model's convention to source-image
-pixels (``shared.boxes.BoxFrame``), clamped to the image, dropping degenerate ones.
+Three calls, each a ``prepare_*`` (the request body for the configured backend, family and box
+convention: :mod:`vlm.prompts`, :mod:`vlm.backends`) and a ``finish_*`` (the answer parsed by
+:mod:`vlm.answers`, every box mapped from the model's convention to source-image pixels with
+``shared.boxes.BoxFrame``, clamped to the image, degenerate ones dropped):
+
+- locate (``prepare_call``/``finish_call``): which object a request means, every instance of
+  it, the one its words pick and an attribute none has → ``LocateResult``;
+- describe: every object in the frame and a sentence or two → ``SceneDescription``;
+- choose (text only): which of some numbered options a request means → ``ChooseResult``.
 """
 
 from __future__ import annotations
@@ -14,7 +19,8 @@ import json
 import logging
 import math
 import secrets
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any, NamedTuple
@@ -25,11 +31,28 @@ import simplejpeg
 from PIL import Image
 
 from shared.boxes import BoxConvention, BoxFrame
-from shared.messages import BBox, Detection, ErrorCode, LocateResult
-from vlm.answers import VlmAnswer, normalize_label, parse_answer
-from vlm.backends import Backend, ChatRequest, build_body, read_completion
+from shared.messages import (
+    BBox,
+    ChooseResult,
+    Detection,
+    ErrorCode,
+    LocateResult,
+    SceneDescription,
+)
+from vlm.answers import AnswerObject, VlmAnswer, normalize_label, parse_answer, parse_choice
+from vlm.backends import Backend, ChatRequest, Completion, build_body, read_completion
 from vlm.errors import VlmError
-from vlm.prompts import ModelFamily, answer_schema, system_prompt, user_text
+from vlm.prompts import (
+    CHOOSE_PROMPT,
+    ModelFamily,
+    answer_schema,
+    choose_schema,
+    choose_text,
+    describe_prompt,
+    describe_schema,
+    system_prompt,
+    user_text,
+)
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +111,7 @@ class PreparedCall:
 
     body: bytes
     frame: BoxFrame
+    """For a text-only call (choose), a frame of no image that no box is read in."""
 
 
 def encode_image(pixels: npt.NDArray[np.uint8], fmt: ImageFormat, jpeg_quality: int) -> bytes:
@@ -119,10 +143,68 @@ def prepare_call(config: CallConfig, frame: Frame, text: str) -> PreparedCall:
     encoding it again would cost time and lose detail. Raise INVALID_REQUEST when the
     convention cannot describe this image (Qwen2.5-VL refuses aspect ratios above 200).
     """
+    size = _size(frame)
+    return _prepare_image_call(
+        config,
+        frame,
+        system=system_prompt(
+            config.family, config.convention, width=size.width, height=size.height
+        ),
+        text=user_text(text),
+        schema=answer_schema(config.convention),
+        schema_name="locate_answer",
+    )
+
+
+def prepare_describe(config: CallConfig, frame: Frame) -> PreparedCall:
+    """Encode the frame and build the request body asking what it shows."""
+    size = _size(frame)
+    return _prepare_image_call(
+        config,
+        frame,
+        system=describe_prompt(
+            config.family, config.convention, width=size.width, height=size.height
+        ),
+        text="Describe what you see.",
+        schema=describe_schema(config.convention),
+        schema_name="scene_description",
+    )
+
+
+def prepare_choose(config: CallConfig, text: str, options: Sequence[str]) -> PreparedCall:
+    """Build the text-only request body asking which of ``options`` ``text`` refers to."""
+    request = ChatRequest(
+        model=config.model,
+        system=CHOOSE_PROMPT,
+        text=choose_text(text, list(options)),
+        image_b64=None,
+        image_mime="",
+        max_tokens=config.max_tokens,
+        # Every family writes this small JSON; InternVL is only not held to a schema.
+        schema=choose_schema() if config.structured_output and config.family.answers_json else None,
+        schema_name="choice",
+    )
+    body = json.dumps(build_body(config.backend, request, config.extra_body)).encode()
+    return PreparedCall(body=body, frame=BoxFrame(BoxConvention.PIXELS, 1, 1))
+
+
+def _size(frame: Frame) -> ImageSize:
     if isinstance(frame, EncodedImage):
-        source = ImageSize(width=frame.width, height=frame.height)
-    else:
-        source = ImageSize(width=int(frame.shape[1]), height=int(frame.shape[0]))
+        return ImageSize(width=frame.width, height=frame.height)
+    return ImageSize(width=int(frame.shape[1]), height=int(frame.shape[0]))
+
+
+def _prepare_image_call(
+    config: CallConfig,
+    frame: Frame,
+    *,
+    system: str,
+    text: str,
+    schema: dict[str, Any],
+    schema_name: str,
+) -> PreparedCall:
+    """Build a body carrying the frame's image; ``schema`` is sent when the config holds to it."""
+    source = _size(frame)
     try:
         box_frame = BoxFrame(
             config.convention,
@@ -138,21 +220,15 @@ def prepare_call(config: CallConfig, frame: Frame, text: str) -> PreparedCall:
     else:
         image = encode_image(frame, config.image_format, config.jpeg_quality)
         image_format = config.image_format
-    schema = (
-        answer_schema(config.convention)
-        if config.structured_output and config.family.answers_json
-        else None
-    )
     request = ChatRequest(
         model=config.model,
-        system=system_prompt(
-            config.family, config.convention, width=source.width, height=source.height
-        ),
-        text=user_text(text),
+        system=system,
+        text=text,
         image_b64=(slot := secrets.token_hex(16)),
         image_mime=f"image/{image_format.value}",
         max_tokens=config.max_tokens,
-        schema=schema,
+        schema=schema if config.structured_output and config.family.answers_json else None,
+        schema_name=schema_name,
     )
     body = build_body(config.backend, request, config.extra_body)
     # The image goes in after serializing, in place of a random token: json.dumps would scan
@@ -165,10 +241,72 @@ def finish_call(
     config: CallConfig, call: PreparedCall, data: Any, server_time_s: float
 ) -> LocateResult:
     """Read the server's decoded JSON response into a LocateResult in source pixels."""
+    answer, completion = _read_answer(config, data)
+    return locate_result(
+        answer,
+        frame=call.frame,
+        model=completion.model or config.model,
+        server_time_s=server_time_s,
+    )
+
+
+def finish_describe(
+    config: CallConfig, call: PreparedCall, data: Any, server_time_s: float
+) -> SceneDescription:
+    """Read the server's response to a describe call: every valid box, whatever its label."""
+    answer, completion = _read_answer(config, data)
+    objects = [
+        detection
+        for obj in answer.objects
+        if (detection := _detection(obj, call.frame)) is not None
+    ]
+    reply = answer.reply or (
+        "I cannot make out anything in particular from here."
+        if not objects
+        else "I can see " + ", ".join(f"a {d.description or d.label}" for d in objects) + "."
+    )
+    return SceneDescription(
+        objects=objects,
+        reply=reply,
+        model=completion.model or config.model,
+        server_time_s=server_time_s,
+    )
+
+
+def finish_choose(
+    config: CallConfig, data: Any, options: Sequence[str], server_time_s: float
+) -> ChooseResult:
+    """Read the server's response to a choose call; an index beyond the options is none."""
     completion = read_completion(config.backend, data)
-    log.debug("VLM answer in %.3f s: %r", server_time_s, completion.content)
+    with _cut_noted(config, completion):
+        choice = parse_choice(completion.content)
+    index = choice.index
+    if index is not None and index >= len(options):
+        log.warning("the VLM chose option %d of %d: taken as none", index, len(options))
+        index = None
+    reply = choice.reply or (
+        f"You mean the {options[index]}." if index is not None else "None of those fits."
+    )
+    return ChooseResult(
+        index=index,
+        reply=reply,
+        model=completion.model or config.model,
+        server_time_s=server_time_s,
+    )
+
+
+def _read_answer(config: CallConfig, data: Any) -> tuple[VlmAnswer, Completion]:
+    completion = read_completion(config.backend, data)
+    with _cut_noted(config, completion):
+        return parse_answer(completion.content), completion
+
+
+@contextmanager
+def _cut_noted(config: CallConfig, completion: Completion) -> Iterator[None]:
+    """Add to an unreadable answer's error that it was cut at ``max_tokens``, when it was."""
+    log.debug("VLM answer: %r", completion.content)
     try:
-        answer = parse_answer(completion.content)
+        yield
     except VlmError as exc:
         if completion.truncated:
             raise VlmError(
@@ -176,12 +314,6 @@ def finish_call(
                 f"{exc.message} (the answer was cut at max_tokens={config.max_tokens})",
             ) from None
         raise
-    return locate_result(
-        answer,
-        frame=call.frame,
-        model=completion.model or config.model,
-        server_time_s=server_time_s,
-    )
 
 
 def map_box(values: Sequence[float], frame: BoxFrame) -> BBox:
@@ -215,24 +347,44 @@ def map_box(values: Sequence[float], frame: BoxFrame) -> BBox:
     return BBox(x_min=x_min, y_min=y_min, x_max=x_max, y_max=y_max)
 
 
+def _detection(obj: AnswerObject, frame: BoxFrame) -> Detection | None:
+    """Map one answer box to source pixels; None (logged) when it is no usable box."""
+    try:
+        bbox = map_box(obj.box, frame)
+    except ValueError as exc:
+        log.warning("dropped a box of %r: %s", obj.label, exc)
+        return None
+    return Detection(label=obj.label, bbox=bbox, description=obj.description)
+
+
 def locate_result(
     answer: VlmAnswer, *, frame: BoxFrame, model: str, server_time_s: float
 ) -> LocateResult:
-    """Turn a parsed answer into a LocateResult: every valid box of the target, source pixels."""
+    """Turn a parsed answer into a LocateResult: every valid box of the target, source pixels.
+
+    ``selected`` follows the model's pick to its detection (None when that box was dropped);
+    with one detection and nothing unmet it is 0.
+    """
     detections: list[Detection] = []
+    selected: int | None = None
     if answer.found and answer.target is not None:
         wanted = normalize_label(answer.target)
-        for obj in answer.objects:
+        for index, obj in enumerate(answer.objects):
             if normalize_label(obj.label) != wanted:
                 log.debug("ignoring a box of %r: the target is %r", obj.label, answer.target)
                 continue
-            try:
-                bbox = map_box(obj.box, frame)
-            except ValueError as exc:
-                log.warning("dropped a box of %r: %s", obj.label, exc)
+            detection = _detection(obj, frame)
+            if detection is None:
                 continue
-            detections.append(Detection(label=obj.label, bbox=bbox))
+            if index == answer.selected:
+                selected = len(detections)
+            detections.append(detection)
     found = bool(detections)
+    unmet = answer.unmet if found else None
+    if unmet is not None:
+        selected = None
+    elif len(detections) == 1:
+        selected = 0
     if found:
         reply = answer.reply or f"I have located the {answer.target}."
     elif answer.found:
@@ -249,4 +401,6 @@ def locate_result(
         reply=reply,
         model=model,
         server_time_s=server_time_s,
+        selected=selected,
+        unmet=unmet,
     )

@@ -84,6 +84,20 @@ the need, or the person described, and make it the target.
 robot can choose.
 - The reply is one short sentence to the person that names the object, for example \
 "I have located the mailbox." or "You can send the letter by placing it in the mailbox."
+- Judge only what the image shows: you cannot see distances, so leave "nearest" or \
+"farthest" to the robot, which measures depth.
+"""
+_PICK_RULES = """\
+- Each object has a description: a few words on what that instance looks like (colour, \
+size, material), for example "red wooden chair" or "small blue mailbox".
+- "selected" is the index in "objects" (0 for the first) of the instance the request's words \
+pick by what the image shows: on the left or right, its colour, its size, next to another \
+object. It is 0 when there is one instance, and null when several are visible and the words \
+pick none of them (distance words such as "nearest" pick none: the robot judges those).
+- "unmet" is null, unless the request asks for an attribute that no visible instance has \
+("the red mailbox" when the mailbox you see is blue): then a short phrase for the person \
+saying what you see instead, such as "the mailbox I can see is blue, not red", with \
+"selected": null and the instances you see still listed.
 """
 
 
@@ -130,8 +144,17 @@ def system_prompt(
             f"{_INTRO} Answer in exactly this form and write nothing else:\n"
             "Target: <label of that object, or none>\n"
             "Reply: <one short sentence to the person>\n"
+            "Selected: <index of the instance the words pick, 0 for the first, or none>\n"
+            "Unmet: <short phrase, or none>\n"
             f"<ref><label></ref><box>[{corners}]</box>\n\n"
             f"Rules:\n{_RULES}"
+            '- "Selected" is the index among the boxes (0 for the first) of the instance the '
+            "request's words pick by what the image shows: on the left or right, its colour, "
+            "its size, next to another object. It is 0 for one instance, none when several are "
+            "visible and the words pick none (distance words pick none).\n"
+            '- "Unmet" is none, unless the request asks for an attribute that no visible '
+            'instance has: then a short phrase saying what you see instead, such as "the '
+            'mailbox I can see is blue, not red", and "Selected: none".\n'
             f"- The <box> holds one {corners} per visible instance of the target "
             f"([[...], [...]] for two): {where}\n"
             "- If the object is not visible, write its label as the target (or none if you "
@@ -143,8 +166,10 @@ def system_prompt(
         f"{_INTRO} Answer with JSON only, in exactly this form:\n"
         '{"target": "<label of that object, or null>", "found": true or false, '
         '"reply": "<one short sentence to the person>", '
-        f'"objects": [{{"{key}": {corners}, "label": "<label>"}}]}}\n\n'
-        f"Rules:\n{_RULES}"
+        f'"objects": [{{"{key}": {corners}, "label": "<label>", '
+        '"description": "<a few words>"}], '
+        '"selected": <index in objects, or null>, "unmet": <short phrase, or null>}\n\n'
+        f"Rules:\n{_RULES}{_PICK_RULES}"
         f'- "objects" holds one entry per visible instance of the target. "{key}" is '
         f"{corners}: {where}\n"
         '- If the object is not visible, answer "found": false, "objects": [], "target": the '
@@ -180,12 +205,100 @@ def answer_schema(convention: BoxConvention) -> dict[str, Any]:
                             "maxItems": 4,
                         },
                         "label": {"type": "string"},
+                        "description": {"type": "string"},
                     },
-                    "required": [key, "label"],
+                    "required": [key, "label", "description"],
                     "additionalProperties": False,
                 },
             },
+            "selected": {"type": ["integer", "null"]},
+            "unmet": {"type": ["string", "null"]},
         },
-        "required": ["target", "found", "reply", "objects"],
+        "required": ["target", "found", "reply", "objects", "selected", "unmet"],
+        "additionalProperties": False,
+    }
+
+
+def describe_prompt(
+    family: ModelFamily, convention: BoxConvention, *, width: int, height: int
+) -> str:
+    """Return the instructions to describe a frame: every object with its box, and a reply."""
+    corners = _corners(convention)
+    where = _coordinates(convention, width, height)
+    intro = (
+        "You are the eyes of a mobile robot. You get one image from the robot's camera. "
+        "Describe to a person what the robot sees."
+    )
+    rules = (
+        "- List every object you can see that a person could ask the robot to go to, one "
+        "entry per instance; leave out walls, floor, ceiling and sky.\n"
+        '- The label is a short lower-case common noun, such as "person", "chair" or '
+        '"mailbox"; the description a few words on what it looks like, such as "red wooden '
+        'chair".\n'
+        "- The reply is one or two short sentences to the person naming the main things in "
+        'view and where they are, for example "I can see a red chair on the left and a '
+        'blue mailbox on the right."\n'
+    )
+    if family is ModelFamily.INTERNVL:
+        return (
+            f"{intro} Answer in exactly this form and write nothing else:\n"
+            "Reply: <one or two short sentences to the person>\n"
+            f"<ref><label></ref><box>[{corners}]</box> for each object\n\n"
+            f"Rules:\n{rules}"
+            f"- Each <box> holds the object's {corners}: {where}"
+        )
+    key = convention.key
+    return (
+        f"{intro} Answer with JSON only, in exactly this form:\n"
+        '{"reply": "<one or two short sentences to the person>", '
+        f'"objects": [{{"{key}": {corners}, "label": "<label>", '
+        '"description": "<a few words>"}]}\n\n'
+        f"Rules:\n{rules}"
+        f'- "{key}" is {corners}: {where}\n'
+        "- Write nothing but the JSON object."
+    )
+
+
+def describe_schema(convention: BoxConvention) -> dict[str, Any]:
+    """Return the JSON schema of a description: a reply and every object with its box."""
+    locate = answer_schema(convention)
+    return {
+        "type": "object",
+        "properties": {
+            "reply": {"type": "string"},
+            "objects": locate["properties"]["objects"],
+        },
+        "required": ["reply", "objects"],
+        "additionalProperties": False,
+    }
+
+
+CHOOSE_PROMPT = (
+    "You help a mobile robot understand a person. The robot has seen the numbered objects "
+    "listed after the person's request. Decide which one of them the request refers to: the "
+    "object named, or the one that meets the need it describes (a letter to send: a mailbox). "
+    "Answer with JSON only, in exactly this form:\n"
+    '{"index": <number of that object, or null>, "reply": "<one short sentence to the person>"}\n'
+    "Rules:\n"
+    '- "index" is the number of the listed object the request refers to, or null when it '
+    "refers to none of them.\n"
+    "- The reply names the object chosen, or says that none of them fits.\n"
+    "- Write nothing but the JSON object."
+)
+"""The instructions to choose among listed options (text only: no image)."""
+
+
+def choose_text(text: str, options: list[str]) -> str:
+    """Return the user message of a choice: the request, then the options numbered from 0."""
+    listed = "\n".join(f"{i}: {option}" for i, option in enumerate(options))
+    return f"{user_text(text)}\nObjects:\n{listed}"
+
+
+def choose_schema() -> dict[str, Any]:
+    """Return the JSON schema of a choice."""
+    return {
+        "type": "object",
+        "properties": {"index": {"type": ["integer", "null"]}, "reply": {"type": "string"}},
+        "required": ["index", "reply"],
         "additionalProperties": False,
     }

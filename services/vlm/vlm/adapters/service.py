@@ -1,4 +1,4 @@
-"""The vlm service on a bus: the VLM server client, the locate queryable, its liveliness token."""
+"""The vlm service on a bus: the VLM server client, its queryables, its liveliness token."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import logging
 from shared import keys
 from shared.bus import Bus, Closeable
 from shared.ros import RosCodec
-from vlm.adapters.locate_service import serve_locate
+from vlm.adapters.queryables import serve_vlm
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
 
@@ -15,7 +15,7 @@ log = logging.getLogger(__name__)
 
 
 class VlmService:
-    """Serves ``keys.vlm_locate()`` with one VLM server client."""
+    """Serves the locate, describe and choose queryables with one VLM server client."""
 
     def __init__(self, bus: Bus, settings: VlmSettings) -> None:
         self._bus = bus
@@ -24,15 +24,17 @@ class VlmService:
         self._handles: list[Closeable] = []
 
     def start(self) -> None:
-        """Serve locate requests and announce the service."""
+        """Serve the queryables and announce the service."""
         settings = self._settings
         self._handles = [
-            serve_locate(self._bus, self._client, RosCodec()),
+            serve_vlm(self._bus, self._client, RosCodec()),
             self._bus.declare_token(keys.alive("vlm", settings.instance)),
         ]
         log.info(
-            "serving %s with %s (family %s, boxes %s) on %s at %s (%d in flight max)",
+            "serving %s, %s and %s with %s (family %s, boxes %s) on %s at %s (%d in flight max)",
             keys.vlm_locate(),
+            keys.vlm_describe(),
+            keys.vlm_choose(),
             settings.model,
             settings.effective_family,
             settings.effective_convention,

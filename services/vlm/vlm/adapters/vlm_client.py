@@ -21,10 +21,11 @@ import logging
 import random
 import threading
 import time
+from collections.abc import Callable, Sequence
 from types import TracebackType
 from typing import Any, Self
 
-from shared.messages import ErrorCode, LocateResult
+from shared.messages import ChooseResult, ErrorCode, LocateResult, SceneDescription
 from vlm.adapters.abort import Abort, AbortReason, Deadlines
 from vlm.adapters.http_pool import (
     Aborted,
@@ -37,7 +38,16 @@ from vlm.adapters.http_pool import (
     ReadTimeout,
 )
 from vlm.config import VlmSettings
-from vlm.core import Frame, finish_call, prepare_call
+from vlm.core import (
+    Frame,
+    PreparedCall,
+    finish_call,
+    finish_choose,
+    finish_describe,
+    prepare_call,
+    prepare_choose,
+    prepare_describe,
+)
 from vlm.errors import VlmError
 
 log = logging.getLogger(__name__)
@@ -48,7 +58,7 @@ _RETRYABLE_ERRORS = (ConnectFailed, Disconnected)
 
 
 class VlmClient:
-    """Locate request targets with one VLM server call each; at most ``max_in_flight`` at once."""
+    """Ask the VLM server, one call per locate, describe or choose; ``max_in_flight`` at once."""
 
     def __init__(self, settings: VlmSettings) -> None:
         self._settings = settings
@@ -101,6 +111,32 @@ class VlmClient:
         ``abort`` abandons the call from another thread (``AbortReason.CANCELED``: raises
         ``INTERRUPTED``); it also fires at the call's deadline.
         """
+        call, data, server_time_s = self._exchange(
+            "locate", lambda: prepare_call(self._config, frame, text), abort
+        )
+        return finish_call(self._config, call, data, server_time_s)
+
+    def describe(self, frame: Frame, *, abort: Abort | None = None) -> SceneDescription:
+        """Ask the VLM what ``frame`` shows (``abort`` as for :meth:`locate`)."""
+        call, data, server_time_s = self._exchange(
+            "description", lambda: prepare_describe(self._config, frame), abort
+        )
+        return finish_describe(self._config, call, data, server_time_s)
+
+    def choose(
+        self, text: str, options: Sequence[str], *, abort: Abort | None = None
+    ) -> ChooseResult:
+        """Ask the VLM (text only) which of ``options`` ``text`` refers to."""
+        _, data, server_time_s = self._exchange(
+            "choice", lambda: prepare_choose(self._config, text, options), abort
+        )
+        return finish_choose(self._config, data, options, server_time_s)
+
+    def _exchange(
+        self, what: str, prepare: Callable[[], PreparedCall], abort: Abort | None
+    ) -> tuple[PreparedCall, Any, float]:
+        """Prepare and send one call (``what``: its name in errors) within its deadline; return
+        it, the decoded response and the time of the HTTP exchange."""
         settings = self._settings
         abort = abort or Abort()
         started = time.monotonic()
@@ -110,22 +146,22 @@ class VlmClient:
             self._calls.add(abort)
         try:
             if abort.reason is not None:  # cancelled before it came: not even encoded
-                raise self._abandoned(abort.reason)
+                raise self._abandoned(abort.reason, what)
             with self._deadlines.watch(abort, started + settings.deadline_s):
-                call = prepare_call(self._config, frame, text)
-                self._take_slot(abort, started)
+                call = prepare()
+                self._take_slot(abort, started, what)
                 try:
                     start = time.perf_counter()
-                    data = self._post(call.body, abort, started)
+                    data = self._post(call.body, abort, started, what)
                     server_time_s = time.perf_counter() - start
                 finally:
                     self._slots.release()
         finally:
             with self._lock:
                 self._calls.discard(abort)
-        return finish_call(self._config, call, data, server_time_s)
+        return call, data, server_time_s
 
-    def _take_slot(self, abort: Abort, started: float) -> None:
+    def _take_slot(self, abort: Abort, started: float, what: str) -> None:
         """Wait for one of the ``max_in_flight`` slots, or raise why there was none."""
         settings = self._settings
         if self._slots.acquire(abort, timeout=settings.queue_timeout_s):
@@ -136,23 +172,23 @@ class VlmClient:
                 ErrorCode.BUSY,
                 f"VLM proxy busy: {settings.max_in_flight} calls in flight for {waited:.3g} s",
             )
-        raise self._abandoned(abort.reason)
+        raise self._abandoned(abort.reason, what)
 
-    def _abandoned(self, reason: AbortReason) -> VlmError:
+    def _abandoned(self, reason: AbortReason, what: str) -> VlmError:
         settings = self._settings
         if reason is AbortReason.CANCELED:
             return VlmError(
-                ErrorCode.INTERRUPTED, "the locate was abandoned: its request was cancelled"
+                ErrorCode.INTERRUPTED, f"the {what} was abandoned: its request was cancelled"
             )
         if reason is AbortReason.DEADLINE:
             return VlmError(
                 ErrorCode.VLM_TIMEOUT,
-                f"VLM server at {settings.base_url} did not answer within the locate deadline "
+                f"VLM server at {settings.base_url} did not answer within the {what} deadline "
                 f"of {settings.deadline_s:g} s",
             )
         return VlmError(ErrorCode.VLM_UNAVAILABLE, "the VLM client was closed")
 
-    def _post(self, body: bytes, abort: Abort, started: float) -> Any:
+    def _post(self, body: bytes, abort: Abort, started: float, what: str) -> Any:
         """POST ``body``, retrying retryable failures; return the decoded JSON response."""
         attempts = self._settings.max_retries + 1
         for attempt in range(1, attempts + 1):
@@ -160,7 +196,7 @@ class VlmClient:
             try:
                 response = self._http.post(body, abort=abort)
             except Aborted as exc:
-                raise self._abandoned(exc.reason) from None
+                raise self._abandoned(exc.reason, what) from None
             except _RETRYABLE_ERRORS as exc:
                 error = self._unreachable(exc)
             except ProxyRefused as exc:
@@ -199,7 +235,7 @@ class VlmClient:
             )
             if abort.wait(delay):
                 assert abort.reason is not None
-                raise self._abandoned(abort.reason)
+                raise self._abandoned(abort.reason, what)
         raise AssertionError("unreachable: the loop returns or raises")
 
     def _delay(self, attempt: int, retry_after: float | None) -> float:
