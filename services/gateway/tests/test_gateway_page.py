@@ -38,6 +38,7 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 KEY = "page-key-7f3a9c"
+SILENT = "The robot has not reported for 10 s: it may be stuck, or its link may be down"
 RAW_FAILURE = (
     "Could not reach the sofa: the goal is inside an obstacle (Nav2 error 206 GOAL_OCCUPIED) — "
     "failed to plan: the goal is 0.18 m from the robot bot1, within the robot radius 0.22 m"
@@ -144,15 +145,25 @@ def test_the_page_follows_the_robot_and_each_card_its_own_robot(
             expect(drive.locator("button.danger")).to_be_visible()
             expect(page.locator("#connection")).to_have_class("pill pill-on", timeout=15_000)
 
-            # Progress and a recovery as they happen.
+            # Progress, a recovery and a silence as they happen.
+            coordinator.emit("drive-1", RequestStage.NAVIGATING, "Navigating to the mailbox")
+            expect(drive.locator(".status-text")).to_have_text("Navigating to the mailbox")
             coordinator.emit("drive-1", RequestStage.NAVIGATING, "On the way", progress=progress(3))
             expect(drive.locator(".status-text")).to_have_text("3.0 m to go · about 12 s")
+            expect(drive.locator(".note")).to_be_hidden()
             coordinator.emit(
                 "drive-1", RequestStage.NAVIGATING, "Stuck", progress=progress(3, recoveries=1)
             )
             expect(drive.locator(".note")).to_have_text(
                 "Stuck: trying to free itself (recovery 1)."
             )
+            coordinator.emit("drive-1", RequestStage.NAVIGATING, SILENT)
+            expect(drive.locator(".note")).to_have_text(SILENT)
+            coordinator.emit(
+                "drive-1", RequestStage.NAVIGATING, "Again", progress=progress(2.5, recoveries=1)
+            )
+            expect(drive.locator(".note")).to_be_hidden()
+            expect(drive.locator(".status-text")).to_have_text("2.5 m to go · about 10 s")
 
             # Another client's request shows up live (the one driving ends first).
             coordinator.emit("drive-1", RequestStage.SUCCEEDED, "Arrived at the mailbox")

@@ -173,6 +173,7 @@ class RequestCard {
     this.lastSeq = ev.seq;
     if (!this.requestId) this.requestId = ev.request_id;
     if (!TERMINAL.has(ev.stage)) this.cancel.hidden = false;
+    const stageBefore = this.lastStage;
     // Progress arrives several times a second: the details keep one line per stage change
     // and per notice (a recovery, a silence).
     if (ev.stage !== this.lastStage || !ev.progress || this.recovering(ev)) {
@@ -187,8 +188,8 @@ class RequestCard {
     let text = ev.message;
     if (ev.stage === "navigating" && ev.progress) {
       text = this.showProgress(ev);
-    } else if (ev.stage === "navigating") {
-      // A notice without progress: the robot is silent, or the navigator is gone.
+    } else if (ev.stage === "navigating" && stageBefore === "navigating") {
+      // A notice without progress while driving: the robot is silent, or the navigator gone.
       this.setNote(ev.message, "stalled");
       text = "";
     } else if (ev.detection) {
