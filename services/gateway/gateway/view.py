@@ -34,6 +34,10 @@ class MapView(Model):
     height: int = Field(gt=0, description="Cells along y.")
     origin: Pose2D = Field(description="The map pose of cell (0, 0)'s outer corner.")
     version: str = Field(description="Changes whenever the grid does.")
+    extent: tuple[float, float, float, float] = Field(
+        description="Where the map has something (x_min, y_min, x_max, y_max in the grid's "
+        "own axes, metres from its origin): its occupied cells and a margin, else the whole grid."
+    )
     image: str = Field(description="The grid as a PNG (north up: row 0 is the largest y).")
 
 
@@ -119,7 +123,29 @@ def grid_cells(message: Any) -> npt.NDArray[np.int8]:
     return data.reshape(height, width)
 
 
-def map_view(robot: str, message: Any, version: str, image: str) -> MapView:
+EXTENT_MARGIN_M = 0.5
+
+
+def occupied_extent(
+    cells: npt.NDArray[np.int8], resolution: float
+) -> tuple[float, float, float, float]:
+    """Return the box round the occupied cells plus a margin, inside the grid (metres)."""
+    height, width = cells.shape
+    rows, cols = np.nonzero(cells >= OCCUPIED_FROM)
+    if rows.size == 0:
+        return (0.0, 0.0, width * resolution, height * resolution)
+    margin = EXTENT_MARGIN_M
+    return (
+        max(0.0, float(cols.min()) * resolution - margin),
+        max(0.0, float(rows.min()) * resolution - margin),
+        min(width * resolution, float(cols.max() + 1) * resolution + margin),
+        min(height * resolution, float(rows.max() + 1) * resolution + margin),
+    )
+
+
+def map_view(
+    robot: str, message: Any, cells: npt.NDArray[np.int8], version: str, image: str
+) -> MapView:
     """Describe a decoded OccupancyGrid for the page."""
     info = message.info
     position = info.origin.position
@@ -136,9 +162,13 @@ def map_view(robot: str, message: Any, version: str, image: str) -> MapView:
             yaw=quaternion_to_yaw(info.origin.orientation),
         ),
         version=version,
+        extent=occupied_extent(cells, float(info.resolution)),
         image=image,
     )
 
+
+OCCUPIED_FROM = 65
+"""Occupancy from which a cell counts as occupied (map_server's default occupied_thresh)."""
 
 # Occupancy (0–100, -1 unknown) to grey: free light, occupied dark, unknown in between.
 _FREE, _UNKNOWN, _OCCUPIED = 246, 205, 60

@@ -210,6 +210,8 @@ def test_the_map_comes_as_geometry_and_a_north_up_png(
     info = response.json()
     assert (info["width"], info["height"], info["resolution"]) == (4, 3, 0.5)
     assert (info["origin"]["x"], info["origin"]["y"], info["frame_id"]) == (-1.0, -0.5, "map")
+    # The occupied cell and half a metre round it, inside the grid.
+    assert info["extent"] == [0.0, 0.0, 1.0, 1.0]
     png = view_client.get(info["image"])
     assert png.status_code == 200 and png.headers["content-type"] == "image/png"
     assert png.headers["etag"] == f'"{info["version"]}"'

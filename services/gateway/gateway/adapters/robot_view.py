@@ -253,7 +253,9 @@ class RobotViews:
             if feeds.picture is not None and feeds.picture[1].view.version == version:
                 picture = feeds.picture[1]
             else:
-                view = map_view(feeds.robot.name, message, version, f"{image_url}?v={version}")
+                view = map_view(
+                    feeds.robot.name, message, cells, version, f"{image_url}?v={version}"
+                )
                 picture = MapPicture(view=view, png=grid_png(cells))
             feeds.picture = (sample, picture)
         return picture

@@ -67,6 +67,7 @@ function closeViews() {
 // Show ``robot``'s conversation (made, with its history and socket, the first time).
 function selectRobot(robot) {
   state.robot = robot;
+  CameraMap.watch(robot); // view.js: its camera and map
   let view = state.views.get(robot);
   if (!view) {
     view = new RobotView(robot, page);
@@ -171,4 +172,5 @@ ui.keyForm.addEventListener("submit", (event) => {
   loadRobots();
 });
 
+CameraMap.init(authHeaders);
 loadRobots();

@@ -168,6 +168,7 @@ class RequestCard {
   }
 
   event(ev) {
+    CameraMap.event(ev); // view.js: the box on the camera, the goal and the path on the map
     // Each event once, in order: a resumed or followed request may send what the page has.
     if (this.done || ev.seq <= this.lastSeq) return;
     this.lastSeq = ev.seq;
