@@ -127,11 +127,13 @@ class RobotKeys:
     map: str
     plan: str
     action: keys.ActionKeys
+    spin: keys.ActionKeys
+    """Nav2's Spin behaviour."""
 
     @property
     def published(self) -> tuple[str, ...]:
         """Every key the robot side publishes."""
-        a = self.action
+        a, s = self.action, self.spin
         return (
             *self.images,
             self.camera_info,
@@ -141,12 +143,14 @@ class RobotKeys:
             self.plan,
             a.feedback,
             a.status,
+            s.feedback,
+            s.status,
         )
 
     @property
     def latched(self) -> tuple[str, ...]:
         """The transient-local topics, also served to late joiners."""
-        return (self.camera_info, self.tf_static, self.map, self.action.status)
+        return (self.camera_info, self.tf_static, self.map, self.action.status, self.spin.status)
 
 
 def robot_keys(robot: RobotConfig) -> RobotKeys:
@@ -162,6 +166,7 @@ def robot_keys(robot: RobotConfig) -> RobotKeys:
         map=keys.ros_key(ns, topics.map),
         plan=keys.ros_key(ns, topics.plan),
         action=keys.action_keys(ns, topics.navigate_to_pose),
+        spin=keys.action_keys(ns, topics.spin),
     )
 
 
@@ -184,6 +189,7 @@ def public_api(identity: str) -> list[Grant]:
                 keys.request_cancel(any_robot, keys.ANY),
                 keys.robot_status(any_robot),
                 keys.request_history(any_robot),
+                keys.memory(),
             ),
         ),
         Grant(identity, Verb.SUBSCRIBE, (keys.request_events(any_robot),)),
@@ -199,11 +205,11 @@ def own_token(identity: str, service: str) -> Grant:
 def robot_side(identity: str, robot: RobotConfig) -> list[Grant]:
     """Return what a robot's bridge does: publish its topics, serve its latches and action."""
     rk = robot_keys(robot)
-    a = rk.action
+    servers = [k for a in (rk.action, rk.spin) for k in (a.send_goal, a.cancel_goal, a.get_result)]
     latches = [k for key in rk.latched for k in latched_read(key)]
     return [
         Grant(identity, Verb.PUT, rk.published),
-        Grant(identity, Verb.ANSWER, (*latches, a.send_goal, a.cancel_goal, a.get_result)),
+        Grant(identity, Verb.ANSWER, (*latches, *servers)),
     ]
 
 
@@ -221,6 +227,7 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
                 keys.request_cancel(any_robot, keys.ANY),
                 keys.robot_status(any_robot),
                 keys.request_history(any_robot),
+                keys.memory(),
             ),
         ),
         Grant(COORDINATOR, Verb.PUT, (keys.request_events(any_robot), keys.vlm_cancel())),
@@ -234,23 +241,42 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
                 keys.grounding_goal(),
                 keys.navigate(any_robot),
                 keys.nav_cancel(any_robot, keys.ANY),
+                keys.spin(any_robot),
+                keys.spin_cancel(any_robot, keys.ANY),
             ),
         ),
         Grant(
             COORDINATOR,
             Verb.SUBSCRIBE,
-            (keys.nav_progress(any_robot, keys.ANY), keys.nav_result(any_robot, keys.ANY)),
+            (
+                keys.nav_progress(any_robot, keys.ANY),
+                keys.nav_result(any_robot, keys.ANY),
+                keys.spin_progress(any_robot, keys.ANY),
+                keys.spin_result(any_robot, keys.ANY),
+            ),
         ),
         own_token(COORDINATOR, COORDINATOR),
         Grant(COORDINATOR, Verb.WATCH, (keys.alive(keys.ANY),)),
         # navigator: the only one that sends goals (and reads their results).
         Grant(
-            NAVIGATOR, Verb.ANSWER, (keys.navigate(any_robot), keys.nav_cancel(any_robot, keys.ANY))
+            NAVIGATOR,
+            Verb.ANSWER,
+            (
+                keys.navigate(any_robot),
+                keys.nav_cancel(any_robot, keys.ANY),
+                keys.spin(any_robot),
+                keys.spin_cancel(any_robot, keys.ANY),
+            ),
         ),
         Grant(
             NAVIGATOR,
             Verb.PUT,
-            (keys.nav_progress(any_robot, keys.ANY), keys.nav_result(any_robot, keys.ANY)),
+            (
+                keys.nav_progress(any_robot, keys.ANY),
+                keys.nav_result(any_robot, keys.ANY),
+                keys.spin_progress(any_robot, keys.ANY),
+                keys.spin_result(any_robot, keys.ANY),
+            ),
         ),
         own_token(NAVIGATOR, NAVIGATOR),
         Grant(NAVIGATOR, Verb.WATCH, (keys.alive(keys.ANY),)),
@@ -287,8 +313,13 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
                     a.cancel_goal,
                 ),
             ),
-            Grant(NAVIGATOR, Verb.SUBSCRIBE, (a.feedback, a.status)),
+            Grant(NAVIGATOR, Verb.SUBSCRIBE, (a.feedback, a.status, rk.spin.feedback)),
             Grant(NAVIGATOR, Verb.QUERY, (a.send_goal, a.get_result, a.cancel_goal, *status)),
+            Grant(
+                NAVIGATOR,
+                Verb.QUERY,
+                (rk.spin.send_goal, rk.spin.get_result, rk.spin.cancel_goal),
+            ),
             Grant(GROUNDING, Verb.SUBSCRIBE, (rk.map,)),
             Grant(GROUNDING, Verb.QUERY, latched_read(rk.map)),
             # The chat page's camera view and map (only while a page watches them).

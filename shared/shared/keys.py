@@ -17,6 +17,11 @@ langnav's own keys, all under ``langnav/v1/`` (the public API for other apps)::
     robots/<robot>/navigate/<id>/progress  publisher  NavProgress
     robots/<robot>/navigate/<id>/result    publisher  NavResult
     robots/<robot>/navigate/<id>/cancel    queryable  (no payload) -> CancelReply
+    robots/<robot>/spin                    queryable  SpinCommand -> NavigateAccepted
+    robots/<robot>/spin/<id>/progress      publisher  SpinProgress
+    robots/<robot>/spin/<id>/result        publisher  NavResult
+    robots/<robot>/spin/<id>/cancel        queryable  (no payload) -> CancelReply
+    memory                                 queryable  (robot=<robot>) -> MemorySnapshot
     alive/<service>/<instance>             liveliness token
     sim/robots/<robot>/pose                queryable  SimSetPose -> Pose2D (simulator only)
     sim/robots/<robot>/state               publisher  SimRobotState (simulator only)
@@ -152,6 +157,31 @@ def nav_request_id(key: str) -> str:
 def nav_cancel(robot: str, request_id: str) -> str:
     """Return the cancel queryable of one navigation."""
     return f"{navigate(robot)}/{chunk(request_id)}/cancel"
+
+
+def spin(robot: str) -> str:
+    """Return the navigator's turn-in-place command queryable for a robot (Nav2's Spin)."""
+    return f"{robot_root(robot)}/spin"
+
+
+def spin_progress(robot: str, request_id: str) -> str:
+    """Return the progress publication of one spin."""
+    return f"{spin(robot)}/{chunk(request_id)}/progress"
+
+
+def spin_result(robot: str, request_id: str) -> str:
+    """Return the result publication of one spin."""
+    return f"{spin(robot)}/{chunk(request_id)}/result"
+
+
+def spin_cancel(robot: str, request_id: str) -> str:
+    """Return the cancel queryable of one spin."""
+    return f"{spin(robot)}/{chunk(request_id)}/cancel"
+
+
+def memory() -> str:
+    """Return the coordinator's object memory queryable (parameter ``robot=<robot>``)."""
+    return f"{ROOT}/memory"
 
 
 def alive(service: str, instance: str = ANY) -> str:

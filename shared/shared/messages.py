@@ -367,12 +367,52 @@ class NavResult(Model):
     final_pose: Pose2D | None = None
 
 
+class SpinCommand(Model):
+    """Turn the robot in place by ``angle`` (rad, + counter-clockwise) with Nav2's Spin."""
+
+    request_id: str
+    angle: float = Field(allow_inf_nan=False, ge=-4 * math.pi, le=4 * math.pi)
+    time_allowance_s: float = Field(default=0.0, ge=0.0, allow_inf_nan=False)
+    """Nav2 aborts the spin past this (its TIMEOUT); 0: no limit of Nav2's own."""
+
+
+class SpinProgress(Model):
+    """Nav2 Spin feedback, relayed: how far the robot has turned so far (rad, unsigned)."""
+
+    request_id: str
+    angular_distance_traveled: float
+
+
 class CancelReply(Model):
     """Answer to a cancel request."""
 
     request_id: str
     accepted: bool
     message: str
+
+
+# ---------------------------------------------------------------- object memory
+
+
+class RememberedObject(Model):
+    """An object a robot's VLM saw, where it is in the map, and when."""
+
+    object_id: str
+    label: str
+    description: str | None = None
+    position: Point3
+    """Where the object is, in the robot's map frame (from grounding)."""
+    robot: str
+    seen_at: float
+    """Wall-clock seconds of the frame it was seen in."""
+    thumbnail_jpeg: str | None = None
+    """A small JPEG of the object, base64."""
+
+
+class MemorySnapshot(Model):
+    """What the coordinator remembers (``keys.memory()``), newest first."""
+
+    objects: list[RememberedObject] = Field(default_factory=list)
 
 
 # ---------------------------------------------------------------- requests

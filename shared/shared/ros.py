@@ -1,9 +1,9 @@
 """ROS 2 CDR codecs through ``rosbags``, and conversions between ROS messages and our models.
 
 Payloads are plain CDR with the 4-byte encapsulation header, exactly what zenoh-bridge-ros2dds
-puts on its keys. ``nav2_msgs/action/NavigateToPose`` and ``action_msgs/srv/CancelGoal`` are
-registered from the ``.action`` / ``.srv`` text kept in ``ros_defs/``; everything else comes from
-rosbags' own store for the distro.
+puts on its keys. ``nav2_msgs/action/NavigateToPose``, ``nav2_msgs/action/Spin`` and
+``action_msgs/srv/CancelGoal`` are registered from the ``.action`` / ``.srv`` text kept in
+``ros_defs/``; everything else comes from rosbags' own store for the distro.
 """
 
 from __future__ import annotations
@@ -37,6 +37,12 @@ NTP_SEND_GOAL_RESPONSE = f"{NTP}_SendGoal_Response"
 NTP_GET_RESULT_REQUEST = f"{NTP}_GetResult_Request"
 NTP_GET_RESULT_RESPONSE = f"{NTP}_GetResult_Response"
 NTP_FEEDBACK_MESSAGE = f"{NTP}_FeedbackMessage"
+SPIN = "nav2_msgs/action/Spin"
+SPIN_SEND_GOAL_REQUEST = f"{SPIN}_SendGoal_Request"
+SPIN_SEND_GOAL_RESPONSE = f"{SPIN}_SendGoal_Response"
+SPIN_GET_RESULT_REQUEST = f"{SPIN}_GetResult_Request"
+SPIN_GET_RESULT_RESPONSE = f"{SPIN}_GetResult_Response"
+SPIN_FEEDBACK_MESSAGE = f"{SPIN}_FeedbackMessage"
 # rosbags files `…/srv/…` names oddly; the wire bytes do not carry the name, so `msg` is safe.
 CANCEL_GOAL_REQUEST = "action_msgs/msg/CancelGoal_Request"
 CANCEL_GOAL_RESPONSE = "action_msgs/msg/CancelGoal_Response"
@@ -138,6 +144,32 @@ _NAV2_ERROR_TEXT: dict[int, tuple[str, str]] = {
 }
 
 
+class SpinError(IntEnum):
+    """Error codes a Nav2 ``Spin`` result carries (Jazzy; Humble's result has none)."""
+
+    NONE = 0
+    UNKNOWN = 700
+    TIMEOUT = 701
+    TF_ERROR = 702
+    COLLISION_AHEAD = 703
+
+
+_SPIN_ERROR_TEXT: dict[int, str] = {
+    SpinError.UNKNOWN: "the spin failed",
+    SpinError.TIMEOUT: "the spin ran out of its time allowance",
+    SpinError.TF_ERROR: "the spin could not read the robot's heading",
+    SpinError.COLLISION_AHEAD: "turning further would collide",
+}
+
+
+def spin_error_text(code: int) -> str | None:
+    """Explain a Nav2 Spin error code in words, with its number and name (None: 0 or unknown)."""
+    meaning = _SPIN_ERROR_TEXT.get(code)
+    if meaning is None:
+        return None
+    return f"{meaning} (Nav2 Spin error {code} {SpinError(code).name})"
+
+
 def nav2_error_text(code: int) -> str | None:
     """Explain a Nav2 error code in words, with its number and name (None: 0 or not Nav2's)."""
     known = _NAV2_ERROR_TEXT.get(code)
@@ -187,6 +219,7 @@ def typestore(distro: RosDistro = RosDistro.JAZZY) -> Typestore:
     """Return the typestore of ``distro`` with our action and service types registered."""
     store = get_typestore(_STORES[distro])
     types = _action_types(NTP, _definition(f"nav2_msgs/action/NavigateToPose.{distro}.action"))
+    types.update(_action_types(SPIN, _definition(f"nav2_msgs/action/Spin.{distro}.action")))
     types.update(
         _service_types("action_msgs/msg/CancelGoal", _definition("action_msgs/srv/CancelGoal.srv"))
     )

@@ -77,6 +77,8 @@ class RobotTopics(BaseModel):
     plan: str = "/plan"
     """Nav2's global path (``nav_msgs/Path``, planner_server's ``plan``), for the chat page."""
     navigate_to_pose: str = "/navigate_to_pose"
+    spin: str = "/spin"
+    """Nav2's Spin behaviour action (the behavior server's)."""
 
 
 class RobotConfig(BaseModel):

@@ -113,6 +113,7 @@ def test_bridge_routes_exactly_what_langnav_uses() -> None:
         for name in published:
             assert _matches(allow["publishers"], name), name
         assert _matches(allow["action_servers"], topics.navigate_to_pose)
+        assert _matches(allow["action_servers"], topics.spin)
     for name in (
         "/cmd_vel",
         "/rosout",

@@ -41,6 +41,7 @@ ROUTES = {
     "MP/bot1§tf_static",
     "MP/bot1§map",
     "AS/bot1§navigate_to_pose",
+    "AS/bot1§spin",
 }
 """What the bridge must route from DDS to Zenoh (its liveliness tokens, `/` written `§`)."""
 

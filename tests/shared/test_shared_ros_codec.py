@@ -29,17 +29,16 @@ from pycdr2.types import (
 from shared import ros
 from shared.settings import RobotConfig, RosDistro
 
-VECTORS = Path(__file__).resolve().parents[3] / "shared" / "vectors" / "ros2-cdr-vectors.json"
+VECTORS = Path(__file__).resolve().parent / "data" / "ros2-cdr-vectors.json"
+"""Golden payloads encoded by CycloneDDS's own serializer: the project's test data."""
 
 
 def _vectors() -> dict[str, dict]:
-    if not VECTORS.exists():
-        pytest.skip(f"golden vectors not found at {VECTORS}")
     return json.loads(VECTORS.read_text())["vectors"]
 
 
 def _vector_ids() -> list[str]:
-    return sorted(json.loads(VECTORS.read_text())["vectors"]) if VECTORS.exists() else []
+    return sorted(_vectors())
 
 
 @pytest.fixture(scope="module")
@@ -253,6 +252,80 @@ def test_humble_result_is_empty() -> None:
     assert humble.decode(raw, ros.NTP_GET_RESULT_RESPONSE).status == 4
     with pytest.raises(ValueError):
         ros.RosCodec(RosDistro.JAZZY).decode(raw, ros.NTP_GET_RESULT_RESPONSE)
+
+
+@dataclass
+class SpinGoal(IdlStruct, typename="nav2_msgs/action/Spin_Goal"):
+    target_yaw: float32
+    time_allowance: Duration
+
+
+@dataclass
+class SpinSendGoalRequest(IdlStruct, typename="nav2_msgs/action/Spin_SendGoal_Request"):
+    goal_id: UUID
+    goal: SpinGoal
+
+
+@dataclass
+class SpinResult(IdlStruct, typename="nav2_msgs/action/Spin_Result"):
+    total_elapsed_time: Duration
+    error_code: uint16
+    error_msg: str
+
+
+@dataclass
+class SpinGetResultResponse(IdlStruct, typename="nav2_msgs/action/Spin_GetResult_Response"):
+    status: int8
+    result: SpinResult
+
+
+@dataclass
+class SpinFeedback(IdlStruct, typename="nav2_msgs/action/Spin_Feedback"):
+    angular_distance_traveled: float32
+
+
+@dataclass
+class SpinFeedbackMessage(IdlStruct, typename="nav2_msgs/action/Spin_FeedbackMessage"):
+    goal_id: UUID
+    feedback: SpinFeedback
+
+
+def test_spin_messages_serialized_by_pycdr2(codec: ros.RosCodec) -> None:
+    goal = SpinSendGoalRequest(
+        goal_id=UUID(uuid=list(range(16))),
+        goal=SpinGoal(target_yaw=-1.5, time_allowance=Duration(sec=10, nanosec=5)),
+    ).serialize()
+    msg = codec.decode(goal, ros.SPIN_SEND_GOAL_REQUEST)
+    assert (msg.goal.target_yaw, ros.stamp_to_seconds(msg.goal.time_allowance)) == (
+        -1.5,
+        pytest.approx(10.0, abs=1e-8),
+    )
+    assert codec.encode(msg) == goal
+    result = SpinGetResultResponse(
+        status=6,
+        result=SpinResult(
+            total_elapsed_time=Duration(sec=3, nanosec=0), error_code=701, error_msg="late"
+        ),
+    ).serialize()
+    msg = codec.decode(result, ros.SPIN_GET_RESULT_RESPONSE)
+    assert (msg.status, msg.result.error_code, msg.result.error_msg) == (6, 701, "late")
+    assert codec.encode(msg) == result
+    feedback = SpinFeedbackMessage(
+        goal_id=UUID(uuid=[9] * 16), feedback=SpinFeedback(angular_distance_traveled=0.75)
+    ).serialize()
+    msg = codec.decode(feedback, ros.SPIN_FEEDBACK_MESSAGE)
+    assert msg.feedback.angular_distance_traveled == 0.75
+    assert codec.encode(msg) == feedback
+
+
+def test_humble_spin_result_has_no_error_code() -> None:
+    humble = ros.RosCodec(RosDistro.HUMBLE)
+    fields = [name for name, _ in humble.store.fielddefs[f"{ros.SPIN}_Result"][1]]
+    assert fields == ["total_elapsed_time"]
+    assert ros.spin_error_text(int(ros.SpinError.TIMEOUT)) == (
+        "the spin ran out of its time allowance (Nav2 Spin error 701 TIMEOUT)"
+    )
+    assert ros.spin_error_text(0) is None
 
 
 # ---- images, conversions, errors

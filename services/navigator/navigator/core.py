@@ -349,11 +349,19 @@ class NavigationRun:
 
     def emit_progress(self, progress: NavProgress, publish: Callable[[NavProgress], None]) -> bool:
         """Publish ``progress`` unless the result is already out; return whether it was."""
+
+        def send() -> None:
+            self.final_pose = progress.current_pose
+            publish(progress)
+
+        return self.unless_ended(send)
+
+    def unless_ended(self, publish: Callable[[], None]) -> bool:
+        """Run ``publish`` unless the result is already out; return whether it ran."""
         with self._lock:
             if self._finished:
                 return False
-            self.final_pose = progress.current_pose
-            publish(progress)
+            publish()
             return True
 
     def emit_result(self, result: NavResult, publish: Callable[[NavResult], None]) -> bool:

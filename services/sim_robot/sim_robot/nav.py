@@ -36,6 +36,14 @@ the :class:`PlanError`; a plan for a goal that was meanwhile canceled, preempted
 discarded. Time spent waiting for a path does not count towards the progress checker's
 timeout (Nav2's progress checker runs only while the controller follows a path).
 
+The same core serves Nav2's ``Spin`` behaviour (the behavior server's action): turn in place by
+``target_yaw`` (signed, relative) with Nav2's velocity profile (``sqrt(2 a remaining)`` within
+``[spin_min_speed, spin_max_speed]``), feedback ``angular_distance_traveled``, ABORTED with
+Spin's TIMEOUT past a non-zero ``time_allowance``. Each action has its own goal list (status
+and cancel apply to one action's goals); the robot makes one motion at a time, so a goal of
+either action preempts a running goal of the other as it does one of its own (on a real robot
+the two servers' velocity commands would fight).
+
 Time only advances through :meth:`NavCore.step`, so the whole thing is unit-testable.
 """
 
@@ -49,7 +57,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from shared.messages import Pose2D
-from shared.ros import CancelReturn, GoalStatus, Nav2Error
+from shared.ros import CancelReturn, GoalStatus, Nav2Error, SpinError
 from sim_robot.mapping import OccupancyMap
 from sim_robot.planner import Circle, CostParams, Path, PlanError, Planner
 
@@ -104,6 +112,12 @@ class NavParams(BaseModel):
     wait_time: float = Field(default=5.0, gt=0.0)
     backup_distance: float = Field(default=0.3, gt=0.0)
     backup_speed: float = Field(default=0.15, gt=0.0)
+    spin_max_speed: float = Field(default=1.0, gt=0.0)
+    """The Spin behaviour's ``max_rotational_vel`` (rad/s, Nav2's default)."""
+    spin_min_speed: float = Field(default=0.4, gt=0.0)
+    """The Spin behaviour's ``min_rotational_vel`` (rad/s)."""
+    spin_acceleration: float = Field(default=3.2, gt=0.0)
+    """The Spin behaviour's ``rotational_acc_lim`` (rad/s²): it slows down to stop on the angle."""
     control_period: float = Field(default=0.05, gt=0.0, le=0.2)
     """Integration step (s): ``step`` sub-divides longer intervals, like a 20 Hz controller."""
     retention: float = Field(default=900.0, gt=0.0)
@@ -132,6 +146,22 @@ class GoalRequest:
     qz: float = 0.0
     qw: float = 1.0
     behavior_tree: str = ""
+
+
+@dataclass(frozen=True)
+class SpinRequest:
+    """What a Spin goal asks for: turn in place by ``target_yaw`` (rad, + counter-clockwise)."""
+
+    target_yaw: float
+    time_allowance: float = 0.0
+    """Seconds; 0 means no limit (as in Nav2)."""
+
+
+class Action(Enum):
+    """The action servers the core stands for."""
+
+    NAVIGATE = "navigate_to_pose"
+    SPIN = "spin"
 
 
 class Recovery(Enum):
@@ -173,13 +203,14 @@ class Goal:
     """One goal the server knows about."""
 
     goal_id: bytes
-    request: GoalRequest
+    request: GoalRequest | SpinRequest
     stamp: float
     """When it was accepted (the caller's clock, used for cancel-by-stamp and the status list)."""
     status: GoalStatus
     started_at: float
     yaw: float | None = None
-    error_code: Nav2Error = Nav2Error.NONE
+    error_code: int = Nav2Error.NONE
+    """Nav2Error for NavigateToPose, SpinError for Spin."""
     error_msg: str = ""
     ended_at: float | None = None
     path: Path | None = None
@@ -193,6 +224,19 @@ class Goal:
     behaviour: _Behaviour | None = None
     progress_at: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """(x, y, time) where the progress checker last saw the robot make progress."""
+    turned: float = 0.0
+    """A Spin goal's ``angular_distance_traveled`` (rad)."""
+
+    @property
+    def action(self) -> Action:
+        """Which action server the goal belongs to."""
+        return Action.SPIN if isinstance(self.request, SpinRequest) else Action.NAVIGATE
+
+    @property
+    def target(self) -> tuple[float, float]:
+        """A NavigateToPose goal's (x, y)."""
+        assert isinstance(self.request, GoalRequest), "a Spin goal has no target position"
+        return self.request.x, self.request.y
 
 
 @dataclass(frozen=True)
@@ -269,9 +313,11 @@ class NavCore:
         """Return a known goal (ended ones until they expire)."""
         return self._goals.get(goal_id)
 
-    def statuses(self) -> list[Goal]:
-        """Return every listed goal, oldest first."""
-        return sorted(self._goals.values(), key=lambda g: g.stamp)
+    def statuses(self, action: Action = Action.NAVIGATE) -> list[Goal]:
+        """Return every listed goal of ``action``, oldest first."""
+        return sorted(
+            (g for g in self._goals.values() if g.action is action), key=lambda g: g.stamp
+        )
 
     @property
     def active(self) -> Goal | None:
@@ -288,7 +334,7 @@ class NavCore:
 
     # ------------------------------------------------------------ commands
 
-    def send_goal(self, goal_id: bytes, request: GoalRequest, stamp: float) -> bool:
+    def send_goal(self, goal_id: bytes, request: GoalRequest | SpinRequest, stamp: float) -> bool:
         """Accept a goal (preempting the current one); False if the id is malformed or taken."""
         if len(goal_id) != UUID_LENGTH or goal_id in self._goals:
             return False
@@ -296,12 +342,19 @@ class NavCore:
         self._goals[goal_id] = goal
         self._changed()
         if self._active is not None:
+            what = "spin goal" if goal.action is Action.SPIN else "goal"
             self._end(
                 self._active,
                 GoalStatus.ABORTED,
                 Nav2Error.NONE,
-                f"preempted by goal {goal_id.hex()}",
+                f"preempted by {what} {goal_id.hex()}",
             )
+        if isinstance(request, SpinRequest):
+            if not all(math.isfinite(v) for v in (request.target_yaw, request.time_allowance)):
+                self._end(goal, GoalStatus.ABORTED, SpinError.UNKNOWN, "non-finite spin goal")
+            else:
+                self._active = goal
+            return True
         problem = self._problem(request)
         if problem is not None:
             code, message = problem
@@ -312,12 +365,14 @@ class NavCore:
         self._active = goal
         return True
 
-    def cancel(self, goal_id: bytes, stamp: float) -> CancelResponse:
+    def cancel(
+        self, goal_id: bytes, stamp: float, action: Action = Action.NAVIGATE
+    ) -> CancelResponse:
         """Handle ``action_msgs/srv/CancelGoal`` with rcl_action's rules (zero id / zero stamp)."""
         cancelable = (GoalStatus.ACCEPTED, GoalStatus.EXECUTING)
         if goal_id != ZERO_UUID and stamp == 0.0:
             goal = self._goals.get(goal_id)
-            if goal is None:
+            if goal is None or goal.action is not action:
                 return CancelResponse(CancelReturn.ERROR_UNKNOWN_GOAL_ID)
             if goal.status not in cancelable:
                 return CancelResponse(CancelReturn.ERROR_GOAL_TERMINATED)
@@ -326,7 +381,7 @@ class NavCore:
             limit = math.inf if goal_id == ZERO_UUID and stamp == 0.0 else stamp
             targets = [
                 g
-                for g in self.statuses()
+                for g in self.statuses(action)
                 if g.status in cancelable and (g.stamp <= limit or g.goal_id == goal_id)
             ]
         for goal in targets:
@@ -395,10 +450,17 @@ class NavCore:
             remaining -= h
         self._expire()
 
-    def feedback(self) -> Feedback | None:
-        """Return the current feedback of the executing goal."""
+    def spin_feedback(self) -> tuple[bytes, float] | None:
+        """Return the executing Spin goal's id and ``angular_distance_traveled``."""
         goal = self._active
-        if goal is None:
+        if goal is None or goal.action is not Action.SPIN:
+            return None
+        return goal.goal_id, goal.turned
+
+    def feedback(self) -> Feedback | None:
+        """Return the current feedback of the executing NavigateToPose goal."""
+        goal = self._active
+        if goal is None or not isinstance(goal.request, GoalRequest):
             return None
         distance = self._distance_remaining(goal)
         eta = max(distance - self.params.xy_tolerance, 0.0) / self.params.linear_speed
@@ -428,7 +490,7 @@ class NavCore:
     def _distance_remaining(self, goal: Goal) -> float:
         """Path length from the closest path point to the goal (Nav2's way), else straight."""
         if goal.path is None:
-            return math.hypot(goal.request.x - self.x, goal.request.y - self.y)
+            return math.hypot(goal.target[0] - self.x, goal.target[1] - self.y)
         return goal.path.length - float(goal.path.arc[goal.path_index])
 
     def _control(self, h: float) -> None:
@@ -437,6 +499,9 @@ class NavCore:
             return
         if goal.status == GoalStatus.CANCELING:
             self._end(goal, GoalStatus.CANCELED, Nav2Error.NONE, "canceled on request")
+            return
+        if isinstance(goal.request, SpinRequest):
+            self._spin(goal, goal.request, h)
             return
         if goal.behaviour is not None:
             self._behave(goal, goal.behaviour, h)
@@ -468,6 +533,26 @@ class NavCore:
         self._follow(goal, h)
         self._check_progress(goal)
 
+    def _spin(self, goal: Goal, r: SpinRequest, h: float) -> None:
+        """One step of Nav2's Spin behaviour: time check, turn on the profile, done on the angle."""
+        p = self.params
+        if r.time_allowance > 0.0 and self.clock - goal.started_at > r.time_allowance:
+            self._end(
+                goal,
+                GoalStatus.ABORTED,
+                SpinError.TIMEOUT,
+                "Exceeded time allowance before reaching the Spin goal - Exiting Spin",
+            )
+            return
+        remaining = abs(r.target_yaw) - goal.turned
+        speed = math.sqrt(2.0 * p.spin_acceleration * remaining)
+        speed = min(max(speed, p.spin_min_speed), p.spin_max_speed)
+        turn = min(speed * h, remaining)
+        self.yaw = _wrap(self.yaw + math.copysign(turn, r.target_yaw))
+        goal.turned += turn
+        if abs(r.target_yaw) - goal.turned < 1e-6:
+            self._end(goal, GoalStatus.SUCCEEDED, SpinError.NONE, "")
+
     def _blocked(self, goal: Goal) -> bool:
         if goal.path is None or not self.obstacles:
             return False
@@ -484,7 +569,7 @@ class NavCore:
             seq=self._plan_seq,
             goal_id=goal.goal_id,
             start=(self.x, self.y),
-            goal=(goal.request.x, goal.request.y),
+            goal=goal.target,
             obstacles=tuple(self.obstacles),
             asked_at=self.clock,
         )
@@ -562,7 +647,7 @@ class NavCore:
         if abs(v * curvature) > p.max_angular:
             v = p.max_angular / abs(curvature)
         w = v * curvature
-        to_goal = math.hypot(goal.request.x - self.x, goal.request.y - self.y)
+        to_goal = math.hypot(goal.target[0] - self.x, goal.target[1] - self.y)
         v = min(v, to_goal / h)
         heading = self.yaw + w * h / 2.0
         x, y = self.x + v * h * math.cos(heading), self.y + v * h * math.sin(heading)
@@ -610,7 +695,7 @@ class NavCore:
         self.yaw = _wrap(self.yaw + turn)
         return False
 
-    def _end(self, goal: Goal, status: GoalStatus, code: Nav2Error, message: str) -> None:
+    def _end(self, goal: Goal, status: GoalStatus, code: int, message: str) -> None:
         goal.status, goal.error_code, goal.error_msg = status, code, message
         goal.ended_at = self.clock
         goal.behaviour = None

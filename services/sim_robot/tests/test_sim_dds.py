@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import random
 import uuid
 from collections.abc import Iterator
@@ -32,11 +33,17 @@ from shared.ros import (
     NTP_SEND_GOAL_REQUEST,
     NTP_SEND_GOAL_RESPONSE,
     OCCUPANCY_GRID,
+    SPIN_FEEDBACK_MESSAGE,
+    SPIN_GET_RESULT_REQUEST,
+    SPIN_GET_RESULT_RESPONSE,
+    SPIN_SEND_GOAL_REQUEST,
+    SPIN_SEND_GOAL_RESPONSE,
     TF_MESSAGE,
     GoalStatus,
     RosCodec,
     now_stamp,
     pose_stamped,
+    stamp_to_seconds,
     transforms_from_tf,
 )
 from shared.settings import RobotConfig
@@ -54,21 +61,21 @@ from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.world import load_world
 
-VECTORS = Path(__file__).resolve().parents[4] / "shared" / "vectors" / "ros2-cdr-vectors.json"
+VECTORS = (
+    Path(__file__).resolve().parents[3] / "tests" / "shared" / "data" / "ros2-cdr-vectors.json"
+)
 WAIT = 10.0
 STRING = "std_msgs/msg/String"
 codec = RosCodec()
 
 
 def _vectors() -> dict[str, dict[str, Any]]:
-    if not VECTORS.exists():
-        pytest.skip(f"golden vectors not found at {VECTORS}")
     vectors: dict[str, dict[str, Any]] = json.loads(VECTORS.read_text())["vectors"]
     return vectors
 
 
 def _vector_ids() -> list[str]:
-    return sorted(json.loads(VECTORS.read_text())["vectors"]) if VECTORS.exists() else []
+    return sorted(_vectors())
 
 
 def _our_type(vector: dict[str, Any]) -> str:
@@ -299,6 +306,35 @@ def test_navigate_to_pose_over_dds_services(
     assert result.status == GoalStatus.SUCCEEDED
     assert result.result.error_code == 0
     feedbacks = _decode(feedback, NTP_FEEDBACK_MESSAGE)
+    assert feedbacks and all(bytes(f.goal_id.uuid) == gid for f in feedbacks)
+
+
+def test_spin_over_dds_services(running: tuple[Simulator, list[Sample]], client: RosNode) -> None:
+    sim, _ = running
+    action = "/spin/_action"
+    send_goal = Client(
+        client, f"{action}/send_goal", SPIN_SEND_GOAL_REQUEST, SPIN_SEND_GOAL_RESPONSE
+    )
+    get_result = Client(
+        client, f"{action}/get_result", SPIN_GET_RESULT_REQUEST, SPIN_GET_RESULT_RESPONSE
+    )
+    feedback = Reader(client, f"rt{action}/feedback", client.types.struct(SPIN_FEEDBACK_MESSAGE))
+    before = sim.nodes[0].nav.pose.yaw
+    gid = uuid.uuid4().bytes
+    goal = codec.build(
+        SPIN_SEND_GOAL_REQUEST,
+        {"goal_id": {"uuid": list(gid)}, "goal": {"target_yaw": 1.0, "time_allowance": {}}},
+    )
+    send_goal.send(1, codec.encode(goal))
+    assert codec.decode(send_goal.reply(1), SPIN_SEND_GOAL_RESPONSE).accepted
+    request = codec.build(SPIN_GET_RESULT_REQUEST, {"goal_id": {"uuid": list(gid)}})
+    get_result.send(1, codec.encode(request))
+    result = codec.decode(get_result.reply(1, timeout=30.0), SPIN_GET_RESULT_RESPONSE)
+    assert (result.status, result.result.error_code) == (GoalStatus.SUCCEEDED, 0)
+    assert stamp_to_seconds(result.result.total_elapsed_time) > 0.0
+    turned = sim.nodes[0].nav.pose.yaw - before
+    assert math.atan2(math.sin(turned), math.cos(turned)) == pytest.approx(1.0, abs=1e-3)
+    feedbacks = _decode(feedback, SPIN_FEEDBACK_MESSAGE)
     assert feedbacks and all(bytes(f.goal_id.uuid) == gid for f in feedbacks)
 
 

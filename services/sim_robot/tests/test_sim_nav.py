@@ -10,16 +10,18 @@ import uuid
 import pytest
 
 from shared.messages import Pose2D
-from shared.ros import CancelReturn, GoalStatus, Nav2Error
+from shared.ros import CancelReturn, GoalStatus, Nav2Error, SpinError
 from sim_robot.mapping import MapParams, build_map
 from sim_robot.nav import (
     ZERO_UUID,
+    Action,
     Feedback,
     GoalRequest,
     NavCore,
     NavParams,
     PlanOutcome,
     PlanRequest,
+    SpinRequest,
 )
 from sim_robot.planner import Circle, PlanError
 from sim_robot.world import World, parse_world
@@ -593,3 +595,64 @@ def test_a_blocked_path_is_replanned_through_a_deferred_request() -> None:
         closest = min(closest, math.hypot(core.x - 2.5, core.y - 2.0))
     assert core.goal(gid).status == GoalStatus.SUCCEEDED
     assert closest > 2 * RADIUS
+
+
+# ---- Spin (Nav2's behavior server action)
+
+
+def test_spin_turns_by_the_signed_angle_with_feedback_and_stops_on_it() -> None:
+    core = _core(yaw=0.5)
+    gid = _id()
+    assert core.send_goal(gid, SpinRequest(target_yaw=-math.pi / 2), stamp=1.0)
+    assert [g.goal_id for g in core.statuses(Action.SPIN)] == [gid]
+    assert core.statuses(Action.NAVIGATE) == []
+    core.step(0.5)
+    fed = core.spin_feedback()
+    assert fed is not None and fed[0] == gid and 0.2 < fed[1] < math.pi / 2
+    assert core.feedback() is None  # not a NavigateToPose goal
+    core.step(3.0)
+    goal = core.goal(gid)
+    assert goal is not None and goal.status == GoalStatus.SUCCEEDED
+    assert (goal.error_code, goal.turned) == (SpinError.NONE, pytest.approx(math.pi / 2))
+    assert core.yaw == pytest.approx(0.5 - math.pi / 2)
+    assert (core.x, core.y) == (0.0, 0.0)
+    # Nav2's profile: never faster than max_rotational_vel, so a quarter turn takes > 1.57 s.
+    assert goal.ended_at is not None and goal.ended_at - goal.started_at > math.pi / 2 / 1.0
+
+
+def test_spin_full_turn_and_time_allowance() -> None:
+    core = _core()
+    gid = _id()
+    core.send_goal(gid, SpinRequest(target_yaw=2 * math.pi), stamp=1.0)
+    core.step(10.0)
+    assert core.goal(gid).status == GoalStatus.SUCCEEDED
+    assert core.yaw == pytest.approx(0.0, abs=1e-6)
+    late = _id()
+    core.send_goal(late, SpinRequest(target_yaw=3.0, time_allowance=1.0), stamp=2.0)
+    core.step(2.0)
+    goal = core.goal(late)
+    assert goal is not None and goal.status == GoalStatus.ABORTED
+    assert goal.error_code == SpinError.TIMEOUT == 701
+    assert 0.5 < goal.turned < 3.0
+
+
+def test_spin_cancel_and_preemption_across_actions() -> None:
+    core = _core()
+    drive, spin = _id(), _id()
+    core.send_goal(drive, GoalRequest("map", 5.0, 2.0), stamp=1.0)
+    core.step(0.5)
+    core.send_goal(spin, SpinRequest(target_yaw=1.0), stamp=2.0)
+    assert core.goal(drive).status == GoalStatus.ABORTED
+    assert core.goal(drive).error_msg == f"preempted by spin goal {spin.hex()}"
+    # A cancel names one action's goals only.
+    assert core.cancel(spin, 0.0).return_code == CancelReturn.ERROR_UNKNOWN_GOAL_ID
+    assert core.cancel(ZERO_UUID, 0.0).goals_canceling == []
+    reply = core.cancel(spin, 0.0, Action.SPIN)
+    assert reply.return_code == CancelReturn.ERROR_NONE
+    core.step(0.05)
+    assert core.goal(spin).status == GoalStatus.CANCELED
+    assert core.active is None
+    bad = _id()
+    core.send_goal(bad, SpinRequest(target_yaw=math.nan), stamp=3.0)
+    assert core.goal(bad).status == GoalStatus.ABORTED
+    assert core.goal(bad).error_code == SpinError.UNKNOWN

@@ -1,8 +1,9 @@
 """The navigator on a bus: langnav's navigate keys in, a robot's Nav2 action keys out.
 
 Per robot it serves ``navigate`` and ``navigate/*/cancel`` and subscribes to the action's
-feedback and status. Each followed goal (sent, or adopted from the robot's status) gets a
-worker thread that waits (bounded) for its result and publishes exactly one :class:`NavResult`;
+feedback and status (and, through :class:`SpinClient`, ``spin`` for Nav2's Spin). Each followed
+goal (sent, or adopted from the robot's status) gets a worker thread that waits (bounded) for
+its result and publishes exactly one :class:`NavResult`;
 feedback is relayed as :class:`NavProgress` until then. One more thread reports the goals the
 robot's status says ended but whose result does not come (:class:`StatusEnds`), and one logs,
 at start, the goals the robot is still running that nobody here follows.
@@ -17,8 +18,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from pydantic import ValidationError
-
+from navigator.adapters.answers import first_ok, reason, why_no_answer
+from navigator.adapters.spin import SpinClient
 from navigator.config import NavigatorSettings
 from navigator.core import (
     GoalTracker,
@@ -46,7 +47,6 @@ from shared.bus import (
     Cancellation,
     Closeable,
     Query,
-    Reply,
     Sample,
     fetch_latched,
     publish_model,
@@ -81,8 +81,6 @@ from shared.settings import RobotConfig
 log = logging.getLogger(__name__)
 
 SERVICE = "navigator"
-EARLY_END_S = 0.5
-"""A query that ended this much before its timeout without a reply was not waited out."""
 WATCH_PERIOD_S = 1.0
 """Longest the status-ends thread sleeps without a due goal (it also wakes on each new end)."""
 
@@ -96,33 +94,6 @@ class _Robot:
     @property
     def name(self) -> str:
         return self.config.name
-
-
-def _reason(exc: ValueError) -> str:
-    if isinstance(exc, ValidationError):
-        first = exc.errors()[0]
-        where = ".".join(str(part) for part in first["loc"]) or "message"
-        return f"{where}: {first['msg']}"
-    return str(exc)
-
-
-def _first_ok(replies: list[Reply]) -> Reply | None:
-    return next((r for r in replies if r.ok), None)
-
-
-def _why_no_answer(
-    replies: list[Reply], what: str, timeout_s: float, elapsed_s: float | None = None
-) -> str:
-    if not replies and elapsed_s is not None and elapsed_s < timeout_s - EARLY_END_S:
-        # Zenoh ends a query early when no queryable matches or the one asked went away.
-        return (
-            f"nothing answered the {what} (after {elapsed_s:.1f} s): the robot's side is "
-            "unreachable (the bridge restarting, or the robot gone)"
-        )
-    if not replies:
-        return f"Nav2 did not answer the {what} within {timeout_s:g} s"
-    text = replies[0].payload.decode(errors="replace")[:200]
-    return f"the bridge failed the {what}: {text}"
 
 
 class NavigatorService:
@@ -149,6 +120,7 @@ class NavigatorService:
         self._threads: set[threading.Thread] = set()
         self._threads_lock = threading.Lock()
         self._stop = threading.Event()
+        self._spins = SpinClient(bus, settings, self._spawn)
 
     def start(self) -> None:
         """Declare the queryables and subscriptions, then the liveliness token."""
@@ -167,6 +139,7 @@ class NavigatorService:
                     keys.nav_cancel(robot.name, keys.ANY), self._bind(self._on_cancel, robot)
                 )
             )
+        self._spins.start()
         self._spawn("status-ends", self._watch_status_ends)
         self._spawn("goals-at-start", self._log_goals_at_start)
         self._handles.append(self._bus.declare_token(keys.alive(SERVICE, self._settings.instance)))
@@ -187,6 +160,7 @@ class NavigatorService:
                 continue  # ended on the robot; its result is on its way
             reply = self._cancel_goal(self._by_name[run.robot], run)
             log.info("shutting down: cancel of %s: %s", run.request_id, reply.message)
+        self._spins.close()
         deadline = time.monotonic() + join_timeout_s
         with self._threads_lock:
             threads = list(self._threads)
@@ -215,9 +189,7 @@ class NavigatorService:
                 )
             )
         except ValueError as exc:
-            reply_error(
-                query, ErrorCode.INVALID_REQUEST, f"invalid NavigateCommand: {_reason(exc)}"
-            )
+            reply_error(query, ErrorCode.INVALID_REQUEST, f"invalid NavigateCommand: {reason(exc)}")
             return
         if self._stop.is_set():
             stopping = ErrorInfo(
@@ -513,14 +485,14 @@ class NavigatorService:
     def _send_goal(self, robot: _Robot, run: NavigationRun, request: bytes) -> ErrorInfo | None:
         timeout = self._settings.send_goal_timeout_s
         replies = self._bus.query(robot.action.send_goal, request, timeout=timeout)
-        reply = _first_ok(replies)
+        reply = first_ok(replies)
         if reply is None:
             if not replies:
                 # Nav2 may still accept the goal after we gave up: make sure it does not drive.
                 self._spawn(f"cancel-late-{run.request_id}", self._cancel_late_goal, robot, run)
             return ErrorInfo(
                 code=ErrorCode.NAVIGATION_UNAVAILABLE,
-                message=_why_no_answer(replies, "goal", timeout),
+                message=why_no_answer(replies, "goal", timeout),
             )
         try:
             response = robot.codec.decode(reply.payload, NTP_SEND_GOAL_RESPONSE)
@@ -597,7 +569,7 @@ class NavigatorService:
             replies = self._bus.query(
                 robot.action.get_result, request, timeout=remaining, cancel=stop_waiting
             )
-            reply = _first_ok(replies)
+            reply = first_ok(replies)
             if reply is not None:
                 try:
                     response = robot.codec.decode(reply.payload, NTP_GET_RESULT_RESPONSE)
@@ -630,7 +602,7 @@ class NavigatorService:
                 else:
                     why = f"Nav2 says the goal is still running (status {int(response.status)})"
             else:
-                why = _why_no_answer(replies, "result request", remaining, time.monotonic() - asked)
+                why = why_no_answer(replies, "result request", remaining, time.monotonic() - asked)
                 # The bridge may be restarting, and the subscription may have missed the end:
                 # read the status. An end there gets its grace (then the status answers).
                 self._status_now(robot, run)
@@ -667,12 +639,12 @@ class NavigatorService:
             robot.codec.build(CANCEL_GOAL_REQUEST, cancel_goal_values(run.goal_id))
         )
         replies = self._bus.query(robot.action.cancel_goal, request, timeout=timeout)
-        reply = _first_ok(replies)
+        reply = first_ok(replies)
         if reply is None:
             return CancelReply(
                 request_id=run.request_id,
                 accepted=False,
-                message=_why_no_answer(replies, "cancel request", timeout),
+                message=why_no_answer(replies, "cancel request", timeout),
             )
         try:
             response = robot.codec.decode(reply.payload, CANCEL_GOAL_RESPONSE)

@@ -3,13 +3,13 @@
 ROS side (CDR, by ROS name; on the bridge's Zenoh keys or as a ROS 2 node on DDS, see
 ``ros_link``): colour + aligned depth images (same stamp) at ``frame_rate``; /tf (map → odom,
 odom → base_link) at ``tf_rate``; /tf_static, camera_info and the map, latched, every second;
-NavigateToPose's send_goal / get_result / cancel_goal services, its feedback (10 Hz) and its
-status (latched); the global path on /plan (``nav_msgs/Path``, from the robot on) at each new
-plan and every second while a goal executes, as Nav2's planner server does. Rates are in
-wall-clock time, every stamp is simulated time (:class:`SimClock`). On the bus, whatever the
-link: publishes its pose as :class:`SimRobotState` and treats every other robot's (from this
-process or another) as an obstacle and draws it in its images; serves ``keys.sim_pose`` to
-place the robot. Three
+NavigateToPose's and Spin's send_goal / get_result / cancel_goal services, their feedback
+(10 Hz) and their status (latched); the global path on /plan (``nav_msgs/Path``, from the robot
+on) at each new plan and every second while a goal executes, as Nav2's planner server does.
+Rates are in wall-clock time, every stamp is simulated time (:class:`SimClock`). On the bus,
+whatever the link: publishes its pose as :class:`SimRobotState` and treats every other robot's
+(from this process or another) as an obstacle and draws it in its images; serves
+``keys.sim_pose`` to place the robot. Three
 threads: motion (steps the NavCore, publishes TF, feedback, status, state), planner (computes
 the paths the NavCore asks for, :class:`PlanWorker`: a long plan never holds the motion up) and
 camera (renders and publishes frames).
@@ -45,6 +45,12 @@ from shared.ros import (
     NTP_SEND_GOAL_RESPONSE,
     OCCUPANCY_GRID,
     PATH,
+    SPIN,
+    SPIN_FEEDBACK_MESSAGE,
+    SPIN_GET_RESULT_REQUEST,
+    SPIN_GET_RESULT_RESPONSE,
+    SPIN_SEND_GOAL_REQUEST,
+    SPIN_SEND_GOAL_RESPONSE,
     TF_MESSAGE,
     GoalStatus,
     RosCodec,
@@ -73,7 +79,16 @@ from sim_robot.camera import (
 from sim_robot.clock import SimClock
 from sim_robot.ground_truth import FrameHistory
 from sim_robot.mapping import OccupancyMap, occupancy_grid_values
-from sim_robot.nav import Goal, GoalRequest, NavCore, NavParams, PlanOutcome, PlanRequest
+from sim_robot.nav import (
+    Action,
+    Goal,
+    GoalRequest,
+    NavCore,
+    NavParams,
+    PlanOutcome,
+    PlanRequest,
+    SpinRequest,
+)
 from sim_robot.planner import Circle, Planner
 from sim_robot.render import Renderer
 from sim_robot.world import World
@@ -221,11 +236,14 @@ class RobotNode:
                 occupancy_grid_values(grid, robot.map_frame, self._started_stamp),
             )
         )
-        self._has_error_code = any(
-            name == "error_code" for name, _ in self._codec.store.fielddefs[f"{NTP}_Result"][1]
-        )
+        # Humble's results carry no error code (and NavigateToPose's nothing at all).
+        self._result_fields = {
+            kind: {name for name, _ in self._codec.store.fielddefs[f"{ros}_Result"][1]}
+            for kind, ros in ((Action.NAVIGATE, NTP), (Action.SPIN, SPIN))
+        }
         action = f"{topics.navigate_to_pose}/_action"
         self._action_name = action
+        self._spin_name = f"{topics.spin}/_action"
         publisher = self.link.publisher
         self._publish_color = publisher(topics.color_image, IMAGE)
         # As a camera driver with image_transport's compressed plugin, when langnav reads it.
@@ -240,7 +258,13 @@ class RobotNode:
         self._publish_plan = publisher(topics.plan, PATH)
         self._publish_feedback = publisher(f"{action}/feedback", NTP_FEEDBACK_MESSAGE)
         # Transient local in ROS 2 (rcl_action's status QoS).
-        self._publish_goal_status = publisher(f"{action}/status", GOAL_STATUS_ARRAY, latched=True)
+        self._publish_spin_feedback = publisher(
+            f"{self._spin_name}/feedback", SPIN_FEEDBACK_MESSAGE
+        )
+        self._status_publishers = {
+            kind: publisher(f"{name}/status", GOAL_STATUS_ARRAY, latched=True)
+            for kind, name in ((Action.NAVIGATE, action), (Action.SPIN, self._spin_name))
+        }
 
     # ------------------------------------------------------------ lifecycle
 
@@ -250,21 +274,53 @@ class RobotNode:
         # A goal or cancel is answered at once (inline: no hand-over to a worker); a result
         # waits for the goal's end, on a worker. The two inline ones take only locks held for
         # a motion step or a status put, which never waits (a congested link drops it).
-        services = [
-            ("send_goal", NTP_SEND_GOAL_REQUEST, NTP_SEND_GOAL_RESPONSE, self._send_goal, True),
+        nav, spin = self._action_name, self._spin_name
+        services: list[tuple[str, str, str, Callable[[bytes], bytes], bool]] = [
             (
-                "get_result",
+                f"{nav}/send_goal",
+                NTP_SEND_GOAL_REQUEST,
+                NTP_SEND_GOAL_RESPONSE,
+                self._send_goal,
+                True,
+            ),
+            (
+                f"{nav}/get_result",
                 NTP_GET_RESULT_REQUEST,
                 NTP_GET_RESULT_RESPONSE,
-                self._get_result,
+                lambda payload: self._get_result(Action.NAVIGATE, payload),
                 False,
             ),
-            ("cancel_goal", CANCEL_GOAL_REQUEST, CANCEL_GOAL_RESPONSE, self._cancel_goal, True),
+            (
+                f"{nav}/cancel_goal",
+                CANCEL_GOAL_REQUEST,
+                CANCEL_GOAL_RESPONSE,
+                lambda payload: self._cancel_goal(Action.NAVIGATE, payload),
+                True,
+            ),
+            (
+                f"{spin}/send_goal",
+                SPIN_SEND_GOAL_REQUEST,
+                SPIN_SEND_GOAL_RESPONSE,
+                self._send_spin,
+                True,
+            ),
+            (
+                f"{spin}/get_result",
+                SPIN_GET_RESULT_REQUEST,
+                SPIN_GET_RESULT_RESPONSE,
+                lambda payload: self._get_result(Action.SPIN, payload),
+                False,
+            ),
+            (
+                f"{spin}/cancel_goal",
+                CANCEL_GOAL_REQUEST,
+                CANCEL_GOAL_RESPONSE,
+                lambda payload: self._cancel_goal(Action.SPIN, payload),
+                True,
+            ),
         ]
         for name, request_type, reply_type, handler, inline in services:
-            self.link.serve(
-                f"{self._action_name}/{name}", request_type, reply_type, handler, inline=inline
-            )
+            self.link.serve(name, request_type, reply_type, handler, inline=inline)
         self._handles = [
             self._bus.serve(self.place_key, self._on_place),
         ]
@@ -356,12 +412,13 @@ class RobotNode:
                 # within one tick, and finish_plan discards a result the core no longer awaits.
                 self._planner.want(self.nav.awaited_plan)
                 pose = self.nav.pose
-                feedback = None
+                feedback = spin_feedback = None
                 plan = None
                 active = self.nav.active
                 if active is not None and active.status == GoalStatus.EXECUTING:
                     if wall >= next_feedback:
                         feedback = self.nav.feedback()
+                        spin_feedback = self.nav.spin_feedback()
                         # On the beat (every other tick at 20 Hz), but never a burst.
                         next_feedback = max(next_feedback + FEEDBACK_PERIOD_S, wall)
                     if active.path is not None and (
@@ -414,6 +471,13 @@ class RobotNode:
                 points = [(pose.x, pose.y), *((float(x), float(y)) for x, y in plan)]
                 path = path_message(self._codec, points, stamp, self.robot.map_frame)
                 self._publish_plan(self._codec.encode(path))
+            if spin_feedback is not None:
+                goal_id, turned = spin_feedback
+                message = self._codec.build(
+                    SPIN_FEEDBACK_MESSAGE,
+                    {"goal_id": _uuid(goal_id), "feedback": {"angular_distance_traveled": turned}},
+                )
+                self._publish_spin_feedback(self._codec.encode(message))
             self._publish_status()
             if wall >= next_latched:
                 next_latched = wall + LATCHED_PERIOD_S
@@ -510,14 +574,15 @@ class RobotNode:
                 version = self.nav.status_version
                 if version == self._published_status:
                     return
-                goals = self.nav.statuses()
-            stamps = [seconds_to_stamp(g.stamp) for g in goals]
-            self._publish_goal_status(
-                goal_status_array(
-                    (g.goal_id, t["sec"], t["nanosec"], int(g.status))
-                    for g, t in zip(goals, stamps, strict=True)
+                lists = {kind: self.nav.statuses(kind) for kind in self._status_publishers}
+            for kind, goals in lists.items():
+                stamps = [seconds_to_stamp(g.stamp) for g in goals]
+                self._status_publishers[kind](
+                    goal_status_array(
+                        (g.goal_id, t["sec"], t["nanosec"], int(g.status))
+                        for g, t in zip(goals, stamps, strict=True)
+                    )
                 )
-            )
             self._published_status = version
 
     # Each handler maps request CDR to reply CDR; a BadRequest (undecodable request) is answered
@@ -543,6 +608,18 @@ class RobotNode:
             qw=float(pose.pose.orientation.w),
             behavior_tree=str(request.goal.behavior_tree),
         )
+        return self._accept(goal_id, goal, NTP_SEND_GOAL_RESPONSE)
+
+    def _send_spin(self, payload: bytes) -> bytes:
+        request = self._request(payload, SPIN_SEND_GOAL_REQUEST)
+        spin = SpinRequest(
+            target_yaw=float(request.goal.target_yaw),
+            time_allowance=stamp_to_seconds(request.goal.time_allowance),
+        )
+        return self._accept(bytes(request.goal_id.uuid), spin, SPIN_SEND_GOAL_RESPONSE)
+
+    def _accept(self, goal_id: bytes, goal: GoalRequest | SpinRequest, response_type: str) -> bytes:
+        """Hand a goal of either action to the core; return the send_goal response's CDR."""
         with self._cond:
             stamp_s = self.clock.now()
             accepted = not self._closing and self.nav.send_goal(goal_id, goal, stamp_s)
@@ -551,14 +628,7 @@ class RobotNode:
         if accepted:
             # Debug: the navigator logs each goal it sends; this line per goal and the cancel's
             # are the stand-in's own CPU on the machine being measured.
-            log.debug(
-                "robot %s: goal %s accepted: (%.2f, %.2f) in %r",
-                self.robot.name,
-                goal_id.hex(),
-                goal.x,
-                goal.y,
-                goal.frame_id,
-            )
+            log.debug("robot %s: goal %s accepted: %s", self.robot.name, goal_id.hex(), goal)
             if ended is not None and ended.status.terminal:
                 log.warning(
                     "robot %s: goal %s aborted: %s", self.robot.name, goal_id.hex(), ended.error_msg
@@ -571,18 +641,23 @@ class RobotNode:
             )
         self._publish_status()
         response = self._codec.build(
-            NTP_SEND_GOAL_RESPONSE, {"accepted": accepted, "stamp": seconds_to_stamp(stamp_s)}
+            response_type, {"accepted": accepted, "stamp": seconds_to_stamp(stamp_s)}
         )
         return self._codec.encode(response)
 
-    def _get_result(self, payload: bytes) -> bytes:
-        request = self._request(payload, NTP_GET_RESULT_REQUEST)
+    def _get_result(self, action: Action, payload: bytes) -> bytes:
+        spin = action is Action.SPIN
+        request = self._request(
+            payload, SPIN_GET_RESULT_REQUEST if spin else NTP_GET_RESULT_REQUEST
+        )
         goal_id = bytes(request.goal_id.uuid)
         with self._cond:
             goal = self.nav.goal(goal_id)
+            if goal is not None and goal.action is not action:
+                goal = None  # another action server's goal: unknown to this one
             if goal is not None:
                 self._cond.wait_for(lambda: goal.status.terminal, timeout=self._result_timeout)
-            status, result = self._result_of(goal)
+            status, result = self._result_of(action, goal)
         if goal is not None and not goal.status.terminal:
             log.warning("robot %s: get_result for %s timed out", self.robot.name, goal_id.hex())
         elif goal is not None and goal.status == GoalStatus.ABORTED:
@@ -593,22 +668,30 @@ class RobotNode:
                 goal.error_code,
                 goal.error_msg,
             )
-        response = self._codec.build(NTP_GET_RESULT_RESPONSE, {"status": status, "result": result})
+        response = self._codec.build(
+            SPIN_GET_RESULT_RESPONSE if spin else NTP_GET_RESULT_RESPONSE,
+            {"status": status, "result": result},
+        )
         return self._codec.encode(response)
 
-    def _result_of(self, goal: Goal | None) -> tuple[int, dict[str, Any]]:
+    def _result_of(self, action: Action, goal: Goal | None) -> tuple[int, dict[str, Any]]:
         if goal is None:
             # rclcpp answers an unknown goal id at once with STATUS_UNKNOWN and an empty result.
             return int(GoalStatus.UNKNOWN), {}
-        if not self._has_error_code:
-            return int(goal.status), {}
-        return int(goal.status), {"error_code": int(goal.error_code), "error_msg": goal.error_msg}
+        ended = goal.ended_at if goal.ended_at is not None else goal.started_at
+        values = {
+            "error_code": int(goal.error_code),
+            "error_msg": goal.error_msg,
+            "total_elapsed_time": seconds_to_stamp(max(ended - goal.started_at, 0.0)),
+        }
+        fields = self._result_fields[action]
+        return int(goal.status), {k: v for k, v in values.items() if k in fields}
 
-    def _cancel_goal(self, payload: bytes) -> bytes:
+    def _cancel_goal(self, action: Action, payload: bytes) -> bytes:
         request = self._request(payload, CANCEL_GOAL_REQUEST)
         goal_id = bytes(request.goal_info.goal_id.uuid)
         with self._cond:
-            outcome = self.nav.cancel(goal_id, stamp_to_seconds(request.goal_info.stamp))
+            outcome = self.nav.cancel(goal_id, stamp_to_seconds(request.goal_info.stamp), action)
             self._cond.notify_all()
         log.debug(
             "robot %s: cancel %s -> %s (%d goals)",

@@ -1,0 +1,275 @@
+"""Nav2's ``Spin`` behaviour for the coordinator: ``spin`` keys in, the robot's action keys out.
+
+Per robot it serves ``spin`` and ``spin/*/cancel`` and subscribes to the action's feedback. A
+spin is sent with a fresh goal id; a worker waits (bounded) for its result and publishes exactly
+one :class:`NavResult` on ``spin/<id>/result``, feedback going out as :class:`SpinProgress`
+until then. A cancel is Nav2's to confirm: the result says ``canceled`` once the robot stopped.
+A new spin preempts the robot's current one (Nav2 does the same on its side). Unlike a
+navigation, a spin lasts seconds: there is no adoption after a restart and no status watch.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from functools import partial
+
+from navigator.adapters.answers import first_ok, reason, why_no_answer
+from navigator.config import NavigatorSettings
+from navigator.core import (
+    GoalTracker,
+    NavigationRun,
+    cancel_reply_from_response,
+    failed_result,
+    feedback_goal_id,
+    get_result_values,
+    result_pending,
+    timeout_result,
+)
+from navigator.spin import spin_deadline_s, spin_goal_values, spin_progress, spin_result
+from shared import keys
+from shared.action import cancel_goal_values, goal_id_text, new_goal_id
+from shared.bus import Bus, Closeable, Query, Sample, publish_model, reply_error, reply_model
+from shared.messages import (
+    CancelReply,
+    ErrorCode,
+    ErrorInfo,
+    NavigateAccepted,
+    NavResult,
+    SpinCommand,
+    decode,
+)
+from shared.ros import (
+    CANCEL_GOAL_REQUEST,
+    CANCEL_GOAL_RESPONSE,
+    SPIN_FEEDBACK_MESSAGE,
+    SPIN_GET_RESULT_REQUEST,
+    SPIN_GET_RESULT_RESPONSE,
+    SPIN_SEND_GOAL_REQUEST,
+    SPIN_SEND_GOAL_RESPONSE,
+    RosCodec,
+)
+from shared.settings import RobotConfig
+
+log = logging.getLogger(__name__)
+
+Spawn = Callable[..., None]
+"""The navigator's thread starter: ``spawn(name, target, *args)``."""
+
+
+class SpinClient:
+    """Nav2 ``Spin`` client for every configured robot (one spin at a time per robot)."""
+
+    def __init__(self, bus: Bus, settings: NavigatorSettings, spawn: Spawn) -> None:
+        self._bus = bus
+        self._settings = settings
+        self._spawn = spawn
+        self._robots = {r.name: r for r in settings.robots}
+        self._codecs = {r.name: RosCodec(r.ros_distro) for r in settings.robots}
+        self._actions = {
+            r.name: keys.action_keys(r.bridge_namespace, r.topics.spin) for r in settings.robots
+        }
+        self._tracker = GoalTracker()
+        self._stop = threading.Event()
+        self._handles: list[Closeable] = []
+
+    def start(self) -> None:
+        """Declare the queryables and the feedback subscriptions."""
+        for robot in self._robots.values():
+            name = robot.name
+            self._handles += [
+                self._bus.subscribe(
+                    self._actions[name].feedback, partial(self._on_feedback, robot)
+                ),
+                self._bus.serve(keys.spin(name), partial(self._on_spin, robot)),
+                self._bus.serve(keys.spin_cancel(name, keys.ANY), partial(self._on_cancel, robot)),
+            ]
+
+    def close(self) -> None:
+        """Cancel the spins in flight (their results follow as Nav2 confirms), then undeclare."""
+        self._stop.set()
+        for run in self._tracker.runs():
+            reply = self._cancel(self._robots[run.robot], run)
+            log.info("shutting down: cancel of spin %s: %s", run.request_id, reply.message)
+        for handle in reversed(self._handles):
+            handle.close()
+        self._handles.clear()
+
+    # ------------------------------------------------------------ handlers
+
+    def _on_spin(self, robot: RobotConfig, query: Query) -> None:
+        codec = self._codecs[robot.name]
+        goal_id = new_goal_id()
+        try:
+            command = decode(SpinCommand, query.payload)
+            request = codec.encode(
+                codec.build(SPIN_SEND_GOAL_REQUEST, spin_goal_values(goal_id, command))
+            )
+        except ValueError as exc:
+            reply_error(query, ErrorCode.INVALID_REQUEST, f"invalid SpinCommand: {reason(exc)}")
+            return
+        run = NavigationRun(robot.name, command.request_id, goal_id)
+        if self._stop.is_set() or self._tracker.register(run) is not None:
+            why = (
+                "the navigator is shutting down"
+                if self._stop.is_set()
+                else f"request {command.request_id} is already spinning"
+            )
+            code = (
+                ErrorCode.NAVIGATION_UNAVAILABLE
+                if self._stop.is_set()
+                else ErrorCode.INVALID_REQUEST
+            )
+            reply_model(
+                query,
+                NavigateAccepted(
+                    request_id=command.request_id,
+                    accepted=False,
+                    error=ErrorInfo(code=code, message=why),
+                ),
+            )
+            return
+        error = self._send(robot, run, request)
+        if error is not None:
+            self._tracker.remove(run)
+            log.warning("spin of %s not taken: %s", run.request_id, error.message)
+            reply_model(
+                query, NavigateAccepted(request_id=run.request_id, accepted=False, error=error)
+            )
+            return
+        previous = self._tracker.activate(run)
+        log.info(
+            "%s: spin %s of request %s accepted (%.2f rad)",
+            robot.name,
+            goal_id_text(goal_id),
+            run.request_id,
+            command.angle,
+        )
+        reply_model(
+            query,
+            NavigateAccepted(
+                request_id=run.request_id, accepted=True, goal_id=goal_id_text(goal_id)
+            ),
+        )
+        wait_s = spin_deadline_s(command, self._settings.result_timeout_s)
+        self._spawn(f"spin-{run.request_id}", self._follow, robot, run, previous, wait_s)
+
+    def _on_feedback(self, robot: RobotConfig, sample: Sample) -> None:
+        try:
+            message = self._codecs[robot.name].decode(sample.payload, SPIN_FEEDBACK_MESSAGE)
+        except ValueError as exc:
+            log.warning("%s: unreadable spin feedback: %s", robot.name, exc)
+            return
+        run = self._tracker.by_goal(feedback_goal_id(message))
+        if run is None:
+            return  # another client's spin, or one that ended
+        key = keys.spin_progress(robot.name, run.request_id)
+        progress = spin_progress(run.request_id, message)
+        run.unless_ended(lambda: publish_model(self._bus, key, progress, reliable=False))
+
+    def _on_cancel(self, robot: RobotConfig, query: Query) -> None:
+        request_id = query.key.rsplit("/", 2)[-2]
+        run = self._tracker.by_request(robot.name, request_id)
+        if run is None:
+            reply_model(
+                query,
+                CancelReply(request_id=request_id, accepted=False, message="no spin in progress"),
+            )
+            return
+        reply_model(query, self._cancel(robot, run))
+
+    # ------------------------------------------------------------ Nav2 calls
+
+    def _send(self, robot: RobotConfig, run: NavigationRun, request: bytes) -> ErrorInfo | None:
+        timeout = self._settings.send_goal_timeout_s
+        replies = self._bus.query(self._actions[robot.name].send_goal, request, timeout=timeout)
+        reply = first_ok(replies)
+        if reply is None:
+            if not replies:  # Nav2 may take it late: make sure the robot does not turn
+                self._spawn(f"cancel-late-spin-{run.request_id}", self._cancel, robot, run)
+            return ErrorInfo(
+                code=ErrorCode.NAVIGATION_UNAVAILABLE,
+                message=why_no_answer(replies, "spin goal", timeout),
+            )
+        try:
+            response = self._codecs[robot.name].decode(reply.payload, SPIN_SEND_GOAL_RESPONSE)
+        except ValueError as exc:
+            return ErrorInfo(
+                code=ErrorCode.NAVIGATION_UNAVAILABLE, message=f"unreadable spin answer: {exc}"
+            )
+        if not response.accepted:
+            return ErrorInfo(code=ErrorCode.NAVIGATION_REJECTED, message="Nav2 rejected the spin")
+        return None
+
+    def _follow(
+        self,
+        robot: RobotConfig,
+        run: NavigationRun,
+        previous: NavigationRun | None,
+        wait_s: float,
+    ) -> None:
+        try:
+            if previous is not None:
+                self._cancel(robot, previous)
+            result = self._await_result(robot, run, wait_s)
+        except Exception:
+            log.exception(
+                "%s: waiting for the result of spin %s failed", robot.name, run.request_id
+            )
+            result = failed_result(
+                run.request_id, "the navigator failed while waiting for the spin"
+            )
+        key = keys.spin_result(robot.name, run.request_id)
+        if run.emit_result(result, lambda r: publish_model(self._bus, key, r)):
+            log.info(
+                "%s: spin %s ended %s %s",
+                robot.name,
+                run.request_id,
+                result.outcome,
+                result.error_msg,
+            )
+        self._tracker.remove(run)
+
+    def _await_result(self, robot: RobotConfig, run: NavigationRun, wait_s: float) -> NavResult:
+        codec = self._codecs[robot.name]
+        request = codec.encode(codec.build(SPIN_GET_RESULT_REQUEST, get_result_values(run.goal_id)))
+        deadline = time.monotonic() + wait_s
+        while not self._stop.is_set():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return timeout_result(run.request_id, wait_s, cancel=self._cancel(robot, run))
+            replies = self._bus.query(
+                self._actions[robot.name].get_result, request, timeout=remaining
+            )
+            reply = first_ok(replies)
+            if reply is not None:
+                try:
+                    response = codec.decode(reply.payload, SPIN_GET_RESULT_RESPONSE)
+                except ValueError as exc:
+                    return failed_result(run.request_id, f"unreadable spin result: {exc}")
+                if not result_pending(response):
+                    return spin_result(run.request_id, response, preempted_by=run.preempted_by)
+            # No answer yet (the bridge's own query timeout, a restart): ask again, bounded.
+            self._stop.wait(
+                min(self._settings.result_retry_s, max(0.0, deadline - time.monotonic()))
+            )
+        return failed_result(run.request_id, "the navigator stopped before Nav2 ended the spin")
+
+    def _cancel(self, robot: RobotConfig, run: NavigationRun) -> CancelReply:
+        codec = self._codecs[robot.name]
+        timeout = self._settings.cancel_timeout_s
+        request = codec.encode(codec.build(CANCEL_GOAL_REQUEST, cancel_goal_values(run.goal_id)))
+        replies = self._bus.query(self._actions[robot.name].cancel_goal, request, timeout=timeout)
+        reply = first_ok(replies)
+        if reply is None:
+            message = why_no_answer(replies, "spin cancel", timeout)
+            return CancelReply(request_id=run.request_id, accepted=False, message=message)
+        try:
+            response = codec.decode(reply.payload, CANCEL_GOAL_RESPONSE)
+        except ValueError as exc:
+            return CancelReply(
+                request_id=run.request_id, accepted=False, message=f"unreadable answer: {exc}"
+            )
+        return cancel_reply_from_response(run.request_id, run.goal_id, response)
