@@ -1,0 +1,47 @@
+"""The answer objects the server writes, boxes in the configured convention."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from shared.boxes import BoxConvention, BoxFrame
+from sim_robot.ground_truth import GroundTruthFrame
+from sim_robot.vlm_server.choice import Choice
+from sim_robot.vlm_server.noise import box_in_image
+
+
+def _written(value: float, convention: BoxConvention) -> float | int:
+    # Half-up rounding, like a model naming a pixel (or a short decimal when normalized).
+    return math.floor(value + 0.5) if convention.integral else round(value, 4)
+
+
+def answer_json(
+    choice: Choice,
+    reply: str,
+    frame: GroundTruthFrame,
+    box_frame: BoxFrame,
+    offsets: Callable[[], tuple[float, float, float, float]] | None = None,
+) -> dict[str, Any]:
+    """Build the answer object, boxes moved from frame pixels into ``box_frame``'s convention.
+
+    ``box_frame`` is sized like the image as received, which may be a scaled copy of the frame.
+    """
+    sx = box_frame.width / frame.width
+    sy = box_frame.height / frame.height
+    key = box_frame.convention.key
+    objects = []
+    for o in choice.objects:
+        box = (o.bbox.x_min * sx, o.bbox.y_min * sy, o.bbox.x_max * sx, o.bbox.y_max * sy)
+        if offsets is not None:
+            d = offsets()
+            box = (box[0] + d[0], box[1] + d[1], box[2] + d[2], box[3] + d[3])
+        values = box_frame.from_source(box_in_image(box, box_frame.width, box_frame.height))
+        objects.append({key: [_written(v, box_frame.convention) for v in values], "label": o.label})
+    return {
+        "target": choice.target,
+        "found": choice.found,
+        "reply": reply,
+        "objects": objects,
+    }
