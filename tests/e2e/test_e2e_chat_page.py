@@ -1,22 +1,27 @@
-"""The chat page in headless Chromium, against the whole system on the simulator.
+"""The chat page in headless Chromium, against the whole system on the simulator, two robots.
 
-A person opens http://…/ and sends a request, then stops it with the page's Cancel button;
-sends it again with Enter and the page must show the robot's reply sentence, the stages as they
-pass, and "Arrived." when the robot gets there.
+At desktop width a person sends bot1 a request and sees it drive, reloads the page mid-drive
+and still sees the drive with its Cancel, switches the picker to bot2 and sends it a request,
+switches back and cancels bot1's request from bot1's card — bot1 stops, bot2 drives on and
+arrives — and after another reload both outcomes are still there. At phone width the page
+shows that history, and a request drives to "Arrived.". Screenshots go to
+``test-artifacts/screenshots/`` (look at them).
 """
 
 from __future__ import annotations
 
 import json
 import shutil
+import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from shared.stack import Stack, StackConfig, free_port
 
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(420)]
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 # Flags for a closed network: without the background ones Chromium keeps dialling out.
@@ -29,6 +34,9 @@ CHROMIUM_ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
+DESKTOP = {"width": 1280, "height": 900}
+PHONE = {"width": 390, "height": 844}
+ROBOTS = ("bot1", "bot2")
 
 
 @pytest.fixture(scope="module")
@@ -42,48 +50,112 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
             gateway_port=free_port(),
             vlm_server_port=free_port(),
             log_dir=log_dir,
-            env={
-                "LANGNAV_SIM_START_POSES": json.dumps({"bot1": {"x": 0.07, "y": -0.05}}),
-                "LANGNAV_SIM_SPEED": "4",
-            },
+            robots=ROBOTS,  # the launcher starts them side by side
+            # Slow enough that a reload and two switches fit in bot1's drive.
+            env={"LANGNAV_SIM_SPEED": "1.5"},
         )
     )
-    stack.start(timeout=90)
+    stack.start(timeout=120)
     yield stack
     stack.stop()
 
 
-def test_a_person_chats_and_the_robot_arrives(
-    stack: Stack, tmp_path_factory: pytest.TempPathFactory
-) -> None:
-    from playwright.sync_api import expect, sync_playwright
+@pytest.fixture(scope="module")
+def browser(stack: Stack) -> Iterator[Any]:
+    from playwright.sync_api import sync_playwright
 
-    shots = tmp_path_factory.mktemp("screenshots")
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page()
-            page.goto(stack.config.gateway_url + "/")
-            expect(page.locator("#robot")).to_have_value("bot1", timeout=15_000)
-            expect(page.locator("#connection")).to_have_class("pill pill-on", timeout=15_000)
+        chromium = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield chromium
+        chromium.close()
 
-            # A request stopped from the page with its Cancel button.
-            page.locator("#text").fill("Reach the mailbox")
-            page.locator("#send").click()
-            card = page.locator("li.robot").last
-            expect(page.locator("li.user").last).to_have_text("Reach the mailbox")
-            expect(card.locator(".stage")).to_have_class("stage navigating", timeout=30_000)
-            card.locator("button.danger").click()
-            expect(card.locator(".result")).to_contain_text("Canceled", timeout=30_000)
-            page.screenshot(path=str(shots / "canceled.png"), full_page=True)
 
-            # The same request again, sent with Enter, all the way.
-            page.locator("#text").fill("Reach the mailbox")
-            page.locator("#text").press("Enter")
-            card = page.locator("li.robot").last
-            expect(card.locator(".reply")).to_contain_text("mailbox", timeout=30_000)
-            expect(card.locator(".result")).to_have_text("Arrived.", timeout=120_000)
-            page.screenshot(path=str(shots / "arrived.png"), full_page=True)
-            print(f"screenshots in {shots}")  # noqa: T201 - where to look after a run
-        finally:
-            browser.close()
+def history(stack: Stack, robot: str) -> list[dict[str, Any]]:
+    """The robot's requests as the REST API pages them, newest first."""
+    url = f"{stack.config.gateway_url}/api/v1/robots/{robot}/requests?limit=10"
+    with urllib.request.urlopen(url, timeout=10) as response:
+        records: list[dict[str, Any]] = json.load(response)["records"]
+    return records
+
+
+def test_desktop_follow_reload_switch_and_cancel_the_right_robot(
+    stack: Stack, browser: Any, screenshots: Path
+) -> None:
+    from playwright.sync_api import expect
+
+    page = browser.new_page(viewport=DESKTOP)
+    page.goto(stack.config.gateway_url + "/")
+    expect(page.locator("#robot")).to_have_value("bot1", timeout=15_000)
+    expect(page.locator("#connection")).to_have_class("pill pill-on", timeout=15_000)
+    bot1 = page.locator('ol[data-robot="bot1"]')
+    bot2 = page.locator('ol[data-robot="bot2"]')
+
+    page.locator("#text").fill("Reach the mailbox")
+    page.locator("#send").click()
+    drive = bot1.locator("li.robot").last
+    expect(bot1.locator("li.user").last).to_have_text("Reach the mailbox")
+    expect(drive.locator(".reply")).to_contain_text("mailbox", timeout=60_000)
+    expect(drive.locator(".status-text")).to_contain_text("m to go", timeout=60_000)
+    page.screenshot(path=str(screenshots / "1-bot1-driving.png"))
+
+    # A reload mid-drive: the drive is still there, following on, with its Cancel.
+    page.reload()
+    drive = bot1.locator("li.robot").last
+    expect(bot1.locator("li.user").last).to_have_text("Reach the mailbox", timeout=15_000)
+    expect(drive.locator(".stage")).to_have_class("stage navigating", timeout=15_000)
+    expect(drive.locator("button.danger")).to_be_visible()
+    expect(page.locator("#connection")).to_have_class("pill pill-on", timeout=15_000)
+
+    # bot2 gets a request of its own; then back to bot1, whose Cancel stops bot1.
+    page.locator("#robot").select_option("bot2")
+    expect(page.locator("#connection")).to_have_text("connected to bot2", timeout=15_000)
+    expect(bot1).to_be_hidden()
+    page.locator("#text").fill("Reach the person")
+    page.locator("#text").press("Enter")
+    other = bot2.locator("li.robot").last
+    expect(other.locator(".stage")).not_to_have_text("Sending", timeout=15_000)
+    page.screenshot(path=str(screenshots / "2-bot2-asked.png"))
+    page.locator("#robot").select_option("bot1")
+    expect(drive.locator(".stage")).to_have_class("stage navigating")
+    drive.locator("button.danger").click()
+    expect(drive.locator(".result")).to_contain_text("Canceled", timeout=30_000)
+    page.screenshot(path=str(screenshots / "3-bot1-canceled.png"))
+    [bot2_request] = history(stack, "bot2")
+    assert bot2_request["stage"] not in ("canceled", "failed"), bot2_request
+
+    # bot2 drove on meanwhile, its card following it while hidden.
+    page.locator("#robot").select_option("bot2")
+    expect(other.locator(".result")).to_have_text("Arrived.", timeout=150_000)
+    page.screenshot(path=str(screenshots / "4-bot2-arrived.png"))
+
+    # Another reload: each robot's outcome is still on its page.
+    page.reload()
+    expect(bot2.locator("li.robot .result").last).to_have_text("Arrived.", timeout=15_000)
+    page.locator("#robot").select_option("bot1")
+    expect(bot1.locator("li.robot .result").last).to_contain_text("Canceled", timeout=15_000)
+    assert [r["stage"] for r in history(stack, "bot1")] == ["canceled"]
+    assert [r["stage"] for r in history(stack, "bot2")] == ["succeeded"]
+    page.close()
+
+
+def test_phone_width_shows_the_history_and_a_drive_to_the_end(
+    stack: Stack, browser: Any, screenshots: Path
+) -> None:
+    from playwright.sync_api import expect
+
+    page = browser.new_page(viewport=PHONE, is_mobile=True, has_touch=True)
+    page.goto(stack.config.gateway_url + "/")
+    expect(page.locator("#connection")).to_have_class("pill pill-on", timeout=15_000)
+    bot1 = page.locator('ol[data-robot="bot1"]')
+    expect(bot1.locator("li.robot")).to_have_count(len(history(stack, "bot1")), timeout=15_000)
+
+    page.locator("#text").fill("Reach the mailbox")
+    page.locator("#send").tap()
+    card = bot1.locator("li.robot").last
+    expect(card.locator(".status-text")).to_contain_text("m to go", timeout=60_000)
+    page.screenshot(path=str(screenshots / "1-phone-driving.png"))
+    expect(card.locator(".result")).to_have_text("Arrived.", timeout=150_000)
+    # Nothing wider than the phone: no sideways scrolling.
+    assert page.evaluate("document.documentElement.scrollWidth") <= PHONE["width"]
+    page.screenshot(path=str(screenshots / "2-phone-arrived.png"))
+    page.close()

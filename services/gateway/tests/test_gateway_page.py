@@ -222,3 +222,41 @@ def test_the_page_follows_the_robot_and_each_card_its_own_robot(
             page.screenshot(path=str(screenshots / "failed-in-plain-words.png"))
         finally:
             browser.close()
+
+
+def test_older_requests_come_page_by_page(bus: InMemoryBus, coordinator, screenshots) -> None:
+    from playwright.sync_api import expect, sync_playwright
+
+    count = 23  # one page of 20, then 3 older (the last one driving)
+    for i in range(count - 1):
+        submit_over_zenoh(coordinator, f"Request {i}", f"old-{i}")
+    coordinator.hold = True
+    submit_over_zenoh(coordinator, f"Request {count - 1}", "driving")
+    coordinator.emit("driving", RequestStage.NAVIGATING, "On the way", progress=progress(12.5))
+    probe = socket.socket()
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    settings = GatewaySettings(port=port, log_level="WARNING")
+    with sync_playwright() as p, serving(bus, settings, port):
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 390, "height": 844})
+            page.goto(f"http://127.0.0.1:{port}/")
+            bot1 = page.locator('ol[data-robot="bot1"]')
+            expect(bot1.locator("li.robot")).to_have_count(20, timeout=15_000)
+            expect(bot1.locator("li.user").first).to_have_text("Request 3")
+            expect(bot1.locator("li.user").last).to_have_text(f"Request {count - 1}")
+            bot1.get_by_role("button", name="Show older requests").click()
+            expect(bot1.locator("li.robot")).to_have_count(count)
+            expect(bot1.locator("li.user").first).to_have_text("Request 0")
+            expect(bot1.locator("li.user").nth(3)).to_have_text("Request 3")
+            expect(bot1.get_by_role("button", name="Show older requests")).to_be_hidden()
+            expect(bot1.locator("li.robot").last.locator(".status-text")).to_have_text(
+                "12.5 m to go · about 49 s"
+            )
+            assert page.evaluate("document.documentElement.scrollWidth") <= 390
+            bot1.locator("li.robot").last.scroll_into_view_if_needed()
+            page.screenshot(path=str(screenshots / "phone-history-and-a-drive.png"))
+        finally:
+            browser.close()

@@ -172,6 +172,7 @@ class RequestCard {
     // Each event once, in order: a resumed or followed request may send what the page has.
     if (this.done || ev.seq <= this.lastSeq) return;
     this.lastSeq = ev.seq;
+    this.statusBefore = undefined; // this event says what is going on now
     if (!this.requestId) this.requestId = ev.request_id;
     if (!TERMINAL.has(ev.stage)) this.cancel.hidden = false;
     const stageBefore = this.lastStage;
@@ -245,8 +246,17 @@ class RequestCard {
     this.hint.textContent = hint;
   }
 
+  disconnected() {
+    if (this.done) return;
+    this.statusBefore ??= this.status.textContent;
+    this.status.textContent = "Connection lost; reconnecting…";
+  }
+
+  // Followed again after a reconnect (or a reload): the last status stands until the next event.
   resumed() {
-    if (!this.done) this.status.textContent = "Reconnected; following the request again…";
+    if (this.statusBefore === undefined) return;
+    if (!this.done) this.status.textContent = this.statusBefore;
+    this.statusBefore = undefined;
   }
 
   fail(error) {
@@ -420,9 +430,7 @@ class RobotView {
       card.fail({ message: "The connection was lost before the gateway answered; send it again." });
     }
     this.byRef.clear();
-    for (const card of this.byId.values()) {
-      if (!card.done) card.status.textContent = "Connection lost; reconnecting…";
-    }
+    for (const card of this.byId.values()) card.disconnected();
     if (event.code === 4401) {
       this.setConnection("needs key", "bad");
       this.page.onNeedKey();
