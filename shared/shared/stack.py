@@ -131,6 +131,23 @@ class RestartPolicy:
     max_backoff_s: float = 16.0
 
 
+@dataclass(frozen=True)
+class MeshedRouterConfig:
+    """A second router of a stack, on loopback, meshed with its router (``access.MeshedRouter``:
+    a robot's own, a GPU host's). The processes of ``identities`` connect to it instead."""
+
+    name: str
+    port: int
+    identities: tuple[str, ...]
+    command: Sequence[str]
+    """How to run it (e.g. ``zenohd -c <access.meshed_file(secrets_dir, name)>``)."""
+
+    @property
+    def endpoint(self) -> str:
+        """Its Zenoh endpoint."""
+        return f"tcp/127.0.0.1:{self.port}"
+
+
 @dataclass
 class StackConfig:
     """Ports and options of one local system."""
@@ -156,6 +173,9 @@ class StackConfig:
     extra_processes: Mapping[str, Sequence[str]] = field(default_factory=dict)
     """More processes (name → command, e.g. a zenoh-bridge-ros2dds), started after the router
     and before the services with the same environment, stopped after them."""
+    meshed: Sequence[MeshedRouterConfig] = ()
+    """Routers meshed with the stack's (started after it as ``router-<name>``, stopped after
+    the services); the identities they serve, extra processes included, connect to them."""
     restart: RestartPolicy | None = field(default_factory=RestartPolicy)
     """How exited processes are restarted once the stack is up; None: never (each exit is
     still reaped and logged)."""
@@ -249,14 +269,19 @@ class Stack:
         return env
 
     def identity_environment(self, name: str) -> dict[str, str]:
-        """Return the Zenoh credentials process ``name`` gets (none for the router and extras)."""
+        """Return the Zenoh credentials process ``name`` gets (none for the routers and extras),
+        and the meshed router it connects to if one serves its identity."""
         identity = IDENTITIES.get(name)
         if identity is None or self.secrets_dir is None:
             return {}
-        return {
+        env = {
             "LANGNAV_ZENOH_USER": identity,
             "LANGNAV_ZENOH_PASSWORD_FILE": str(access.password_file(self.secrets_dir, identity)),
         }
+        for router in self.config.meshed:
+            if identity in router.identities:
+                env["LANGNAV_ZENOH_CONNECT"] = json.dumps([router.endpoint])
+        return env
 
     def session_settings(self, identity: str = access.CLIENT) -> ZenohSettings:
         """Return how a process of ours (a test, a benchmark, the evaluator) joins this stack's
@@ -278,11 +303,21 @@ class Stack:
         if folder is None:
             folder = Path(tempfile.mkdtemp(prefix="langnav-zenoh-"))
             self._own_secrets = True
+        c = self.config
         access.write_deployment(
             folder,
             self.robot_configs(),
             simulator=True,
-            listen=[self.config.router_endpoint],
+            listen=[c.router_endpoint],
+            meshed=[
+                access.MeshedRouter(
+                    name=m.name,
+                    identities=m.identities,
+                    listen=(m.endpoint,),
+                    connect=(c.router_endpoint,),
+                )
+                for m in c.meshed
+            ],
         )
         self.secrets_dir = folder
 
@@ -295,11 +330,20 @@ class Stack:
             else:
                 self._spawn("router", "shared.router")
 
-            def router_listening() -> bool:
+            def listening(port: int) -> bool:
                 self._check_alive()  # a router that exits at once fails here, not at the timeout
-                return port_open(self.config.router_port)
+                return port_open(port)
 
-            wait_until(router_listening, timeout=timeout, what="the router")
+            wait_until(
+                partial(listening, self.config.router_port), timeout=timeout, what="the router"
+            )
+            for router in self.config.meshed:
+                self._spawn_command(access.router_identity(router.name), list(router.command))
+                wait_until(
+                    partial(listening, router.port),
+                    timeout=timeout,
+                    what=f"the meshed router {router.name}",
+                )
             for name, command in self.config.extra_processes.items():
                 self._spawn_command(name, list(command))
             for name in SERVICES:
