@@ -6,7 +6,11 @@ the bus primitives langnav relies on (an open zenohd on a loopback port), then t
 request end to end through the public API, exactly as tests/e2e does with the Python router: zenohd
 runs the configuration ``shared.access`` writes for the stack (authentication and access control,
 as compose's), so every service works through its own identity's grants; before it, issue 14's
-forged paths are tried on the running system and leave the robot where it is.
+forged paths are tried on the running system and leave the robot where it is. The same again
+with two zenohd meshed (issue 15): the edge box's, and a robot's own router serving the simulator
+(standing in for the robot and its bridge: it publishes the bridge's keys) and the vlm beside its
+VLM server, as a GPU host would; each router runs the access control ``shared.access`` writes
+for its side.
 """
 
 from __future__ import annotations
@@ -38,7 +42,14 @@ from shared.messages import (
     encode,
 )
 from shared.settings import RobotConfig, ZenohSettings
-from shared.stack import Stack, StackConfig, free_port, port_open, wait_until
+from shared.stack import (
+    MeshedRouterConfig,
+    Stack,
+    StackConfig,
+    free_port,
+    port_open,
+    wait_until,
+)
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.world import load_world
 
@@ -171,9 +182,19 @@ def _forged_paths_are_refused(stack: Stack) -> None:
 
 @pytest.mark.e2e
 @pytest.mark.timeout(240)
-def test_letter_request_through_zenohd(tmp_path: Path, zenohd_binary: str) -> None:
+@pytest.mark.parametrize("meshed", [False, True], ids=["one-zenohd", "two-zenohd-meshed"])
+def test_letter_request_through_zenohd(tmp_path: Path, zenohd_binary: str, meshed: bool) -> None:
     secrets = tmp_path / "zenoh"
     start = {"bot1": {"x": START[0], "y": START[1], "yaw": 0.0}}
+    # Meshed (docs/deploy.md, "A site with many robots"): the robot's side and the vlm log in to
+    # a second zenohd, the robot's own, which logs in to the edge box's; so every frame, locate,
+    # goal and status of the request crosses both routers and both access controls.
+    robot_router = MeshedRouterConfig(
+        name="robot",
+        port=free_port(),
+        identities=(access.SIMULATOR, access.VLM),
+        command=[zenohd_binary, "-c", str(access.meshed_file(secrets, "robot"))],
+    )
     stack = Stack(
         StackConfig(
             router_port=free_port(),
@@ -183,6 +204,7 @@ def test_letter_request_through_zenohd(tmp_path: Path, zenohd_binary: str) -> No
             secrets_dir=secrets,
             router_command=[zenohd_binary, "-c", str(secrets / access.ROUTER_CONFIG)],
             env={"LANGNAV_SIM_START_POSES": json.dumps(start), "LANGNAV_SIM_SPEED": "4"},
+            meshed=[robot_router] if meshed else [],
         )
     )
     try:
