@@ -14,6 +14,7 @@ exits non-zero. Tests take a process down for good with ``Stack.kill(name, resta
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import logging
 import os
@@ -91,12 +92,42 @@ def http_ok(url: str) -> bool:
         return False
 
 
+_PR_SET_PDEATHSIG = 1
+_LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform == "linux" else None
+
+
+def _die_with_parent() -> None:
+    # Runs in the child between fork and exec: only a C call, nothing that takes a lock.
+    if _LIBC is not None:
+        _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def popen_tied(
+    command: Sequence[str],
+    *,
+    env: Mapping[str, str] | None = None,
+    stdout: int | IO[bytes] | None = None,
+    stderr: int | IO[bytes] | None = None,
+    stdin: int | IO[bytes] | None = None,
+) -> subprocess.Popen[bytes]:
+    """Start ``command`` so that it gets SIGTERM when the launcher dies, even by ``kill -9``.
+
+    Without it a killed ``make run`` (or a test run stopped by its timeout) leaves every service
+    running, the simulated robot driving on, with nobody to stop it. Linux only (``prctl``);
+    the signal follows the thread that started the child, so start children from a thread that
+    lives as long as they should.
+    """
+    return subprocess.Popen(  # noqa: PLW1509 - _die_with_parent takes no lock
+        command, env=env, stdout=stdout, stderr=stderr, stdin=stdin, preexec_fn=_die_with_parent
+    )
+
+
 @contextmanager
 def router_process(port: int, *, timeout: float = 15.0) -> Iterator[str]:
     """Run a Python Zenoh router on 127.0.0.1:``port``; yield its endpoint once it listens."""
     endpoint = f"tcp/127.0.0.1:{port}"
     env = {**os.environ, "LANGNAV_ROUTER_LISTEN": json.dumps([endpoint])}
-    proc = subprocess.Popen([sys.executable, "-m", "shared.router"], env=env)
+    proc = popen_tied([sys.executable, "-m", "shared.router"], env=env)
     try:
 
         def listening() -> bool:
@@ -370,7 +401,7 @@ class Stack:
             out = handle
         if self._environment is None:
             self._environment = self.environment()  # once: a restart gets what the start got
-        proc = subprocess.Popen(
+        proc = popen_tied(
             command,
             env={**self._environment, **self.identity_environment(name)},
             stdout=out,

@@ -284,3 +284,32 @@ def test_ctrl_c_stops_make_run_cleanly_and_restarts_nothing(tmp_path: Path) -> N
         for child in children:
             if _state(child) not in (None, "Z"):
                 os.kill(child, signal.SIGKILL)
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="prctl(PR_SET_PDEATHSIG) is Linux's")
+def test_a_child_of_a_launcher_killed_by_sigkill_stops_too() -> None:
+    # As make run's services: nobody is left to stop them, so they must stop themselves.
+    script = (
+        "import sys, time\n"
+        "from shared.stack import popen_tied\n"
+        "child = popen_tied([sys.executable, '-c', 'import time; time.sleep(60)'])\n"
+        "print(child.pid, flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    launcher = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE)
+    child = 0
+    try:
+        assert launcher.stdout is not None
+        child = int(launcher.stdout.readline())
+        assert _state(child) not in (None, "Z")
+        launcher.kill()
+        launcher.wait(timeout=10)
+        wait_until(lambda: _reaped(child), timeout=10, what="the orphaned child to stop")
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait(timeout=10)
+        if child and not _reaped(child):
+            os.kill(child, signal.SIGKILL)
+        if launcher.stdout is not None:
+            launcher.stdout.close()
