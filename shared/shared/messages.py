@@ -429,6 +429,8 @@ class RequestStage(StrEnum):
     ACCEPTED = "accepted"
     CAPTURING = "capturing"
     LOCATING = "locating"
+    ASKING = "asking"
+    """Waiting for the user to answer the request's question (which of several, or whether)."""
     GROUNDING = "grounding"
     NAVIGATING = "navigating"
     SUCCEEDED = "succeeded"
@@ -441,21 +443,86 @@ class RequestStage(StrEnum):
         return self in (RequestStage.SUCCEEDED, RequestStage.FAILED, RequestStage.CANCELED)
 
 
+class Intent(StrEnum):
+    """What a submitted message asks for, as the coordinator's intent step reads it."""
+
+    NAVIGATE = "navigate"
+    """A destination: a new request goes to the VLM."""
+    STOP = "stop"
+    """Stop (cancel, wait): the robot's running request is stopped."""
+    WHERE = "where"
+    """Where the robot is."""
+    DESCRIBE = "describe"
+    """What the robot sees now."""
+    GO_BACK = "go_back"
+    """Return to where the last request started: a new request with that goal."""
+    CHAT = "chat"
+    """A greeting or words that are no destination: a short helpful reply."""
+    ANSWER = "answer"
+    """The answer to the question a request is asking: that request goes on."""
+
+
 class SubmitRequest(Model):
-    """A user's natural-language request to one robot."""
+    """A user's natural-language request to one robot.
+
+    ``answer_to`` + ``option``: a button's answer to request ``answer_to``'s question (the
+    option's index); ``text`` then carries the option's words, as if typed.
+    """
 
     text: RequestText
     request_id: RequestId | None = None
     navigate: bool = True
     """False: stop once the goal is estimated (the terminal event carries it); no motion."""
+    answer_to: RequestId | None = None
+    option: int | None = Field(default=None, ge=0)
+
+    @model_validator(mode="after")
+    def _answer_complete(self) -> Self:
+        if (self.answer_to is None) != (self.option is None):
+            raise ValueError("answer_to and option go together")
+        return self
 
 
 class SubmitReply(Model):
-    """The coordinator's answer to a submission."""
+    """The coordinator's answer to a submission.
+
+    ``intent`` says what the message was read as. ``reply``: the answer itself for an intent
+    that starts no request (stop, where, describe, chat, answer); ``request_id`` then names
+    the request it acted on, or is empty.
+    """
 
     request_id: str
     accepted: bool
     error: ErrorInfo | None = None
+    intent: Intent = Intent.NAVIGATE
+    reply: str | None = None
+
+
+class QuestionOption(Model):
+    """One answer a question offers (a button)."""
+
+    index: int = Field(ge=0)
+    label: str
+
+
+class Question(Model):
+    """What a request in stage ``asking`` asks the user; answered by the next message to the
+    robot or by ``SubmitRequest.answer_to`` + ``option``."""
+
+    text: str
+    options: list[QuestionOption]
+    timeout_s: float = Field(gt=0.0)
+    """Unanswered this long, the request ends."""
+
+
+class ArrivalCheck(Model):
+    """Whether the target was seen in front of the robot once the navigation succeeded."""
+
+    verified: bool
+    reply: str
+    """For the user: "I'm at the mailbox.", or what the robot sees instead."""
+    detection: Detection | None = None
+    """The target as seen in the frame taken on arrival."""
 
 
 class RequestEvent(Model):
@@ -473,6 +540,10 @@ class RequestEvent(Model):
     progress: NavProgress | None = None
     result: NavResult | None = None
     error: ErrorInfo | None = None
+    question: Question | None = None
+    """Stage ``asking``: what the user is asked."""
+    arrival: ArrivalCheck | None = None
+    """The terminal event of a navigation that arrived: what the robot saw there."""
 
 
 class RequestRecord(Model):

@@ -78,6 +78,20 @@ class CoordinatorSettings(BaseSettings):
     the coordinator, at a few ms per write instead of ~0.1 ms."""
     busy_policy: BusyPolicy = BusyPolicy.PREEMPT
     """What a request does when its robot is busy."""
+    question_timeout_s: float = Field(default=120.0, gt=0)
+    """How long a request asking the user (which of several alike, or whether) waits for the
+    answer before it ends canceled."""
+    max_choices: int = Field(default=4, ge=2)
+    """Most instances of the target a question offers (the largest boxes)."""
+    arrival_check: bool = True
+    """After Nav2 succeeds, look again: is the target in front of the robot? (one more VLM
+    call, and a description when it is not)."""
+    arrival_tolerance_m: float = Field(default=1.0, ge=0)
+    """On arrival the target counts as in front when its depth is at most the standoff plus
+    this much."""
+    reply_wait_s: float = Field(default=4.0, gt=0)
+    """Longest a submission waits to answer an intent that makes no request (the robot's
+    confirmation of a stop, a description of the view): below the gateway's query timeout."""
     grounding_method: GroundingMethod | None = None
     """Goal estimator asked of the grounding service; None: grounding's default (robust)."""
     startup_query_timeout_s: float = Field(default=2.0, gt=0)

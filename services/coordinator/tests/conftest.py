@@ -200,6 +200,7 @@ class FakeVlm:
             found=True,
             target="mailbox",
             detections=[SMALL_BOX, LARGE_BOX],
+            selected=1,
             reply="You can send the letter by placing it in the mailbox.",
             model="fake-vl",
             server_time_s=0.1,
@@ -457,12 +458,17 @@ class World:
         request_id: str | None = "r1",
         *,
         navigate: bool = True,
+        answer_to: str | None = None,
+        option: int | None = None,
     ) -> SubmitReply:
+        message = SubmitRequest(
+            text=text, request_id=request_id, navigate=navigate, answer_to=answer_to, option=option
+        )
         return query_model(
             self.bus,
             keys.requests(ROBOT),
             SubmitReply,
-            encode(SubmitRequest(text=text, request_id=request_id, navigate=navigate)),
+            encode(message),
             timeout=WAIT_S,
             service="coordinator",
         )

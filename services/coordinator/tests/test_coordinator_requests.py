@@ -11,7 +11,6 @@ from coordinator.core.lifecycle import (
     RequestBook,
     RequestRun,
     RobotBusy,
-    choose_detection,
     new_request_id,
 )
 from shared.messages import (
@@ -290,16 +289,6 @@ def test_nav2_error_codes_are_explained_to_the_user(
     assert last.stage is S.FAILED and last.message == message
     assert last.error == ErrorInfo(code=ErrorCode.NAVIGATION_FAILED, message=message)
     assert last.result is not None and last.result.error_code == error_code
-
-
-def test_choose_detection_takes_the_largest_box() -> None:
-    small = Detection(label="mailbox", bbox=BBox(x_min=0, y_min=0, x_max=10, y_max=10))
-    large = Detection(label="mailbox", bbox=BBox(x_min=0, y_min=0, x_max=20, y_max=20))
-    twin = Detection(label="twin", bbox=BBox(x_min=5, y_min=5, x_max=25, y_max=25))
-    assert choose_detection([small, large, twin]) is large
-    assert choose_detection([small]) is small
-    with pytest.raises(ValueError):
-        choose_detection([])
 
 
 def test_request_ids_are_fresh_and_valid() -> None:

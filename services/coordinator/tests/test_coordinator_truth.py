@@ -95,7 +95,7 @@ def kill_navigator(world) -> None:
 def test_a_vanished_navigator_leaves_the_robot_status_to_say_how_it_ended(
     world, robot_action
 ) -> None:
-    goal = navigating(world, result_grace_s=0.1)
+    goal = navigating(world, result_grace_s=0.1, arrival_check=False)
     robot_action.set(goal, GoalStatus.EXECUTING)
     kill_navigator(world)
     world.events.wait("r1", lambda e: "Lost contact with the navigator" in e.message, "notice")

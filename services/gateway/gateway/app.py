@@ -28,6 +28,7 @@ from gateway.adapters.robot_view import RobotViews
 from gateway.config import GatewaySettings
 from gateway.core import (
     ID_PATTERN,
+    STARTS_REQUEST,
     ApiError,
     ErrorFrame,
     Health,
@@ -41,6 +42,7 @@ from gateway.core import (
     describe_validation_errors,
     is_json_media_type,
     parse_json,
+    request_answer,
     request_navigate,
     request_text,
     welcome_page,
@@ -437,21 +439,33 @@ def _api_router(
         body = parse_json(await request.body())
         text = request_text(body, settings.max_text_length)
         navigate = request_navigate(body)
+        answer = request_answer(body)
         wait = gate.limiter.take(client_of(request), time.monotonic())
         if wait:
             raise gate.limiter.refusal(wait)
         await client.require_robot(robot)
         request_id = uuid.uuid4().hex
-        await client.submit(robot, text, request_id, navigate=navigate)
-        log.info("request %s for %s by %s", request_id, robot, client_of(request))
+        reply = await client.submit(robot, text, request_id, navigate=navigate, answer=answer)
         app = request.app
-        record_url = str(app.url_path_for("get_request", robot=robot, request_id=request_id))
-        response.headers["Location"] = record_url
+        if reply.intent in STARTS_REQUEST:
+            log.info("request %s for %s by %s", request_id, robot, client_of(request))
+        acted_on = reply.request_id
+        record_url = (
+            str(app.url_path_for("get_request", robot=robot, request_id=acted_on))
+            if acted_on
+            else None
+        )
+        if record_url is not None and reply.intent in STARTS_REQUEST:
+            response.headers["Location"] = record_url
         return SubmissionAccepted(
-            request_id=request_id,
+            request_id=acted_on,
             robot=robot,
             events=record_url,
-            cancel=str(app.url_path_for("cancel_request", robot=robot, request_id=request_id)),
+            cancel=str(app.url_path_for("cancel_request", robot=robot, request_id=acted_on))
+            if acted_on
+            else None,
+            intent=reply.intent,
+            reply=reply.reply,
             websocket=str(app.url_path_for("chat", robot=robot)),
         )
 

@@ -25,6 +25,7 @@ from shared.messages import (
     CancelReply,
     ErrorCode,
     ErrorInfo,
+    Intent,
     RequestEvent,
     RequestId,
     RequestRecord,
@@ -196,9 +197,28 @@ def request_navigate(data: object) -> bool:
     return value
 
 
-def request_text(
-    data: object, max_length: int, *, allowed: frozenset[str] = frozenset({"text", "navigate"})
-) -> str:
+def request_answer(data: object) -> tuple[str, int] | None:
+    """Return a submission's ``answer_to`` request id and ``option`` (a button's answer to a
+    request's question), None when it has neither, or raise 422."""
+    if not isinstance(data, dict) or ("answer_to" not in data and "option" not in data):
+        return None
+    answer_to, option = data.get("answer_to"), data.get("option")
+    if not isinstance(answer_to, str) or not re.fullmatch(ID_PATTERN, answer_to):
+        raise ApiError(
+            ErrorCode.INVALID_REQUEST, f"'answer_to' must be a request id matching {ID_PATTERN}"
+        )
+    if isinstance(option, bool) or not isinstance(option, int) or not 0 <= option < 2**31:
+        raise ApiError(
+            ErrorCode.INVALID_REQUEST, "'option' must be the index of one of the question's options"
+        )
+    return answer_to, option
+
+
+SUBMIT_FIELDS = frozenset({"text", "navigate", "answer_to", "option"})
+"""The fields of a submission (REST body; the websocket adds ``type`` and ``ref``)."""
+
+
+def request_text(data: object, max_length: int, *, allowed: frozenset[str] = SUBMIT_FIELDS) -> str:
     """Return the stripped ``text`` of a submission object, or raise 422 ``invalid_request``."""
     if not isinstance(data, dict):
         raise ApiError(ErrorCode.INVALID_REQUEST, f"expected a JSON object like {_EXAMPLE}")
@@ -253,14 +273,25 @@ class SubmissionBody(BaseModel):
 
 
 class SubmissionAccepted(BaseModel):
-    """The answer to an accepted submission: where to follow and cancel the request."""
+    """The answer to an accepted submission: where to follow and cancel the request.
+
+    A message that starts no request ("stop", "where are you?", an answer) has ``intent`` other
+    than ``navigate`` / ``go_back`` and its answer in ``reply``; ``request_id`` then names the
+    request it acted on (empty: none), and ``events`` / ``cancel`` point at that one.
+    """
 
     request_id: str
     robot: str
     stage: Literal[RequestStage.ACCEPTED] = RequestStage.ACCEPTED
-    events: str = Field(description="URL of the request record (stage and every event so far).")
-    cancel: str = Field(description="URL to POST to cancel the request.")
+    events: str | None = Field(
+        description="URL of the request record (stage and every event so far)."
+    )
+    cancel: str | None = Field(description="URL to POST to cancel the request.")
     websocket: str = Field(description="Chat websocket of the robot (streams events).")
+    intent: Intent = Field(default=Intent.NAVIGATE, description="What the message was read as.")
+    reply: str | None = Field(
+        default=None, description="The answer, for a message that starts no request."
+    )
 
 
 HEALTH_SERVICES: tuple[str, ...] = ("coordinator", "vlm", "grounding", "navigator")
@@ -462,6 +493,8 @@ class SubmitFrame:
     text: str
     ref: str | None = None
     navigate: bool = True
+    answer: tuple[str, int] | None = None
+    """A button's answer: the asking request's id and the option's index."""
 
 
 @dataclass(frozen=True)
@@ -500,7 +533,7 @@ ClientFrame = SubmitFrame | CancelFrame | ResumeFrame | FollowFrame | AuthFrame
 
 _REF_MAX = 64
 _FIELDS = {
-    "submit": frozenset({"type", "text", "ref", "navigate"}),
+    "submit": frozenset({"type", "ref"}) | SUBMIT_FIELDS,
     "cancel": frozenset({"type", "request_id", "ref"}),
     "resume": frozenset({"type", "request_id", "seq", "ref"}),
     "follow": frozenset({"type", "ref"}),
@@ -538,6 +571,7 @@ def parse_client_frame(raw: str, max_text_length: int) -> ClientFrame:
             text=request_text(data, max_text_length, allowed=_FIELDS["submit"]),
             ref=ref,
             navigate=request_navigate(data),
+            answer=request_answer(data),
         )
     unknown = sorted(str(k) for k in data if k not in _FIELDS[kind])
     if unknown:
@@ -570,6 +604,21 @@ class AcceptedFrame(BaseModel):
     request_id: str
     robot: str
     text: str
+    ref: str | None = None
+
+
+STARTS_REQUEST = frozenset({Intent.NAVIGATE, Intent.GO_BACK})
+"""The intents whose submission opens a request of its own, followed by its events."""
+
+
+class ReplyFrame(BaseModel):
+    """Server frame: the answer to a message that starts no request (stop, where, an answer
+    to a question); ``request_id``: the request it acted on, if any."""
+
+    type: Literal["reply"] = "reply"
+    intent: Intent
+    text: str
+    request_id: str | None = None
     ref: str | None = None
 
 

@@ -11,16 +11,29 @@ import logging
 import queue
 import time
 from contextlib import suppress
+from dataclasses import dataclass
 
 from coordinator.adapters.robot import NavigatorChange, NavMessage, RobotGoalStatus, RobotLink
 from coordinator.config import CoordinatorSettings
+from coordinator.core.dialogue import (
+    ArrivalView,
+    Candidate,
+    in_front,
+    most_central,
+    pick_by_distance,
+    several_question,
+    unmet_question,
+)
 from coordinator.core.frames import Capture, CaptureError, capture, depth_for_box
-from coordinator.core.lifecycle import RequestRun, choose_detection
+from coordinator.core.intent import distance_word
+from coordinator.core.lifecycle import RequestRun
 from shared import keys
 from shared.action import goal_id_bytes
 from shared.bus import Bus, BusError, Cancellation, query_model
 from shared.messages import (
+    ArrivalCheck,
     CancelReply,
+    DescribeQuery,
     Detection,
     ErrorCode,
     ErrorInfo,
@@ -28,12 +41,15 @@ from shared.messages import (
     GoalQuery,
     LocateQuery,
     LocateResult,
+    M,
+    NavGoal,
     NavigateAccepted,
     NavigateCommand,
     NavOutcome,
     NavProgress,
     NavResult,
     RequestStage,
+    SceneDescription,
     encode,
 )
 from shared.ros import GoalStatus
@@ -47,6 +63,8 @@ class RequestPipeline:
     def __init__(self, bus: Bus, settings: CoordinatorSettings) -> None:
         self._bus = bus
         self._settings = settings
+        self._arrivals: dict[str, _Target] = {}
+        """Navigating requests -> what to look for on arrival."""
 
     def run(self, link: RobotLink, run: RequestRun) -> None:
         """Take ``run`` from ``accepted`` to a terminal stage."""
@@ -54,92 +72,135 @@ class RequestPipeline:
             self._run(link, run)
         except Exception:
             log.exception("%s: request %s failed unexpectedly", link.name, run.request_id)
-            if run.stage is not RequestStage.NAVIGATING:
-                run.fail(
-                    ErrorInfo(
-                        code=ErrorCode.INTERNAL, message="The coordinator hit an internal error"
-                    )
-                )
-                return
-            # The robot may have the goal and nobody follows it any more: ask it to stop, but
-            # do not claim that it did.
-            goal = run.goal_id
-            if not self._cancel_navigation(link, run) and goal is not None:
-                with suppress(ValueError):
-                    link.cancel_at_robot(
-                        goal_id_bytes(goal), timeout=self._settings.nav_cancel_timeout_s
-                    )
+            self._internal(link, run)
+
+    def _internal(self, link: RobotLink, run: RequestRun) -> None:
+        """End a request whose pipeline raised, truthfully about whether the robot may move."""
+        if run.stage is not RequestStage.NAVIGATING:
             run.fail(
-                ErrorInfo(
-                    code=ErrorCode.STOP_UNCONFIRMED,
-                    message="The coordinator hit an internal error while the robot was on its "
-                    "way; it asked the robot to stop but cannot confirm it: it may still be moving",
-                )
+                ErrorInfo(code=ErrorCode.INTERNAL, message="The coordinator hit an internal error")
             )
+            return
+        # The robot may have the goal and nobody follows it any more: ask it to stop, but
+        # do not claim that it did.
+        goal = run.goal_id
+        if not self._cancel_navigation(link, run) and goal is not None:
+            with suppress(ValueError):
+                link.cancel_at_robot(
+                    goal_id_bytes(goal), timeout=self._settings.nav_cancel_timeout_s
+                )
+        run.fail(
+            ErrorInfo(
+                code=ErrorCode.STOP_UNCONFIRMED,
+                message="The coordinator hit an internal error while the robot was on its "
+                "way; it asked the robot to stop but cannot confirm it: it may still be moving",
+            )
+        )
 
     def _run(self, link: RobotLink, run: RequestRun) -> None:
-        """The four stages in turn; each returns None once it has ended the request."""
+        """The stages in turn; each returns None once it has ended the request."""
         view = self._capture(link, run)
         if view is None:
             return
-        detection = self._locate(link, run, view)
-        if detection is None:
+        chosen = self._locate(link, run, view)
+        if chosen is None:
             return
-        estimate = self._ground(link, run, view, detection)
+        detection, estimate = chosen
+        if estimate is None:
+            estimate = self._ground(link, run, view, detection)
         if estimate is None:
             return
         self._drive(link, run, detection, estimate)
 
+    def go_to(self, link: RobotLink, run: RequestRun, goal: NavGoal, message: str) -> None:
+        """Drive ``run`` straight to a goal known without looking ("go back"), as :meth:`run`."""
+        try:
+            if run.advance(RequestStage.NAVIGATING, message):
+                self._navigate(link, run, goal)
+        except Exception:
+            log.exception("%s: request %s failed unexpectedly", link.name, run.request_id)
+            self._internal(link, run)
+
     def _capture(self, link: RobotLink, run: RequestRun) -> Capture | None:
         """Stage ``capturing``: the robot's latest RGB-D pair and its pose in the map."""
-        settings = self._settings
         if not run.advance(RequestStage.CAPTURING, "Looking through the robot's camera"):
             return None
         try:
-            return capture(
-                link.frames,
-                link.tf,
-                map_frame=link.config.map_frame,
-                max_age_s=settings.frame_max_age_s,
-                # Just after start-up the robot's first frames may still be on their way.
-                wait_s=settings.frame_wait_s
-                if link.frames.latest() is not None
-                else settings.first_frame_wait_s,
-                base_frame=link.config.base_frame,
-            )
+            return self.look(link)
         except CaptureError as exc:
             run.fail(exc.error)
             return None
 
-    def _locate(self, link: RobotLink, run: RequestRun, view: Capture) -> Detection | None:
-        """Stage ``locating``: ask the vlm where the request's target is in the colour image."""
-        if not run.advance(RequestStage.LOCATING, "Asking the vision model what you mean"):
-            return None
+    def look(self, link: RobotLink, *, after: float | None = None) -> Capture:
+        """The robot's newest RGB-D pair (one received after ``after``, monotonic, if given)
+        and where its camera was; raises :class:`CaptureError`."""
+        settings = self._settings
+        if after is not None:
+            link.frames.wait_newer(after, settings.frame_wait_s)
+        return capture(
+            link.frames,
+            link.tf,
+            map_frame=link.config.map_frame,
+            max_age_s=settings.frame_max_age_s,
+            # Just after start-up the robot's first frames may still be on their way.
+            wait_s=settings.frame_wait_s
+            if link.frames.latest() is not None
+            else settings.first_frame_wait_s,
+            base_frame=link.config.base_frame,
+        )
+
+    def ask_vlm(
+        self,
+        link: RobotLink,
+        run: RequestRun | None,
+        key: str,
+        reply_type: type[M],
+        view: Capture,
+        query: LocateQuery | DescribeQuery,
+        *,
+        timeout: float | None = None,
+    ) -> M | None:
+        """Ask the vlm about ``view``'s colour image; None once ``run`` was stopped meanwhile.
+
+        Raises :class:`BusError` (see :meth:`vlm_error`).
+        """
         abandon = Cancellation()
-        run.on_stop(abandon.cancel)  # a canceled or preempted request frees its thread at once
+        if run is not None:
+            run.on_stop(abandon.cancel)  # a canceled or preempted request frees its thread
         try:
-            located = query_model(
+            return query_model(
                 self._bus,
-                keys.vlm_locate(),
-                LocateResult,
+                key,
+                reply_type,
                 view.pair.color.cdr,
-                attachment=encode(
-                    LocateQuery(
-                        request_id=run.request_id,
-                        text=run.text,
-                        compressed=link.config.color_compressed,
-                    )
-                ),
-                timeout=self._settings.vlm_timeout_s,
+                attachment=encode(query),
+                timeout=timeout or self._settings.vlm_timeout_s,
                 service="vlm",
                 cancel=abandon,
             )
-        except BusError as exc:
+        except BusError:
             if abandon.cancelled:
                 # Nobody wants the answer: let the vlm drop it and free its VLM server slot.
-                self._bus.publish(keys.vlm_cancel(run.request_id), b"", reliable=True)
+                self._bus.publish(keys.vlm_cancel(query.request_id), b"", reliable=True)
                 return None
-            run.fail(self._vlm_error(exc))
+            raise
+
+    def _locate(
+        self, link: RobotLink, run: RequestRun, view: Capture
+    ) -> tuple[Detection, GoalEstimate | None] | None:
+        """Stage ``locating`` (and ``asking``): which object in the colour image the request
+        means; with its goal when choosing needed it."""
+        if not run.advance(RequestStage.LOCATING, "Asking the vision model what you mean"):
+            return None
+        query = LocateQuery(
+            request_id=run.request_id, text=run.text, compressed=link.config.color_compressed
+        )
+        try:
+            located = self.ask_vlm(link, run, keys.vlm_locate(), LocateResult, view, query)
+        except BusError as exc:
+            run.fail(self.vlm_error(exc))
+            return None
+        if located is None:
             return None
         if not located.found or not located.detections:
             run.fail(
@@ -151,7 +212,10 @@ class RequestPipeline:
                 reply=located.reply,
             )
             return None
-        detection = choose_detection(located.detections)
+        chosen = self._choose(link, run, view, located)
+        if chosen is None:
+            return None
+        detection = located.detections[chosen[0]]
         if not run.advance(
             RequestStage.GROUNDING,
             f"Found the {detection.label}; working out where it is",
@@ -159,24 +223,87 @@ class RequestPipeline:
             detection=detection,
         ):
             return None
-        return detection
+        return detection, chosen[1]
+
+    def _choose(
+        self, link: RobotLink, run: RequestRun, view: Capture, located: LocateResult
+    ) -> tuple[int, GoalEstimate | None] | None:
+        """Which detection: the VLM's pick, the nearest or farthest by grounding's depth when
+        the words say so, or the user's answer to a question (None: the request ended)."""
+        detections = located.detections
+        word = distance_word(run.text) if len(detections) > 1 else None
+        selected = located.selected
+        if selected is None and len(detections) == 1:
+            selected = 0
+        if located.unmet is None and word is None and selected is not None:
+            return selected, None
+        settings = self._settings
+        ranked = sorted(range(len(detections)), key=lambda i: -_area(detections[i]))
+        estimates: dict[int, GoalEstimate] = {}
+        for i in ranked[: settings.max_choices]:
+            with suppress(BusError, ValueError):
+                estimates[i] = self._estimate(link, run, view, detections[i])
+        candidates = [
+            Candidate(
+                index=i,
+                detection=detections[i],
+                distance_m=estimates[i].depth_m if i in estimates else None,
+            )
+            for i in sorted(ranked[: settings.max_choices])
+        ]
+        if located.unmet is None and word is not None:
+            picked = pick_by_distance(candidates, word)
+            if picked is not None:
+                return picked, estimates.get(picked)
+        width = view.intrinsics.width
+        timeout = settings.question_timeout_s
+        if located.unmet is not None:
+            question, choices = unmet_question(located.unmet, candidates, width, timeout)
+        else:
+            label = located.target or detections[ranked[0]].label
+            question, choices = several_question(label, candidates, width, timeout)
+        if not run.ask(question, choices, reply=located.reply):
+            return None
+        answer = run.wait_answer(timeout)
+        if answer is None:
+            run.end_canceled(f"No answer within {timeout:g} s: not going anywhere")
+            return None
+        return answer, estimates.get(answer)
+
+    def _estimate(
+        self, link: RobotLink, run: RequestRun, view: Capture, detection: Detection
+    ) -> GoalEstimate:
+        """Ask grounding for the detection's goal; raises BusError, or ValueError when the
+        depth image is unusable."""
+        depth, offset = depth_for_box(
+            view.pair.depth, detection.bbox, self._settings.depth_margin_px
+        )
+        return query_model(
+            self._bus,
+            keys.grounding_goal(),
+            GoalEstimate,
+            depth,
+            attachment=encode(
+                GoalQuery(
+                    request_id=run.request_id,
+                    label=detection.label,
+                    bbox=detection.bbox,
+                    intrinsics=view.intrinsics,
+                    camera_to_map=view.camera_to_map,
+                    method=self._settings.grounding_method,
+                    robot=link.name,
+                    robot_position=view.base_in_map,
+                    depth_offset=offset,
+                )
+            ),
+            timeout=self._settings.grounding_timeout_s,
+            service="grounding",
+        )
 
     def _ground(
         self, link: RobotLink, run: RequestRun, view: Capture, detection: Detection
     ) -> GoalEstimate | None:
         """Stage ``grounding``: the detection's box and depth to a navigation goal in the map."""
-        try:
-            depth, offset = depth_for_box(
-                view.pair.depth, detection.bbox, self._settings.depth_margin_px
-            )
-        except ValueError as exc:
-            run.fail(
-                ErrorInfo(
-                    code=ErrorCode.INVALID_DEPTH,
-                    message=f"The robot's depth image is unusable: {exc}",
-                )
-            )
-            return None
         if view.base_in_map is None:
             log.warning(
                 "%s: no %s in %s at the image stamp; grounding measures from the camera",
@@ -185,30 +312,17 @@ class RequestPipeline:
                 link.config.map_frame,
             )
         try:
-            return query_model(
-                self._bus,
-                keys.grounding_goal(),
-                GoalEstimate,
-                depth,
-                attachment=encode(
-                    GoalQuery(
-                        request_id=run.request_id,
-                        label=detection.label,
-                        bbox=detection.bbox,
-                        intrinsics=view.intrinsics,
-                        camera_to_map=view.camera_to_map,
-                        method=self._settings.grounding_method,
-                        robot=link.name,
-                        robot_position=view.base_in_map,
-                        depth_offset=offset,
-                    )
-                ),
-                timeout=self._settings.grounding_timeout_s,
-                service="grounding",
+            return self._estimate(link, run, view, detection)
+        except ValueError as exc:
+            run.fail(
+                ErrorInfo(
+                    code=ErrorCode.INVALID_DEPTH,
+                    message=f"The robot's depth image is unusable: {exc}",
+                )
             )
         except BusError as exc:
             run.fail(exc.error)
-            return None
+        return None
 
     def _drive(
         self, link: RobotLink, run: RequestRun, detection: Detection, estimate: GoalEstimate
@@ -230,9 +344,80 @@ class RequestPipeline:
         )
         if not run.advance(RequestStage.NAVIGATING, message, goal=estimate):
             return
-        self._navigate(link, run, estimate)
+        self._arrivals[run.request_id] = _Target(detection, estimate.standoff_m)
+        try:
+            self._navigate(link, run, estimate.goal)
+        finally:
+            self._arrivals.pop(run.request_id, None)
 
-    def _vlm_error(self, exc: BusError) -> ErrorInfo:
+    # ------------------------------------------------------------ arrival
+
+    def _arrived(self, link: RobotLink, run: RequestRun, result: NavResult) -> None:
+        """End a navigation that ended: on success, look whether the target is in front."""
+        target = self._arrivals.get(run.request_id)
+        if (
+            result.outcome is not NavOutcome.SUCCEEDED
+            or target is None
+            or not self._settings.arrival_check
+        ):
+            run.finish_navigation(result)
+            return
+        run.finish_navigation(result, arrival=self._check_arrival(link, run, target))
+
+    def _check_arrival(self, link: RobotLink, run: RequestRun, target: _Target) -> ArrivalCheck:
+        """Take a new frame, find the target in it, and judge whether it is in front."""
+        label = target.detection.label
+        words = target.detection.description or label
+        try:
+            view = self.look(link, after=time.monotonic())
+            query = LocateQuery(
+                request_id=run.request_id,
+                text=f"the {words}",
+                compressed=link.config.color_compressed,
+            )
+            located = self.ask_vlm(link, None, keys.vlm_locate(), LocateResult, view, query)
+        except CaptureError as exc:
+            return _unchecked(label, exc.error.message)
+        except BusError as exc:
+            return _unchecked(label, self.vlm_error(exc).message)
+        assert located is not None  # asked without a run to stop it
+        width = view.intrinsics.width
+        seen: ArrivalView | None = None
+        if located.found and located.detections:
+            index = located.selected
+            if index is None:
+                index = most_central(located.detections, width)
+            if index is not None:
+                detection = located.detections[index]
+                depth: float | None = None
+                with suppress(BusError, ValueError):
+                    depth = self._estimate(link, run, view, detection).depth_m
+                seen = ArrivalView(detection, depth)
+        limit = target.standoff_m + self._settings.arrival_tolerance_m
+        if seen is not None and in_front(seen, width, limit):
+            return ArrivalCheck(
+                verified=True, reply=f"I'm at the {label}.", detection=seen.detection
+            )
+        instead = self._describe_for(link, run, view)
+        why = "it is not in front of me" if seen is not None else "I don't see it in front of me"
+        return ArrivalCheck(
+            verified=False,
+            reply=f"I arrived where I expected the {label}, but {why}."
+            + (f" {instead}" if instead else ""),
+            detection=seen.detection if seen is not None else None,
+        )
+
+    def _describe_for(self, link: RobotLink, run: RequestRun, view: Capture) -> str:
+        """What the VLM sees in ``view``, for the user; empty when it cannot say."""
+        query = DescribeQuery(request_id=run.request_id, compressed=link.config.color_compressed)
+        try:
+            scene = self.ask_vlm(link, None, keys.vlm_describe(), SceneDescription, view, query)
+        except BusError as exc:
+            log.info("%s: no description of the arrival view: %s", link.name, exc.error.message)
+            return ""
+        return scene.reply.strip() if scene is not None else ""
+
+    def vlm_error(self, exc: BusError) -> ErrorInfo:
         """Say why the vlm gave no answer: too slow, gone, or its own error."""
         if exc.error.code is not ErrorCode.SERVICE_UNAVAILABLE:
             return exc.error
@@ -251,11 +436,11 @@ class RequestPipeline:
 
     # ------------------------------------------------------------ navigation
 
-    def _navigate(self, link: RobotLink, run: RequestRun, estimate: GoalEstimate) -> None:
+    def _navigate(self, link: RobotLink, run: RequestRun, goal: NavGoal) -> None:
         # Open the inbox before sending: the navigator may publish as soon as Nav2 accepts.
         with link.nav.inbox(run.request_id) as inbox:
             run.on_stop(lambda: inbox.put(None))
-            command = NavigateCommand(request_id=run.request_id, goal=estimate.goal)
+            command = NavigateCommand(request_id=run.request_id, goal=goal)
             try:
                 accepted = self._command(link, command)
             except BusError as exc:
@@ -398,7 +583,7 @@ class RequestPipeline:
                 else:
                     run.progress(item)
             elif isinstance(item, NavResult):
-                run.finish_navigation(item)
+                self._arrived(link, run, item)
                 return
             elif isinstance(item, RobotGoalStatus):
                 heard = now
@@ -420,7 +605,7 @@ class RequestPipeline:
                 and ended_at is not None
                 and now >= ended_at + settings.result_grace_s
             ):
-                run.finish_navigation(self._result_from_status(run, ended))
+                self._arrived(link, run, self._result_from_status(run, ended))
                 return
             if not stalled and not navigator_lost and now - heard >= settings.stall_timeout_s:
                 stalled = True
@@ -584,3 +769,25 @@ class RequestPipeline:
 
 class _Nothing:
     """Nothing arrived before the follow loop's next deadline."""
+
+
+@dataclass(frozen=True)
+class _Target:
+    """What a navigation goes to: the object to find in front of the robot on arrival."""
+
+    detection: Detection
+    standoff_m: float
+
+
+def _area(detection: Detection) -> float:
+    box = detection.bbox
+    return (box.x_max - box.x_min) * (box.y_max - box.y_min)
+
+
+def _unchecked(label: str, why: str) -> ArrivalCheck:
+    """The arrival check that could not look: say so, do not claim either way."""
+    return ArrivalCheck(
+        verified=False,
+        reply=f"I arrived where I expected the {label}, but could not check that it is in "
+        f"front of me: {why}",
+    )

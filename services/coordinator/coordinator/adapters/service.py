@@ -18,10 +18,12 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from coordinator.adapters.intents import IntentAnswers, asking_run
 from coordinator.adapters.journal import JournalError, RequestJournal
 from coordinator.adapters.pipeline import RequestPipeline
 from coordinator.adapters.robot import RobotLink
 from coordinator.config import CoordinatorSettings
+from coordinator.core.intent import read as read_intent
 from coordinator.core.lifecycle import (
     CancelOutcome,
     DuplicateRequest,
@@ -37,6 +39,9 @@ from shared.messages import (
     ErrorCode,
     ErrorInfo,
     HistoryQuery,
+    Intent,
+    NavGoal,
+    Point3,
     RequestEvent,
     RequestStage,
     SubmitReply,
@@ -195,6 +200,7 @@ class CoordinatorService:
         self._settings = settings
         self.links = {robot.name: RobotLink(bus, robot, settings) for robot in settings.robots}
         self._pipeline = RequestPipeline(bus, settings)
+        self._intents = IntentAnswers(self._pipeline, settings)
         self._events = EventPublisher(bus)
         self._journal: RequestJournal | None = None
         self._handles: list[Closeable] = []
@@ -304,6 +310,68 @@ class CoordinatorService:
         except ValidationError as exc:
             reply_error(query, ErrorCode.INVALID_REQUEST, f"invalid SubmitRequest: {_reason(exc)}")
             return
+        if submit.answer_to is not None and submit.option is not None:
+            asked = link.book.get(submit.answer_to)
+            if asked is None:
+                reply_error(
+                    query,
+                    ErrorCode.UNKNOWN_REQUEST,
+                    f"no request {submit.answer_to} on {link.name}",
+                )
+                return
+            reply_model(query, self._intents.choose(asked, submit.option))
+            return
+        asking = asking_run(link)
+        reading = read_intent(submit.text, asking.choices if asking is not None else None)
+        if reading.intent is Intent.NAVIGATE:
+            self._open(link, query, submit)
+        elif reading.intent is Intent.GO_BACK:
+            self._go_back(link, query, submit)
+        else:
+            reply_model(query, self._intents.answer(link, reading))
+
+    def _go_back(self, link: RobotLink, query: Query, submit: SubmitRequest) -> None:
+        """A request to where the robot's last drive started, without looking."""
+        start = next(
+            (
+                run.start
+                for run in reversed(link.book.runs())
+                if run.start is not None and run.navigate and run.goal_id is not None
+            ),
+            None,
+        )
+        if start is None:
+            reply = "I have no earlier starting point to go back to."
+            reply_model(
+                query, SubmitReply(request_id="", accepted=True, intent=Intent.GO_BACK, reply=reply)
+            )
+            return
+        goal = NavGoal(
+            frame_id=start.frame_id, position=Point3(x=start.x, y=start.y), yaw=start.yaw
+        )
+        message = f"Going back to where I started, at ({start.x:.2f}, {start.y:.2f})"
+        self._open(
+            link,
+            query,
+            submit,
+            intent=Intent.GO_BACK,
+            destination="place where I started",
+            work=lambda run: self._pipeline.go_to(link, run, goal, message),
+            reply=message + ".",
+        )
+
+    def _open(
+        self,
+        link: RobotLink,
+        query: Query,
+        submit: SubmitRequest,
+        *,
+        intent: Intent = Intent.NAVIGATE,
+        destination: str | None = None,
+        work: Callable[[RequestRun], None] | None = None,
+        reply: str | None = None,
+    ) -> None:
+        """Open a request for ``submit`` and run its pipeline (``work``: a pipeline of its own)."""
         request_id = submit.request_id or new_request_id()
         run = RequestRun(
             robot=link.name,
@@ -312,7 +380,13 @@ class CoordinatorService:
             publish=self._publisher(link.name, request_id),
             progress_interval_s=self._settings.progress_interval_s,
             navigate=submit.navigate,
+            start=link.status().pose,
+            destination=destination,
         )
+        # A new destination supersedes a question left unanswered (whatever the busy policy).
+        asking = asking_run(link)
+        if asking is not None:
+            asking.request_cancel(f"superseded by request {request_id}")
         # close() lists the open requests under this lock: a request is either opened before
         # that (and so canceled, its events published, at close) or refused here.
         with self._open_lock:
@@ -347,8 +421,13 @@ class CoordinatorService:
                 return
             if displaced is not None:
                 displaced.request_cancel(f"superseded by request {request_id}")
-            self._spawn(f"request-{request_id}", self._pipeline.run, link, run)
-        reply_model(query, SubmitReply(request_id=request_id, accepted=True))
+            if work is None:
+                self._spawn(f"request-{request_id}", self._pipeline.run, link, run)
+            else:
+                self._spawn(f"request-{request_id}", work, run)
+        reply_model(
+            query, SubmitReply(request_id=request_id, accepted=True, intent=intent, reply=reply)
+        )
 
     def _on_record(self, link: RobotLink, query: Query) -> None:
         prefix = f"{keys.requests(link.name)}/"

@@ -218,6 +218,15 @@ class FrameStore:
             self._cond.wait_for(lambda: self._fresh(max_age_s) is not None, timeout=timeout_s)
             return self._fresh(max_age_s)
 
+    def wait_newer(self, after: float, timeout_s: float) -> FramePair | None:
+        """Wait up to ``timeout_s`` for a pair completed after ``after`` (monotonic); the
+        newest pair then, newer or not."""
+        with self._cond:
+            self._cond.wait_for(
+                lambda: self._pair is not None and self._pair.received > after, timeout=timeout_s
+            )
+            return self._pair
+
     def _fresh(self, max_age_s: float) -> FramePair | None:
         pair = self._pair
         if pair is None or self.clock() - pair.received > max_age_s:

@@ -1,7 +1,9 @@
 """The lifecycle of a request: stages, events, cancel, and each robot's journal.
 
-A request moves ``accepted -> capturing -> locating -> grounding -> navigating`` and ends in
-exactly one of ``succeeded``, ``failed`` or ``canceled``. Every change is a
+A request moves ``accepted -> capturing -> locating -> grounding -> navigating`` (``asking``
+after ``locating`` while the user picks one of several; ``accepted -> navigating`` for a goal
+known without looking, as going back) and ends in exactly one of ``succeeded``, ``failed`` or
+``canceled``. Every change is a
 :class:`RequestEvent` (``seq`` from 0) handed to the publisher in order, under one lock, so
 concurrent callers (the pipeline thread, a cancel, a preemption) can never emit a second
 terminal event or anything after it.
@@ -22,7 +24,9 @@ from collections.abc import Callable, Sequence
 from enum import StrEnum
 from typing import Protocol
 
+from coordinator.core.intent import Choice
 from shared.messages import (
+    ArrivalCheck,
     Detection,
     ErrorCode,
     ErrorInfo,
@@ -30,19 +34,22 @@ from shared.messages import (
     NavOutcome,
     NavProgress,
     NavResult,
+    Pose2D,
+    Question,
     RequestEvent,
     RequestRecord,
     RequestStage,
 )
 from shared.ros import nav2_error_text
 
-_ORDER = (
-    RequestStage.ACCEPTED,
-    RequestStage.CAPTURING,
-    RequestStage.LOCATING,
-    RequestStage.GROUNDING,
-    RequestStage.NAVIGATING,
-)
+_NEXT: dict[RequestStage, tuple[RequestStage, ...]] = {
+    RequestStage.ACCEPTED: (RequestStage.CAPTURING, RequestStage.NAVIGATING),
+    RequestStage.CAPTURING: (RequestStage.LOCATING,),
+    RequestStage.LOCATING: (RequestStage.ASKING, RequestStage.GROUNDING),
+    RequestStage.ASKING: (RequestStage.GROUNDING,),
+    RequestStage.GROUNDING: (RequestStage.NAVIGATING,),
+}
+"""The working stages each stage may move on to."""
 
 
 class BusyPolicy(StrEnum):
@@ -68,20 +75,6 @@ class CancelOutcome(StrEnum):
 def new_request_id() -> str:
     """Return a fresh request id."""
     return uuid.uuid4().hex
-
-
-def choose_detection(detections: Sequence[Detection]) -> Detection:
-    """Pick the detection to navigate to: the largest box (the nearest instance, usually).
-
-    Ties keep the VLM's order. Raises ``ValueError`` on an empty list.
-    """
-    if not detections:
-        raise ValueError("no detections to choose from")
-
-    def area(d: Detection) -> float:
-        return (d.bbox.x_max - d.bbox.x_min) * (d.bbox.y_max - d.bbox.y_min)
-
-    return max(detections, key=area)  # max keeps the first of equal areas
 
 
 def after_restart(run: RequestRun) -> ErrorInfo | None:
@@ -121,12 +114,16 @@ class RequestRun:
         clock: Callable[[], float] = time.monotonic,
         created: float | None = None,
         navigate: bool = True,
+        start: Pose2D | None = None,
+        destination: str | None = None,
     ) -> None:
         self.robot = robot
         self.request_id = request_id
         self.text = text
         self.navigate = navigate
         """False: the request ends once its goal is estimated."""
+        self.start = start
+        """Where the robot was when the request came ("go back" returns there)."""
         self.created = time.time() if created is None else created
         self.progress_interval_s = progress_interval_s
         self._publish = publish
@@ -134,7 +131,10 @@ class RequestRun:
         self._events: list[RequestEvent] = []
         self._stage = RequestStage.ACCEPTED
         self._reply: str | None = None
-        self._label: str | None = None
+        self._label: str | None = destination
+        self._question: Question | None = None
+        self._choices: list[Choice] = []
+        self._answer: int | None = None
         self._cancel_reason: str | None = None
         self._goal_id: str | None = None
         self._journal: RunJournal | None = None
@@ -142,6 +142,7 @@ class RequestRun:
         self._last_progress: float | None = None
         # Re-entrant: a publisher may read the run (record, stage) while an event is emitted.
         self._lock = threading.RLock()
+        self._answered = threading.Condition(self._lock)
         self._ended = threading.Event()
 
     # ------------------------------------------------------------ state
@@ -156,6 +157,15 @@ class RequestRun:
     def terminal(self) -> bool:
         """Whether the request has ended."""
         return self._ended.is_set()
+
+    def wait_end(self, timeout_s: float) -> bool:
+        """Wait (bounded) for the request to end; whether it has."""
+        return self._ended.wait(timeout_s)
+
+    def last_event(self) -> RequestEvent | None:
+        """The newest event (the terminal one once the request has ended)."""
+        with self._lock:
+            return self._events[-1] if self._events else None
 
     @property
     def cancel_reason(self) -> str | None:
@@ -259,7 +269,7 @@ class RequestRun:
         with self._lock:
             if self.terminal:
                 return False
-            if stage not in _ORDER or _ORDER.index(stage) != _ORDER.index(self._stage) + 1:
+            if stage is RequestStage.ASKING or stage not in _NEXT.get(self._stage, ()):
                 raise ValueError(f"cannot go from {self._stage} to {stage}")
             if not self._events:
                 raise ValueError(f"request {self.request_id} was never accepted")
@@ -269,6 +279,63 @@ class RequestRun:
                 self._label = detection.label
             self._emit(stage, message, reply=reply, detection=detection, goal=goal)
             return True
+
+    # ------------------------------------------------------------ the question
+
+    @property
+    def question(self) -> Question | None:
+        """What the request asks the user, while it is ``asking``."""
+        with self._lock:
+            return self._question if self._stage is RequestStage.ASKING else None
+
+    @property
+    def choices(self) -> list[Choice]:
+        """The answers the pending question offers (empty when none is pending)."""
+        with self._lock:
+            return list(self._choices) if self._stage is RequestStage.ASKING else []
+
+    def ask(
+        self,
+        question: Question,
+        choices: Sequence[Choice],
+        *,
+        reply: str | None = None,
+    ) -> bool:
+        """Move from ``locating`` to ``asking`` with ``question``; False if already ended."""
+        with self._lock:
+            if self.terminal:
+                return False
+            if self._stage is not RequestStage.LOCATING:
+                raise ValueError(f"cannot ask while {self._stage}")
+            self._question = question
+            self._choices = list(choices)
+            self._answer = None
+            if reply is not None:
+                self._reply = reply
+            self._emit(RequestStage.ASKING, question.text, reply=reply, question=question)
+            return True
+
+    def answer(self, option: int) -> bool:
+        """Answer the pending question with the option of index ``option``; False if the
+        request asks nothing now or offers no such option."""
+        with self._lock:
+            if self.terminal or self._stage is not RequestStage.ASKING or self._answer is not None:
+                return False
+            if option not in (c.index for c in self._choices):
+                return False
+            self._answer = option
+            self._answered.notify_all()
+            return True
+
+    def wait_answer(self, timeout_s: float) -> int | None:
+        """Wait (bounded) for the answer; None when the request ended or none came in time."""
+        with self._answered:
+            self._answered.wait_for(
+                lambda: self._answer is not None or self.terminal, timeout=timeout_s
+            )
+            return None if self.terminal else self._answer
+
+    # ------------------------------------------------------------ navigation
 
     def progress(self, progress: NavProgress) -> bool:
         """Emit a navigation progress event unless one was emitted too recently."""
@@ -306,9 +373,10 @@ class RequestRun:
         *,
         result: NavResult | None = None,
         goal: GoalEstimate | None = None,
+        arrival: ArrivalCheck | None = None,
     ) -> bool:
         """End the request ``succeeded``; False if it had already ended."""
-        return self._end(RequestStage.SUCCEEDED, message, result=result, goal=goal)
+        return self._end(RequestStage.SUCCEEDED, message, result=result, goal=goal, arrival=arrival)
 
     def fail(
         self,
@@ -326,14 +394,21 @@ class RequestRun:
         """End the request ``canceled``; False if it had already ended."""
         return self._end(RequestStage.CANCELED, message, result=result)
 
-    def finish_navigation(self, result: NavResult) -> bool:
-        """End the request as its navigation's result says."""
+    @property
+    def label(self) -> str | None:
+        """What the request is going to (the located object's label), once known."""
+        with self._lock:
+            return self._label
+
+    def finish_navigation(self, result: NavResult, *, arrival: ArrivalCheck | None = None) -> bool:
+        """End the request as its navigation's result says (``arrival``: what was seen there)."""
         with self._lock:
             reason = self._cancel_reason
             label = self._label or "target"
         if result.outcome is NavOutcome.SUCCEEDED:
             # Arrival beats a late cancel: the robot is where the user wanted it.
-            return self.succeed(f"Arrived at the {label}", result=result)
+            message = arrival.reply if arrival is not None else f"Arrived at the {label}"
+            return self.succeed(message, result=result, arrival=arrival)
         if reason is not None:
             return self.end_canceled(f"Canceled: {reason}", result=result)
         if result.outcome is NavOutcome.CANCELED:
@@ -396,14 +471,18 @@ class RequestRun:
         reply: str | None = None,
         result: NavResult | None = None,
         goal: GoalEstimate | None = None,
+        arrival: ArrivalCheck | None = None,
     ) -> bool:
         with self._lock:
             if self.terminal:
                 return False
             if reply is not None:
                 self._reply = reply
-            self._emit(stage, message, error=error, reply=reply, result=result, goal=goal)
+            self._emit(
+                stage, message, error=error, reply=reply, result=result, goal=goal, arrival=arrival
+            )
             self._ended.set()
+            self._answered.notify_all()
             self._wake()
             self._stop_listeners.clear()
             return True
@@ -423,6 +502,8 @@ class RequestRun:
         progress: NavProgress | None = None,
         result: NavResult | None = None,
         error: ErrorInfo | None = None,
+        question: Question | None = None,
+        arrival: ArrivalCheck | None = None,
         durable: bool = False,
     ) -> None:
         event = RequestEvent(
@@ -438,6 +519,8 @@ class RequestRun:
             progress=progress,
             result=result,
             error=error,
+            question=question,
+            arrival=arrival,
         )
         if durable and self._journal is not None:
             self._journal.opened(self, event)

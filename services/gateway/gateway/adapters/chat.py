@@ -26,6 +26,7 @@ from gateway.adapters.coordinator import CoordinatorClient, EventSubscription
 from gateway.config import GatewaySettings
 from gateway.core import (
     ID_PATTERN,
+    STARTS_REQUEST,
     AcceptedFrame,
     ApiError,
     AuthenticatedFrame,
@@ -39,6 +40,7 @@ from gateway.core import (
     FollowingFrame,
     KeyRing,
     RateLimiter,
+    ReplyFrame,
     ResumedFrame,
     ResumeFrame,
     SubmitFrame,
@@ -320,11 +322,25 @@ class ChatSession:
         subscription = self._subscribe(request_id)
         try:
             try:
-                await self._client.submit(
-                    self._robot, frame.text, request_id, navigate=frame.navigate
+                reply = await self._client.submit(
+                    self._robot,
+                    frame.text,
+                    request_id,
+                    navigate=frame.navigate,
+                    answer=frame.answer,
                 )
             except ApiError as exc:
                 await self.send(ErrorFrame(error=exc.info, ref=frame.ref))
+                return
+            if reply.intent not in STARTS_REQUEST:
+                await self.send(
+                    ReplyFrame(
+                        intent=reply.intent,
+                        text=reply.reply or "",
+                        request_id=reply.request_id or None,
+                        ref=frame.ref,
+                    )
+                )
                 return
             log.info("chat request %s for %s by %s", request_id, self._robot, self._identity)
             await self.send(

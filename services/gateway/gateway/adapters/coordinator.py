@@ -25,7 +25,7 @@ from typing import TypeVar
 
 from pydantic import BaseModel, ValidationError
 
-from gateway.core import ApiError, EventSequencer, Health, assess_health
+from gateway.core import STARTS_REQUEST, ApiError, EventSequencer, Health, assess_health
 from shared import keys
 from shared.bus import Bus, Closeable, Reply, Sample
 from shared.messages import (
@@ -165,10 +165,23 @@ class CoordinatorClient:
         raise ApiError(ErrorCode.UNKNOWN_ROBOT, f"no robot named {robot!r}")
 
     async def submit(
-        self, robot: str, text: str, request_id: str, *, navigate: bool = True
+        self,
+        robot: str,
+        text: str,
+        request_id: str,
+        *,
+        navigate: bool = True,
+        answer: tuple[str, int] | None = None,
     ) -> SubmitReply:
-        """Submit a request with a gateway-made id; raise unless the coordinator accepted it."""
-        message = SubmitRequest(text=text, request_id=request_id, navigate=navigate)
+        """Submit a request with a gateway-made id (``answer``: a button's answer to a request's
+        question); raise unless the coordinator accepted it.
+
+        A message that starts no request is answered in the reply (``intent``, ``reply``), whose
+        ``request_id`` is then the request it acted on."""
+        answer_to, option = answer if answer is not None else (None, None)
+        message = SubmitRequest(
+            text=text, request_id=request_id, navigate=navigate, answer_to=answer_to, option=option
+        )
         replies, timed_out = await self._query(keys.requests(robot), encode(message))
         if not replies:
             raise await self._explain_silence(
@@ -189,7 +202,7 @@ class CoordinatorClient:
                     message="the coordinator refused the request without saying why",
                 )
             )
-        if reply.request_id != request_id:
+        if reply.intent in STARTS_REQUEST and reply.request_id != request_id:
             raise ApiError(
                 ErrorCode.INTERNAL,
                 f"the coordinator accepted {reply.request_id!r} instead of {request_id!r}",

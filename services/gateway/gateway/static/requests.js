@@ -11,6 +11,7 @@ const STAGE_LABELS = {
   accepted: "Accepted",
   capturing: "Looking",
   locating: "Locating",
+  asking: "Asking",
   grounding: "Planning",
   navigating: "Navigating",
   succeeded: "Arrived",
@@ -18,6 +19,7 @@ const STAGE_LABELS = {
   canceled: "Canceled",
 };
 const TERMINAL = new Set(["succeeded", "failed", "canceled"]);
+let answerRefs = 1; // refs of the answers sent by a question's buttons (a… beside the page's r…)
 
 function el(tag, className, text) {
   const node = document.createElement(tag);
@@ -138,11 +140,14 @@ class RequestCard {
     this.note.setAttribute("role", "status");
     this.result = el("div", "result");
     this.hint = el("div", "hint");
+    this.options = el("div", "options");
+    this.options.hidden = true;
     this.details = el("details");
     this.details.append(el("summary", null, "Details"));
     this.steps = el("ol");
     this.details.append(this.steps);
-    this.root.append(this.reply, row, this.progress, this.note, this.result, this.hint);
+    this.root.append(this.reply, row, this.progress, this.options, this.note, this.result);
+    this.root.append(this.hint);
     this.root.append(this.details);
   }
 
@@ -183,6 +188,7 @@ class RequestCard {
       this.lastStage = ev.stage;
     }
     if (ev.reply) this.reply.textContent = ev.reply;
+    this.showQuestion(ev.stage === "asking" ? ev.question : null);
     if (TERMINAL.has(ev.stage)) {
       this.finish(ev);
       return;
@@ -226,9 +232,37 @@ class RequestCard {
     return text;
   }
 
+  // A question's options as buttons; each answers it as if its words were typed.
+  showQuestion(question) {
+    this.options.replaceChildren();
+    this.options.hidden = !question;
+    if (!question) return;
+    for (const option of question.options) {
+      const button = el("button", null, option.label);
+      button.type = "button";
+      button.addEventListener("click", () => {
+        const answer = { answer_to: this.requestId, option: option.index };
+        if (this.view.submit(option.label, `a${answerRefs++}`, answer)) {
+          this.showQuestion(null);
+        }
+      });
+      this.options.append(button);
+    }
+  }
+
+  // The answer to a message that started no request ("stop", "where are you?").
+  replied(frame) {
+    this.done = true;
+    this.cancel.hidden = true;
+    this.stage.hidden = true;
+    this.status.textContent = "";
+    this.reply.textContent = frame.text;
+  }
+
   finish(ev) {
     this.done = true;
     this.cancel.hidden = true;
+    this.showQuestion(null);
     this.setNote("", "");
     // The outcome is said once, in the result; the status line stays empty.
     this.setStage(ev.stage, "");
@@ -236,7 +270,7 @@ class RequestCard {
     let hint = "";
     if (ev.stage === "succeeded") {
       this.bar.style.width = "100%";
-      text = "Arrived.";
+      text = ev.arrival ? ev.arrival.reply : "Arrived.";
     } else if (ev.stage === "failed") {
       ({ text, hint } = explainFailure(ev));
     }
@@ -467,8 +501,9 @@ class RobotView {
     return true;
   }
 
-  submit(text, ref) {
-    if (!this.send({ text, ref })) return false;
+  // `answer`: {answer_to, option} of a question's button.
+  submit(text, ref, answer = {}) {
+    if (!this.send({ text, ref, ...answer })) return false;
     const card = new RequestCard(this, text, { ref });
     this.byRef.set(ref, card);
     this.list.append(...card.nodes());
@@ -496,6 +531,13 @@ class RobotView {
           this.list.append(...this.cardOf(record, true).nodes());
         }
         this.scrollDown();
+        break;
+      }
+      case "reply": {
+        const card = this.byRef.get(frame.ref);
+        if (!card) return;
+        this.byRef.delete(frame.ref);
+        card.replied(frame);
         break;
       }
       case "event": {
