@@ -331,14 +331,18 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
     if simulator:
         out += [
             *(g for robot in robots for g in robot_side(SIMULATOR, robot)),
-            Grant(SIMULATOR, Verb.ANSWER, tuple(keys.sim_pose(r.name) for r in robots)),
+            Grant(
+                SIMULATOR,
+                Verb.ANSWER,
+                tuple(k for r in robots for k in (keys.sim_pose(r.name), keys.sim_hide(r.name))),
+            ),
             Grant(SIMULATOR, Verb.PUT, tuple(keys.sim_robot_state(r.name) for r in robots)),
             Grant(SIMULATOR, Verb.SUBSCRIBE, (keys.sim_robot_state(),)),
             own_token(SIMULATOR, SIMULATOR),
             # Its container's healthcheck (shared.health, as this identity) looks for them.
             Grant(SIMULATOR, Verb.WATCH, (keys.alive(SIMULATOR),)),
             *public_api(TOOLS),
-            Grant(TOOLS, Verb.QUERY, (keys.sim_pose(any_robot),)),
+            Grant(TOOLS, Verb.QUERY, (keys.sim_pose(any_robot), keys.sim_hide(any_robot))),
             Grant(TOOLS, Verb.SUBSCRIBE, (keys.sim_robot_state(),)),
             Grant(TOOLS, Verb.QUERY, tuple(k for r in robots for k in _status_of(r))),
             # Which ROS interfaces the bridges route (tests/integration/test_e2e_bridge_dds.py).

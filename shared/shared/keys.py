@@ -24,6 +24,7 @@ langnav's own keys, all under ``langnav/v1/`` (the public API for other apps)::
     memory                                 queryable  (robot=<robot>) -> MemorySnapshot
     alive/<service>/<instance>             liveliness token
     sim/robots/<robot>/pose                queryable  SimSetPose -> Pose2D (simulator only)
+    sim/robots/<robot>/hide                queryable  SimHideObjects -> SimHideObjects (simulator)
     sim/robots/<robot>/state               publisher  SimRobotState (simulator only)
 
 Robot-side keys follow zenoh-bridge-ros2dds: the ROS name without its leading ``/``, prefixed
@@ -197,6 +198,12 @@ def alive_prefixed(service: str, prefix: str) -> str:
 def sim_pose(robot: str) -> str:
     """Return the simulator's queryable that places a simulated robot (tests, evaluation)."""
     return f"{ROOT}/sim/robots/{chunk(robot)}/pose"
+
+
+def sim_hide(robot: str) -> str:
+    """Return the simulator's queryable that takes objects out of (or back into) one simulated
+    robot's camera view, as if moved away (tests)."""
+    return f"{ROOT}/sim/robots/{chunk(robot)}/hide"
 
 
 def sim_robot_state(robot: str = ANY) -> str:

@@ -586,6 +586,16 @@ class SimSetPose(Model):
     pose: Pose2D
 
 
+class SimHideObjects(Model):
+    """Take every object labelled ``label`` out of a simulated robot's camera view (``hidden``
+    false: back in), as if moved away; the map keeps them. The reply lists what is hidden now."""
+
+    label: str = ""
+    hidden: bool = True
+    labels: list[str] = Field(default_factory=list)
+    """In the reply: every label hidden from the robot's camera now."""
+
+
 class SimRobotState(Model):
     """Where a simulated robot is, so simulators of other robots can avoid and show it."""
 

@@ -551,6 +551,8 @@ class Renderer:
             next_id += 1
         self.first_robot_id = next_id
         """Instance id of the first other robot in a frame (then one more per robot)."""
+        self._hidden: set[int] = set()
+        """Object instances left out of every view (the simulator's "moved away")."""
         self.robot_label = world.robot.label
         self._still: _Still | None = None
         self._palette = np.asarray(surfaces.colours, dtype=np.uint8)
@@ -560,6 +562,14 @@ class Renderer:
             if self._primitives
             else np.zeros((0, 8, 3))
         )
+
+    def hide(self, label: str, hidden: bool = True) -> list[str]:
+        """Leave every object labelled ``label`` out of the views (``hidden`` false: draw it
+        again); return the labels hidden now."""
+        ids = {i for i, name in self.labels.items() if name == label}
+        self._hidden = self._hidden | ids if hidden else self._hidden - ids
+        self._still = None  # the next view is drawn anew
+        return sorted({self.labels[i] for i in self._hidden})
 
     def render(self, camera_to_map: np.ndarray, others: Sequence[Planar] = ()) -> Frame:
         """Render the view of a camera whose optical frame has pose ``camera_to_map`` (4×4).
@@ -594,6 +604,10 @@ class Renderer:
         primitives = self._primitives
         corners = self._corners
         labels = self.labels
+        if self._hidden:
+            keep = [i for i, p in enumerate(primitives) if p.instance not in self._hidden]
+            primitives = [primitives[i] for i in keep]
+            corners = corners[keep]
         if others:
             dynamic = _Surfaces(start=len(self._palette))
             extra = self._robots(dynamic, others)

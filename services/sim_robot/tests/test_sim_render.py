@@ -480,3 +480,14 @@ def test_a_waffle_is_seen_in_a_shipped_world() -> None:
     # The Waffle is 0.141 m tall (camera 0.2 m high, 2 m away): a small box at the horizon.
     assert robot.distance_m == pytest.approx(2.0 - 0.07, abs=0.25)
     assert robot.bbox.y_max > 240 > robot.bbox.y_min
+
+
+def test_a_hidden_object_leaves_the_view_and_comes_back() -> None:
+    world = load_world("exp2_person_mailbox")
+    renderer = Renderer(world)
+    camera = camera_pose(Pose2D(x=0, y=0, yaw=0), world.camera.mount)
+    assert {v.label for v in renderer.render(camera).visible} == {"person", "mailbox"}
+    assert renderer.hide("mailbox") == ["mailbox"]
+    assert {v.label for v in renderer.render(camera).visible} == {"person"}  # the still view too
+    assert renderer.hide("mailbox", hidden=False) == []
+    assert {v.label for v in renderer.render(camera).visible} == {"person", "mailbox"}

@@ -29,7 +29,7 @@ from pydantic import ValidationError
 
 from shared import keys
 from shared.bus import Bus, Closeable, Query, Sample, publish_model, reply_error, reply_model
-from shared.messages import ErrorCode, Pose2D, SimRobotState, SimSetPose, decode
+from shared.messages import ErrorCode, Pose2D, SimHideObjects, SimRobotState, SimSetPose, decode
 from shared.ros import (
     CAMERA_INFO,
     CANCEL_GOAL_REQUEST,
@@ -323,6 +323,7 @@ class RobotNode:
             self.link.serve(name, request_type, reply_type, handler, inline=inline)
         self._handles = [
             self._bus.serve(self.place_key, self._on_place),
+            self._bus.serve(keys.sim_hide(self.robot.name), self._on_hide),
         ]
         if self._own_roster:
             self._handles.append(self._roster.listen(self._bus))
@@ -537,6 +538,23 @@ class RobotNode:
         self._publish_map(self._map_payload)
 
     # ------------------------------------------------------------ placing the robot
+
+    def _on_hide(self, query: Query) -> None:
+        try:
+            request = decode(SimHideObjects, query.payload)
+        except ValidationError as exc:
+            reply_error(
+                query, ErrorCode.INVALID_REQUEST, f"{query.key}: not a SimHideObjects: {exc}"
+            )
+            return
+        if request.label not in self._renderer.labels.values():
+            reply_error(query, ErrorCode.INVALID_REQUEST, f"no object labelled {request.label!r}")
+            return
+        labels = self._renderer.hide(request.label, request.hidden)
+        log.info("%s: hidden from the camera now: %s", self.robot.name, labels or "nothing")
+        reply_model(
+            query, SimHideObjects(label=request.label, hidden=request.hidden, labels=labels)
+        )
 
     def _on_place(self, query: Query) -> None:
         try:
