@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from gateway.config import GatewaySettings
 from shared import keys
 from shared.bus import query_model
 from shared.messages import RequestEvent, RequestRecord, RequestStage, SubmitReply, SubmitRequest
@@ -156,3 +157,17 @@ def test_a_resumed_request_is_not_followed_twice(client, coordinator, recv):
         coordinator.run_script("running")
         frames = frames_until_terminal(ws, recv, "running")
         assert [f["type"] for f in frames] == ["event"] * 4
+
+
+def test_a_follower_adopts_a_request_whose_events_were_lost(make_client, coordinator, recv):
+    client = make_client(GatewaySettings(event_check_s=0.2))
+    coordinator.hold = True
+    coordinator.drop_seqs = {0}  # its accepted event never reaches the gateway
+    with client.websocket_connect(CHAT) as ws:
+        ws.send_json({"type": "follow"})
+        assert recv(ws)["type"] == "following"
+        submit_over_zenoh(coordinator, "Reach the door", "unheard")
+        # Found through the robot's status, asked again while the events are silent.
+        followed = recv(ws)
+        assert followed["type"] == "followed"
+        assert followed["record"]["request_id"] == "unheard"

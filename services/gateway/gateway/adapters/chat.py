@@ -402,22 +402,28 @@ class ChatSession:
         self._spawn(self._watch_robot(subscription, frame.ref))
 
     async def _watch_robot(self, subscription: EventSubscription, ref: str | None) -> None:
-        """Adopt the robot's active request, then each request whose event shows up."""
+        """Adopt the robot's active request, then each request whose event shows up.
+
+        While no event comes for ``event_check_s`` the robot's active request is asked for
+        again: a request whose events were lost (an outage) is still adopted.
+        """
         try:
             await self.send(FollowingFrame(robot=self._robot, ref=ref))
-            status = await self._client.status(self._robot)
-            if status is not None and status.active_request:
-                self._adopt(status.active_request)
             while True:
-                payload = await subscription.get(timeout=self._settings.ws_idle_timeout_s)
-                if payload is None:
-                    continue
                 try:
-                    event = decode(RequestEvent, payload)
-                except ValidationError as exc:
-                    log.warning("dropping an invalid RequestEvent: %s", exc.errors()[:1])
-                    continue
-                self._adopt(event.request_id)
+                    status = await self._client.status(self._robot)
+                except ApiError as exc:
+                    log.debug("status of %s out of reach: %s", self._robot, exc)
+                    status = None
+                if status is not None and status.active_request:
+                    self._adopt(status.active_request)
+                while payload := await subscription.get(timeout=self._settings.event_check_s):
+                    try:
+                        event = decode(RequestEvent, payload)
+                    except ValidationError as exc:
+                        log.warning("dropping an invalid RequestEvent: %s", exc.errors()[:1])
+                        continue
+                    self._adopt(event.request_id)
         finally:
             subscription.close()
 
