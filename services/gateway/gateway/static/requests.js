@@ -131,7 +131,9 @@ class RequestCard {
     this.cancel.hidden = true;
     this.cancel.title = `Stop ${view.robot}`;
     this.cancel.addEventListener("click", () => this.requestCancel());
-    row.append(this.stage, this.status, tag, this.cancel);
+    const end = el("span", "row-end"); // on a narrow card: a line of its own, on the right
+    end.append(tag, this.cancel);
+    row.append(this.stage, this.status, end);
     this.progress = el("div", "progress");
     this.progress.hidden = true;
     this.bar = el("div");
