@@ -91,7 +91,8 @@ def _json_values(depth: int = 3) -> st.SearchStrategy[Any]:
 
 _IDS = st.text(string.ascii_letters + string.digits + "_-./%*$", min_size=0, max_size=70)
 _FIELDS = {
-    "type": st.sampled_from(["submit", "cancel", "resume", "auth", "dance", ""]) | _json_values(),
+    "type": st.sampled_from(["submit", "cancel", "resume", "follow", "auth", "dance", ""])
+    | _json_values(),
     "text": st.text(max_size=60) | _json_values(),
     "ref": st.text(max_size=70) | _json_values(),
     "navigate": st.booleans() | _json_values(),
@@ -123,7 +124,8 @@ def fuzz_client() -> Iterator[TestClient]:
 
 
 def _check_frame(frame: dict[str, Any]) -> None:
-    assert frame["type"] in {"accepted", "event", "cancel_reply", "resumed", "error"}, frame
+    kinds = {"accepted", "event", "cancel_reply", "resumed", "following", "followed", "error"}
+    assert frame["type"] in kinds, frame
     if frame["type"] == "error":
         assert frame["error"]["code"] in ERROR_CODES, frame
         assert frame["error"]["code"] != "internal", frame
