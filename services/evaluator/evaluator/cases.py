@@ -13,7 +13,16 @@ cases:
     navigate: true                          # false: estimate the goal only (Exp 1, 3)
     paper: {reply: "I have located the person.", estimate: {x: 4.44, y: 0.87},
             error_m: 0.575, time_s: 21, distance_m: 4.86}   # the paper's row, optional
+    then:                                   # messages sent while the request runs, optional
+      - {when: asking, say: "the left one"}             # the answer to its question
+      - {when: navigating, after_m: 1.0, say: "stop"}   # a mid-route message
+    expect: canceled                        # the outcome that counts as success (succeeded)
 ```
+
+A ``then`` message goes on the request's chat socket once the request reaches stage ``when``
+(``navigating``: once the robot has driven ``after_m`` along its route), each once, in order.
+A message that starts a request of its own (a new destination) supersedes the first one: the
+case then follows the new request to its end.
 
 ``ground_truth`` is what the paper measures its error against: the target's position in
 Experiments 2 and 3, the ground-truth goal in Experiment 1. For a navigating case the error is
@@ -26,10 +35,12 @@ from the estimated goal. ``target_position`` (defaults to ``ground_truth``) and
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Self
+from typing import Literal, Self
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from shared.messages import RequestStage
 
 SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 """libyaml's safe loader where PyYAML has it: the pure-Python scanner's cost grows with the
@@ -67,6 +78,15 @@ class PaperRow(_Spec):
     distance_m: float | None = None
 
 
+class FollowUp(_Spec):
+    """A message sent while the case's request runs: an answer, or a word mid-route."""
+
+    when: Literal[RequestStage.ASKING, RequestStage.NAVIGATING]
+    say: str = Field(min_length=1)
+    after_m: float = Field(default=0.0, ge=0.0)
+    """``navigating``: send once the robot has driven this far along its route."""
+
+
 class Case(_Spec):
     """One request and its expected outcome."""
 
@@ -80,6 +100,11 @@ class Case(_Spec):
     standoff_m: float = Field(ge=0.0)
     navigate: bool = True
     paper: PaperRow | None = None
+    then: list[FollowUp] = Field(default_factory=list)
+    expect: Literal[RequestStage.SUCCEEDED, RequestStage.CANCELED, RequestStage.FAILED] = (
+        RequestStage.SUCCEEDED
+    )
+    """The outcome that counts as the case's success ("stop" mid-route: ``canceled``)."""
 
     @property
     def target_xy(self) -> XY:

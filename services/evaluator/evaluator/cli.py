@@ -61,7 +61,9 @@ def run_cases(
             time.sleep(0.5)  # one frame period at the simulator's default 5 Hz, and margin
         log.info("%s: %s", case.id, case.prompt)
         try:
-            run = client.request(case.prompt, navigate=case.navigate, timeout=timeout)
+            run = client.request(
+                case.prompt, navigate=case.navigate, timeout=timeout, then=case.then
+            )
             result = score(case, run.events, elapsed_s=run.elapsed_s)
         except GatewayError as exc:
             result = score(case, [], elapsed_s=timeout).model_copy(update={"failure": str(exc)})

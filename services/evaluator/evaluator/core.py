@@ -22,6 +22,7 @@ class CaseResult(BaseModel):
     start: Pose2D
     expected_target: str
     outcome: RequestStage
+    expected_outcome: RequestStage = RequestStage.SUCCEEDED
     reply: str | None
     detected: str | None
     target_named: bool
@@ -40,8 +41,10 @@ class CaseResult(BaseModel):
 
     @property
     def succeeded(self) -> bool:
-        """The request succeeded and named the right target."""
-        return self.outcome is RequestStage.SUCCEEDED and self.target_named
+        """The request ended as expected (succeeded: and named the right target)."""
+        if self.outcome is not self.expected_outcome:
+            return False
+        return self.target_named or self.outcome is not RequestStage.SUCCEEDED
 
 
 class Summary(BaseModel):
@@ -108,9 +111,9 @@ def score(case: Case, events: Sequence[RequestEvent], *, elapsed_s: float) -> Ca
     else:
         reached = estimate
     failure = None
-    if outcome is not RequestStage.SUCCEEDED and last is not None:
+    if outcome is not case.expect and last is not None:
         failure = last.error.message if last.error else last.message
-    elif not named:
+    elif outcome is RequestStage.SUCCEEDED and not named:
         failure = f"the reply does not name the {case.target}"
     return CaseResult(
         id=case.id,
@@ -119,6 +122,7 @@ def score(case: Case, events: Sequence[RequestEvent], *, elapsed_s: float) -> Ca
         start=start,
         expected_target=case.target,
         outcome=outcome,
+        expected_outcome=case.expect,
         reply=reply,
         detected=detection.label if detection else None,
         target_named=named,

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
+from evaluator.adapters.gateway import _FollowUps
 from evaluator.cases import CaseFileError, load_cases
 from evaluator.core import ideal_goal, score, summarise
 from evaluator.report import markdown, plot, report_json
@@ -131,3 +132,52 @@ def test_reports_are_written(tmp_path: Path) -> None:
     plot(load_world("exp2_person_mailbox"), cases, results, png)
     with Image.open(png) as image:
         assert image.width > 100 and image.height > 100
+
+
+def test_cases_express_answers_and_mid_route_messages() -> None:
+    cases = load_cases(CASES / "dialogue.yaml").cases
+    answer, stop, change = cases
+    assert [(f.when, f.say) for f in answer.then] == [(RequestStage.ASKING, "the left one")]
+    assert stop.then[0].when is RequestStage.NAVIGATING and stop.then[0].after_m == 1.0
+    assert stop.expect is RequestStage.CANCELED
+    assert change.expect is RequestStage.SUCCEEDED
+    canceled = score(stop, _events(final=None, stage=RequestStage.CANCELED), elapsed_s=9)
+    assert canceled.succeeded and canceled.failure is None
+    arrived = score(stop, _events(final=(4.5, -0.9), stage=RequestStage.SUCCEEDED), elapsed_s=9)
+    assert not arrived.succeeded  # it should have stopped
+
+
+def test_follow_ups_are_sent_once_each_in_order() -> None:
+    then = load_cases(CASES / "dialogue.yaml").cases[1].then  # "stop" after 1 m
+    due = _FollowUps(then)
+
+    def at(left: float | None, stage: RequestStage = RequestStage.NAVIGATING) -> RequestEvent:
+        progress = None
+        if left is not None:
+            progress = NavProgress(
+                request_id="r",
+                current_pose=Pose2D(x=0.0, y=0.0),
+                distance_remaining=left,
+                navigation_time_s=1.0,
+                estimated_time_remaining_s=1.0,
+                number_of_recoveries=0,
+            )
+        return RequestEvent(
+            request_id="r", robot="bot1", seq=1, stage=stage, message="", progress=progress
+        )
+
+    assert due.due(at(None, RequestStage.GROUNDING)) is None
+    assert due.due(at(5.0)) is None
+    assert due.due(at(4.5)) is None  # 0.5 m driven
+    assert due.due(at(3.9)) == then[0]
+    assert due.due(at(3.0)) is None  # sent once
+
+
+def test_a_bad_follow_up_names_the_field(tmp_path: Path) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text(
+        "name: x\ncases:\n  - {id: a, prompt: hi, target: t, start: {x: 0, y: 0},\n"
+        "     ground_truth: {x: 1, y: 1}, standoff_m: 0.3, then: [{when: succeeded, say: hi}]}\n"
+    )
+    with pytest.raises(CaseFileError, match="cases.0.then.0.when"):
+        load_cases(path)
