@@ -409,6 +409,12 @@ class RememberedObject(Model):
     """A small JPEG of the object, base64."""
 
 
+class MemoryQuery(Model):
+    """Which robot's memory ``keys.memory()`` returns (its site's); none or null: every site's."""
+
+    robot: str | None = None
+
+
 class MemorySnapshot(Model):
     """What the coordinator remembers (``keys.memory()``), newest first."""
 

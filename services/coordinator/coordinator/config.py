@@ -94,6 +94,24 @@ class CoordinatorSettings(BaseSettings):
     confirmation of a stop, a description of the view): below the gateway's query timeout."""
     grounding_method: GroundingMethod | None = None
     """Goal estimator asked of the grounding service; None: grounding's default (robust)."""
+    search_step_deg: float = Field(default=60.0, gt=0, le=180)
+    """How far the robot turns (Nav2's Spin) between two looks for what is not in view; a full
+    turn is searched in ``ceil(360 / step)`` looks."""
+    spin_timeout_s: float = Field(default=30.0, gt=0)
+    """Nav2's time allowance of one turn, and the bound on waiting for its result."""
+    memory_max_objects: int = Field(default=500, ge=1)
+    """Most objects the object memory keeps (the oldest sightings go first)."""
+    memory_merge_radius_m: float = Field(default=0.75, gt=0)
+    """A sighting this close to a remembered object of its label is that object, seen again."""
+    memory_view_range_m: float = Field(default=4.0, gt=0)
+    """A remembered object this close in front of the camera that the VLM does not see is
+    forgotten (contradicted)."""
+    memory_observe_period_s: float = Field(default=60.0, ge=0)
+    """While a robot is idle, ask the VLM what it sees (``vlm/describe``) this often and
+    remember it; 0: never. Skipped while the robot has a request."""
+    memory_sites: dict[str, str] = Field(default_factory=dict)
+    """Robot → site: robots of one site (one map) share what they remember; unlisted robots
+    are all of one site."""
     startup_query_timeout_s: float = Field(default=2.0, gt=0)
     """Bound on the start-up queries for the latched topics (tf_static, camera_info)."""
     instance: str = Field(default_factory=default_instance, pattern=r"^[A-Za-z0-9_.-]+$")

@@ -97,7 +97,7 @@ class ResumeRecorder:
 
     instances: list[ResumeRecorder] = []
 
-    def __init__(self, bus: Bus, settings: CoordinatorSettings) -> None:
+    def __init__(self, bus: Bus, settings: CoordinatorSettings, memory: object) -> None:
         self.resumed: list[tuple[str, RequestRun]] = []
         self.called = threading.Event()
         ResumeRecorder.instances.append(self)

@@ -14,6 +14,10 @@ checkpoints (copying the log into the database file and syncing it: tens of ms) 
 retention passes — runs on a housekeeping thread of the journal's own, never on a request's
 way. What cannot be read back (a damaged file, a row that does not parse) is set aside with a
 warning, never fatal.
+
+The object memory (``coordinator.core.memory``) is kept in a table of its own, ``objects``: one
+row per remembered object (its ``RememberedObject`` JSON), written as sightings come and read
+back at start-up.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from pydantic import ValidationError
 
 from coordinator.core.lifecycle import RequestRun
 from shared.messages import (
+    RememberedObject,
     RequestEvent,
     RequestPage,
     RequestRecord,
@@ -78,6 +83,10 @@ CREATE TABLE IF NOT EXISTS events (
 CREATE TRIGGER IF NOT EXISTS requests_forget AFTER DELETE ON requests BEGIN
     DELETE FROM events WHERE robot = OLD.robot AND request_id = OLD.request_id;
 END;
+CREATE TABLE IF NOT EXISTS objects (
+    object_id TEXT PRIMARY KEY,
+    object TEXT NOT NULL
+) WITHOUT ROWID;
 PRAGMA user_version = {SCHEMA_VERSION};
 """
 
@@ -89,6 +98,8 @@ _OPEN_REQUEST = (
 )
 _EVENT = "INSERT OR REPLACE INTO events (robot, request_id, seq, event) VALUES (?, ?, ?, ?)"
 _ENDED = "UPDATE requests SET ended = ? WHERE robot = ? AND request_id = ?"
+_OBJECT = "INSERT OR REPLACE INTO objects (object_id, object) VALUES (?, ?)"
+_FORGET_OBJECT = "DELETE FROM objects WHERE object_id = ?"
 _UPDATED = "UPDATE requests SET goal_id = ?, cancel_reason = ? WHERE robot = ? AND request_id = ?"
 
 # The oldest finished requests of each robot beyond `keep` requests in all, and every finished
@@ -293,6 +304,34 @@ class RequestJournal:
                 due = chores.ended >= PRUNE_EVERY
             if due:
                 chores.wake.set()
+
+    def keep_objects(self, kept: Sequence[RememberedObject], forgotten: Sequence[str]) -> None:
+        """Store remembered objects and drop forgotten ones, in one commit (failures logged)."""
+        try:
+            self._commit(
+                (_OBJECT, [(o.object_id, encode(o).decode()) for o in kept]),
+                (_FORGET_OBJECT, [(object_id,) for object_id in forgotten]),
+            )
+        except sqlite3.Error as exc:
+            log.error("the journal could not keep %d remembered objects: %s", len(kept), exc)
+
+    def objects(self) -> list[RememberedObject]:
+        """Return every remembered object; a row that does not parse is left out, logged."""
+        with self._lock:
+            try:
+                rows = self._db.execute("SELECT object_id, object FROM objects").fetchall()
+            except sqlite3.Error as exc:
+                log.error("the journal could not read the remembered objects: %s", exc)
+                return []
+        out = []
+        for object_id, body in rows:
+            try:
+                out.append(decode(RememberedObject, body))
+            except ValidationError as exc:
+                log.warning(
+                    "journal: remembered object %s unreadable, left out: %s", object_id, exc
+                )
+        return out
 
     def prune(self) -> int:
         """Forget the finished requests beyond the bounds; return how many (failures logged)."""

@@ -13,7 +13,10 @@ import time
 from contextlib import suppress
 from dataclasses import dataclass
 
+from coordinator.adapters.grounding import ground
+from coordinator.adapters.memory import MemoryKeeper
 from coordinator.adapters.robot import NavigatorChange, NavMessage, RobotGoalStatus, RobotLink
+from coordinator.adapters.search import NotInView
 from coordinator.config import CoordinatorSettings
 from coordinator.core.dialogue import (
     ArrivalView,
@@ -24,9 +27,10 @@ from coordinator.core.dialogue import (
     several_question,
     unmet_question,
 )
-from coordinator.core.frames import Capture, CaptureError, capture, depth_for_box
+from coordinator.core.frames import Capture, CaptureError, capture
 from coordinator.core.intent import distance_word
 from coordinator.core.lifecycle import RequestRun
+from coordinator.core.memory import ago, approach_goal
 from shared import keys
 from shared.action import goal_id_bytes
 from shared.bus import Bus, BusError, Cancellation, query_model
@@ -38,7 +42,6 @@ from shared.messages import (
     ErrorCode,
     ErrorInfo,
     GoalEstimate,
-    GoalQuery,
     LocateQuery,
     LocateResult,
     M,
@@ -48,6 +51,7 @@ from shared.messages import (
     NavOutcome,
     NavProgress,
     NavResult,
+    RememberedObject,
     RequestStage,
     SceneDescription,
     encode,
@@ -56,13 +60,19 @@ from shared.ros import GoalStatus
 
 log = logging.getLogger(__name__)
 
+REMEMBERED_STANDOFF_M = 0.8
+"""How far short of a remembered object the robot stops (it is not in view: no depth to
+measure a standoff from)."""
+
 
 class RequestPipeline:
     """Drives requests through the other langnav services."""
 
-    def __init__(self, bus: Bus, settings: CoordinatorSettings) -> None:
+    def __init__(self, bus: Bus, settings: CoordinatorSettings, memory: MemoryKeeper) -> None:
         self._bus = bus
         self._settings = settings
+        self._memory = memory
+        self._not_in_view = NotInView(bus, settings, memory)
         self._arrivals: dict[str, _Target] = {}
         """Navigating requests -> what to look for on arrival."""
 
@@ -105,11 +115,12 @@ class RequestPipeline:
         chosen = self._locate(link, run, view)
         if chosen is None:
             return
-        detection, estimate = chosen
+        view, detection, estimate = chosen
         if estimate is None:
             estimate = self._ground(link, run, view, detection)
         if estimate is None:
             return
+        self._memory.remember(link, view, detection, estimate)
         self._drive(link, run, detection, estimate)
 
     def go_to(self, link: RobotLink, run: RequestRun, goal: NavGoal, message: str) -> None:
@@ -187,31 +198,30 @@ class RequestPipeline:
 
     def _locate(
         self, link: RobotLink, run: RequestRun, view: Capture
-    ) -> tuple[Detection, GoalEstimate | None] | None:
+    ) -> tuple[Capture, Detection, GoalEstimate | None] | None:
         """Stage ``locating`` (and ``asking``): which object in the colour image the request
-        means; with its goal when choosing needed it."""
+        means, with its goal when choosing needed it; not in view, what the memory holds, else
+        a look around (``NotInView``: then the view it was found in)."""
         if not run.advance(RequestStage.LOCATING, "Asking the vision model what you mean"):
             return None
-        query = LocateQuery(
-            request_id=run.request_id, text=run.text, compressed=link.config.color_compressed
-        )
-        try:
-            located = self.ask_vlm(link, run, keys.vlm_locate(), LocateResult, view, query)
-        except BusError as exc:
-            run.fail(self.vlm_error(exc))
-            return None
+        located = self._ask(link, run, view)
         if located is None:
             return None
         if not located.found or not located.detections:
-            run.fail(
-                ErrorInfo(
-                    code=ErrorCode.TARGET_NOT_FOUND,
-                    # The VLM's own sentence says best what it did not find.
-                    message=located.reply.strip() or "Nothing in view matches the request",
-                ),
-                reply=located.reply,
+            outcome = self._not_in_view.find(
+                link,
+                run,
+                view,
+                located,
+                lambda again: self._ask(link, run, again),
+                lambda: self._recapture(link, run),
             )
-            return None
+            if outcome is None:
+                return None
+            if isinstance(outcome, RememberedObject):
+                self._go_remembered(link, run, view, outcome)
+                return None
+            view, located = outcome
         chosen = self._choose(link, run, view, located)
         if chosen is None:
             return None
@@ -223,7 +233,55 @@ class RequestPipeline:
             detection=detection,
         ):
             return None
-        return detection, chosen[1]
+        return view, detection, chosen[1]
+
+    def _ask(self, link: RobotLink, run: RequestRun, view: Capture) -> LocateResult | None:
+        """Ask the vlm for the request's target in ``view`` (None: the request has ended)."""
+        query = LocateQuery(
+            request_id=run.request_id, text=run.text, compressed=link.config.color_compressed
+        )
+        try:
+            return self.ask_vlm(link, run, keys.vlm_locate(), LocateResult, view, query)
+        except BusError as exc:
+            run.fail(self.vlm_error(exc))
+            return None
+
+    def _recapture(self, link: RobotLink, run: RequestRun) -> Capture | None:
+        """A capture taken after now (after a turn); None once it failed the request."""
+        try:
+            return self.look(link, after=time.monotonic())
+        except CaptureError as exc:
+            run.fail(exc.error)
+            return None
+
+    def _go_remembered(
+        self, link: RobotLink, run: RequestRun, view: Capture, obj: RememberedObject
+    ) -> None:
+        """Drive to where the memory has ``obj``, saying so (it is not in view)."""
+        here = view.base_in_map or view.camera_to_map.translation
+        goal = approach_goal(
+            (here.x, here.y), obj.position, REMEMBERED_STANDOFF_M, link.config.map_frame
+        )
+        who = "" if obj.robot == link.name else f" ({obj.robot} saw it)"
+        said = f"I saw a {obj.label} {ago(time.time() - obj.seen_at)}{who}, going there."
+        where = f"({obj.position.x:.2f}, {obj.position.y:.2f})"
+        if not run.advance(
+            RequestStage.GROUNDING,
+            f"The {obj.label} is not in view; I remember one at {where}",
+            reply=said,
+        ):
+            return
+        if not run.navigate:
+            run.succeed(f"The {obj.label} I remember is at {where}; staying here, as asked")
+            return
+        if not run.advance(RequestStage.NAVIGATING, f"Going to the {obj.label} I saw at {where}"):
+            return
+        words = obj.description or obj.label
+        self._arrivals[run.request_id] = _Target(obj.label, words, REMEMBERED_STANDOFF_M)
+        try:
+            self._navigate(link, run, goal)
+        finally:
+            self._arrivals.pop(run.request_id, None)
 
     def _choose(
         self, link: RobotLink, run: RequestRun, view: Capture, located: LocateResult
@@ -275,30 +333,7 @@ class RequestPipeline:
     ) -> GoalEstimate:
         """Ask grounding for the detection's goal; raises BusError, or ValueError when the
         depth image is unusable."""
-        depth, offset = depth_for_box(
-            view.pair.depth, detection.bbox, self._settings.depth_margin_px
-        )
-        return query_model(
-            self._bus,
-            keys.grounding_goal(),
-            GoalEstimate,
-            depth,
-            attachment=encode(
-                GoalQuery(
-                    request_id=run.request_id,
-                    label=detection.label,
-                    bbox=detection.bbox,
-                    intrinsics=view.intrinsics,
-                    camera_to_map=view.camera_to_map,
-                    method=self._settings.grounding_method,
-                    robot=link.name,
-                    robot_position=view.base_in_map,
-                    depth_offset=offset,
-                )
-            ),
-            timeout=self._settings.grounding_timeout_s,
-            service="grounding",
-        )
+        return ground(self._bus, self._settings, link, view, detection, run.request_id)
 
     def _ground(
         self, link: RobotLink, run: RequestRun, view: Capture, detection: Detection
@@ -344,7 +379,8 @@ class RequestPipeline:
         )
         if not run.advance(RequestStage.NAVIGATING, message, goal=estimate):
             return
-        self._arrivals[run.request_id] = _Target(detection, estimate.standoff_m)
+        words = detection.description or detection.label
+        self._arrivals[run.request_id] = _Target(detection.label, words, estimate.standoff_m)
         try:
             self._navigate(link, run, estimate.goal)
         finally:
@@ -366,8 +402,7 @@ class RequestPipeline:
 
     def _check_arrival(self, link: RobotLink, run: RequestRun, target: _Target) -> ArrivalCheck:
         """Take a new frame, find the target in it, and judge whether it is in front."""
-        label = target.detection.label
-        words = target.detection.description or label
+        label, words = target.label, target.words
         try:
             view = self.look(link, after=time.monotonic())
             query = LocateQuery(
@@ -775,7 +810,9 @@ class _Nothing:
 class _Target:
     """What a navigation goes to: the object to find in front of the robot on arrival."""
 
-    detection: Detection
+    label: str
+    words: str
+    """How the arrival check asks for it (the VLM's description of it, else its label)."""
     standoff_m: float
 
 

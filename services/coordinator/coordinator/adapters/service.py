@@ -1,4 +1,5 @@
-"""The coordinator's public keys: submit, record, cancel, status and history per robot.
+"""The coordinator's public keys: submit, record, cancel, status and history per robot, and
+the object memory (:class:`MemoryKeeper`).
 
 Each accepted request runs its pipeline on a worker thread; its events are journaled and
 published on ``requests/<id>/events`` as they happen, in order, by the :class:`EventPublisher`.
@@ -20,6 +21,7 @@ from pydantic import ValidationError
 
 from coordinator.adapters.intents import IntentAnswers, asking_run
 from coordinator.adapters.journal import JournalError, RequestJournal
+from coordinator.adapters.memory import MemoryKeeper
 from coordinator.adapters.pipeline import RequestPipeline
 from coordinator.adapters.robot import RobotLink
 from coordinator.config import CoordinatorSettings
@@ -199,7 +201,8 @@ class CoordinatorService:
         self._bus = bus
         self._settings = settings
         self.links = {robot.name: RobotLink(bus, robot, settings) for robot in settings.robots}
-        self._pipeline = RequestPipeline(bus, settings)
+        self.memory = MemoryKeeper(bus, settings)
+        self._pipeline = RequestPipeline(bus, settings, self.memory)
         self._intents = IntentAnswers(self._pipeline, settings)
         self._events = EventPublisher(bus)
         self._journal: RequestJournal | None = None
@@ -228,6 +231,7 @@ class CoordinatorService:
             fsync=settings.journal_fsync,
         )
         self._events.start(self._journal)
+        self.memory.start(self._journal, self.links)
         unfinished: list[tuple[RobotLink, RequestRun]] = []
         for link in self.links.values():
             link.start()
@@ -288,6 +292,7 @@ class CoordinatorService:
             else:
                 run.end_canceled(f"Canceled: {reason}")
         self._events.close(max(0.5, deadline - time.monotonic()))
+        self.memory.close(max(0.5, deadline - time.monotonic()))
         if self._journal is not None:
             self._journal.close()
         for handle in reversed(self._handles):

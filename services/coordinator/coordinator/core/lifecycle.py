@@ -140,6 +140,7 @@ class RequestRun:
         self._journal: RunJournal | None = None
         self._stop_listeners: list[Callable[[], None]] = []
         self._last_progress: float | None = None
+        self._turning = False
         # Re-entrant: a publisher may read the run (record, stage) while an event is emitted.
         self._lock = threading.RLock()
         self._answered = threading.Condition(self._lock)
@@ -357,15 +358,28 @@ class RequestRun:
             return True
 
     def notice(self, message: str, *, progress: NavProgress | None = None) -> bool:
-        """Tell the user something about a navigation as it happens (a recovery, a stall).
+        """Tell the user something as it happens (a recovery, a stall, a look around).
 
-        Not rate-limited like :meth:`progress`: each notice is worth an event of its own.
+        Not rate-limited like :meth:`progress`: each notice is worth an event of its own. Only
+        while locating (looking around) or navigating.
         """
         with self._lock:
-            if self.terminal or self._stage is not RequestStage.NAVIGATING:
+            if self.terminal or self._stage not in (
+                RequestStage.LOCATING,
+                RequestStage.NAVIGATING,
+            ):
                 return False
-            self._emit(RequestStage.NAVIGATING, message, progress=progress)
+            self._emit(self._stage, message, progress=progress)
             return True
+
+    def set_turning(self, turning: bool) -> None:
+        """Say whether the robot is turning in place for this request (Nav2's Spin).
+
+        While it turns, a cancel waits for the robot as a navigation's does (the pipeline stops
+        the turn and ends the request): a robot that moves is never reported as stopped.
+        """
+        with self._lock:
+            self._turning = turning
 
     def succeed(
         self,
@@ -438,7 +452,7 @@ class RequestRun:
             if self._cancel_reason is not None:
                 return CancelOutcome.PENDING
             self._cancel_reason = reason
-            if self._stage is not RequestStage.NAVIGATING:
+            if self._stage is not RequestStage.NAVIGATING and not self._turning:
                 self._end(RequestStage.CANCELED, f"Canceled: {reason}")
                 return CancelOutcome.CANCELED
             if self._journal is not None:
