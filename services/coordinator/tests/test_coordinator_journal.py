@@ -17,6 +17,7 @@ from coordinator.core.lifecycle import (
     RequestRun,
     after_restart,
 )
+from coordinator.core.memory import ObjectMemory
 from shared import keys
 from shared.bus import InMemoryBus, Sample
 from shared.messages import (
@@ -26,6 +27,7 @@ from shared.messages import (
     ErrorInfo,
     NavOutcome,
     NavResult,
+    Point3,
     RequestEvent,
     RequestStage,
     decode,
@@ -506,3 +508,21 @@ def test_the_publisher_journals_each_event_before_it_is_published(
         publisher.close(2.0)
         handle.close()
         bus.close()
+
+
+def test_remembered_objects_survive_a_reopen_and_forgotten_ones_do_not(path: Path) -> None:
+    journal = open_journal(path)
+    memory = ObjectMemory()
+    sofa, _ = memory.observe(ROBOT, "sofa", Point3(x=-2.5, y=0.0), thumbnail_jpeg="/9j/")
+    chair, _ = memory.observe(ROBOT, "chair", Point3(x=3.0, y=1.0))
+    journal.keep_objects([sofa, chair], [])
+    journal.keep_objects([], [chair.object_id])
+    journal.close()
+
+    again = open_journal(path)
+    try:
+        restored = ObjectMemory()
+        restored.load(again.objects())
+    finally:
+        again.close()
+    assert restored.objects(ROBOT) == [sofa]
