@@ -4,7 +4,7 @@ At desktop width a person sends bot1 a request and sees it drive, reloads the pa
 and still sees the drive with its Cancel, switches the picker to bot2 and sends it a request,
 switches back and cancels bot1's request from bot1's card — bot1 stops, bot2 drives on and
 arrives — and after another reload both outcomes are still there. At phone width the page
-shows that history, and a request drives to "Arrived.". Screenshots go to
+shows that history, and a request drives to its arrival. Screenshots go to
 ``test-artifacts/screenshots/`` (look at them).
 """
 
@@ -125,12 +125,15 @@ def test_desktop_follow_reload_switch_and_cancel_the_right_robot(
 
     # bot2 drove on meanwhile, its card following it while hidden.
     page.locator("#robot").select_option("bot2")
-    expect(other.locator(".result")).to_have_text("Arrived.", timeout=150_000)
+    # Its arrival, in the words of the arrival check ("I'm at the person.").
+    expect(other.locator(".result")).to_have_class("result succeeded", timeout=150_000)
+    expect(other.locator(".result")).to_contain_text("person")
     page.screenshot(path=str(screenshots / "4-bot2-arrived.png"))
 
     # Another reload: each robot's outcome is still on its page.
     page.reload()
-    expect(bot2.locator("li.robot .result").last).to_have_text("Arrived.", timeout=15_000)
+    arrived = bot2.locator("li.robot .result").last
+    expect(arrived).to_have_class("result succeeded", timeout=15_000)
     page.locator("#robot").select_option("bot1")
     expect(bot1.locator("li.robot .result").last).to_contain_text("Canceled", timeout=15_000)
     assert [r["stage"] for r in history(stack, "bot1")] == ["canceled"]
@@ -154,7 +157,7 @@ def test_phone_width_shows_the_history_and_a_drive_to_the_end(
     card = bot1.locator("li.robot").last
     expect(card.locator(".status-text")).to_contain_text("m to go", timeout=60_000)
     page.screenshot(path=str(screenshots / "1-phone-driving.png"))
-    expect(card.locator(".result")).to_have_text("Arrived.", timeout=150_000)
+    expect(card.locator(".result")).to_have_class("result succeeded", timeout=150_000)
     # Nothing wider than the phone: no sideways scrolling.
     assert page.evaluate("document.documentElement.scrollWidth") <= PHONE["width"]
     page.screenshot(path=str(screenshots / "2-phone-arrived.png"))
