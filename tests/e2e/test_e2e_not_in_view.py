@@ -2,7 +2,8 @@
 
 The robot starts at the origin facing +x: two chairs and a mailbox ahead, a sofa behind it.
 - asked for the sofa it turns in steps (Nav2's Spin), finds it and drives there;
-- asked then for the mailbox, now behind it, it goes to where it remembers it, saying so;
+- asked then for the mailbox, now behind it, it goes to where it remembers it, saying so, and
+  "where are you?" names it;
 - asked for what the world does not hold, it turns all the way round and says it found none.
 What is remembered is read back from the coordinator's ``memory`` queryable.
 """
@@ -115,6 +116,12 @@ def test_behind_it_turns_and_finds_then_goes_where_it_remembers(stack: Stack) ->
     assert not [e for e in events if LOOKING in e.message]
     final = events[-1].result.final_pose if events[-1].result else None
     assert final is not None and _near(final.x, final.y, MAILBOX, 1.5), final
+
+    # "Where are you?" names what the robot remembers nearby.
+    with httpx.Client(base_url=stack.config.gateway_url, timeout=10) as client:
+        sent = client.post("/api/v1/robots/bot1/requests", json={"text": "where are you?"})
+    assert sent.status_code == 202 and sent.json()["intent"] == "where", sent.text
+    assert "Near me: the mailbox" in sent.json()["reply"], sent.json()["reply"]
 
 
 def test_a_full_turn_without_it_says_it_found_none(stack: Stack) -> None:

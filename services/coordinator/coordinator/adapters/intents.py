@@ -17,6 +17,7 @@ from coordinator.config import CoordinatorSettings
 from coordinator.core.frames import CaptureError
 from coordinator.core.intent import CHAT_REPLIES, Reading, Talk
 from coordinator.core.lifecycle import CancelOutcome, RequestRun
+from coordinator.core.memory import ObjectMemory
 from shared import keys
 from shared.bus import BusError
 from shared.messages import (
@@ -24,6 +25,7 @@ from shared.messages import (
     ErrorCode,
     ErrorInfo,
     Intent,
+    Point3,
     RequestStage,
     SceneDescription,
     SubmitReply,
@@ -32,6 +34,8 @@ from shared.messages import (
 log = logging.getLogger(__name__)
 
 STOP_REASON = "stopped at the user's request"
+NEAR_COUNT, NEAR_M = 3, 5.0
+""""Where are you?" names at most this many remembered objects, this close."""
 
 
 def open_run(link: RobotLink) -> RequestRun | None:
@@ -48,9 +52,12 @@ def asking_run(link: RobotLink) -> RequestRun | None:
 class IntentAnswers:
     """Answers the intents that make no navigation request."""
 
-    def __init__(self, pipeline: RequestPipeline, settings: CoordinatorSettings) -> None:
+    def __init__(
+        self, pipeline: RequestPipeline, settings: CoordinatorSettings, memory: ObjectMemory
+    ) -> None:
         self._pipeline = pipeline
         self._settings = settings
+        self._memory = memory
 
     def answer(self, link: RobotLink, reading: Reading) -> SubmitReply:
         """The reply to a message read as ``reading`` (not ``navigate`` nor ``go_back``)."""
@@ -130,6 +137,14 @@ class IntentAnswers:
         else:
             heading = math.degrees(pose.yaw) % 360
             said = f"I'm at x {pose.x:.1f} m, y {pose.y:.1f} m on the map, heading {heading:.0f}°."
+            here = Point3(x=pose.x, y=pose.y)
+            near = [
+                (o.label, math.hypot(o.position.x - pose.x, o.position.y - pose.y))
+                for o in self._memory.nearest(link.name, here, NEAR_COUNT)
+            ]
+            named = [f"the {label} {d:.1f} m away" for label, d in near if d <= NEAR_M]
+            if named:
+                said += f" Near me: {', '.join(named)}."
         run = open_run(link)
         if run is not None and run.stage is RequestStage.NAVIGATING:
             said += f" I'm on my way to the {run.label or 'goal'}."

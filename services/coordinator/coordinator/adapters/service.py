@@ -203,7 +203,7 @@ class CoordinatorService:
         self.links = {robot.name: RobotLink(bus, robot, settings) for robot in settings.robots}
         self.memory = MemoryKeeper(bus, settings)
         self._pipeline = RequestPipeline(bus, settings, self.memory)
-        self._intents = IntentAnswers(self._pipeline, settings)
+        self._intents = IntentAnswers(self._pipeline, settings, self.memory.memory)
         self._events = EventPublisher(bus)
         self._journal: RequestJournal | None = None
         self._handles: list[Closeable] = []
