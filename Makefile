@@ -40,8 +40,10 @@ $(VENV)/.synced: $(UV) uv.lock $(PYPROJECTS)
 
 setup: $(VENV)/.synced
 
+# The launcher's flags: make run RUN_ARGS="--world house --robot bot1 --robot bot2".
+RUN_ARGS ?=
 run: setup
-	$(VENV)/bin/python -m shared.stack
+	$(VENV)/bin/python -m shared.stack $(RUN_ARGS)
 
 lint: setup
 	$(VENV)/bin/ruff check .

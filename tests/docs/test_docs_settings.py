@@ -10,6 +10,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SETTINGS = {
+    "cli": "cli.config:ClientSettings",
     "coordinator": "coordinator.config:CoordinatorSettings",
     "gateway": "gateway.config:GatewaySettings",
     "grounding": "grounding.config:GroundingSettings",

@@ -1,0 +1,1 @@
+"""langnav command line: requests, cancels, robots and history through the gateway."""
