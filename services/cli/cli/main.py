@@ -31,7 +31,7 @@ from cli.core import (
     unconfirmed,
 )
 from cli.gateway import ChatSocket, Gateway, GatewayError
-from shared.messages import CancelReply, RequestEvent, RequestStage
+from shared.messages import CancelReply, Intent, RequestEvent, RequestStage
 
 SUBMIT_REF = "langnav-cli"
 CANCEL_REF = "langnav-cli-cancel"
@@ -157,6 +157,8 @@ class Follower:
                 self.printer.line(labelled("request", f"{self.request_id} on {self.robot}"))
                 if self.interrupted:
                     await self.ask_stop()
+            elif kind == "reply" and frame.get("ref") == SUBMIT_REF:
+                return await self._on_reply(frame)
             elif kind == "event":
                 return self._on_event(RequestEvent.model_validate(frame["event"]))
             elif kind == "cancel_reply":
@@ -167,6 +169,19 @@ class Follower:
                 return self._on_error(frame)
         except (KeyError, ValidationError) as exc:
             raise GatewayError(ExitStatus.UNREACHABLE, f"a {kind} frame unlike any: {exc}") from exc
+        return None
+
+    async def _on_reply(self, frame: dict[str, Any]) -> Outcome | None:
+        """A message that started no request ("where are you?", "stop", an answer)."""
+        self.printer.line(labelled("reply", str(frame["text"])))
+        acted_on = frame.get("request_id")
+        if frame["intent"] != Intent.STOP.value or not acted_on:
+            return Outcome(ExitStatus.SUCCEEDED, str(frame["text"]), acted_on)
+        # A stop: say whether the robot confirmed it, as after Ctrl-C.
+        self.request_id, self.interrupted, self.cancel_sent = str(acted_on), True, True
+        self.show_events = False
+        if self.socket is not None:
+            await self.socket.send(_resume_frame(self.request_id, -1))
         return None
 
     def _on_event(self, event: RequestEvent) -> Outcome | None:
@@ -189,6 +204,11 @@ class Follower:
             self.printer.bar(labelled(event.stage.value, text), step)
         else:
             self.printer.line(event_line(event))
+        if event.question is not None:
+            options = "  ".join(f"[{o.index}] {o.label}" for o in event.question.options)
+            self.printer.line(labelled("", f"{event.question.text}  {options}"))
+            answer = f'langnav say "<your answer>" --robot {self.robot}'
+            self.printer.line(labelled("", f"answer with: {answer}"))
         if event.reply and not self._reply_shown:
             self._reply_shown = True
             self.printer.line(labelled("", f"“{event.reply}”"))
