@@ -45,7 +45,8 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
             vlm_server_port=free_port(),
             robots=("bot1", "bot2"),
             log_dir=tmp_path_factory.mktemp("logs-cli"),
-            env={"LANGNAV_SIM_SPEED": "2"},
+            # Real time, as make run: a 5 m drive takes ~20 s, time enough to start a cancel
+            # (a command's start-up alone took 10 s on a loaded machine).
         )
     )
     try:
