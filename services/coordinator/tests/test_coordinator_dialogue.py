@@ -4,7 +4,17 @@ coordinator with fake services on an in-memory bus."""
 from __future__ import annotations
 
 from services.coordinator.tests.conftest import LARGE_BOX, SMALL_BOX, World
-from shared.messages import ErrorCode, Intent, NavOutcome, RequestEvent
+from shared import keys
+from shared.bus import Query, reply_model
+from shared.messages import (
+    DescribeQuery,
+    ErrorCode,
+    Intent,
+    NavOutcome,
+    RequestEvent,
+    SceneDescription,
+    decode,
+)
 from shared.messages import RequestStage as S
 
 TEXT = "I need to send a letter"
@@ -171,3 +181,25 @@ def test_a_failed_arrival_check_says_so(world: World) -> None:
     last = world.events.wait_terminal("r1")[-1]
     assert last.arrival is not None and not last.arrival.verified
     assert "it is not in front of me" in last.message
+
+
+def test_what_do_you_see_is_the_vlms_description_of_the_frame(world: World) -> None:
+    seen: list[DescribeQuery] = []
+
+    def describe(query: Query) -> None:
+        assert query.attachment is not None
+        seen.append(decode(DescribeQuery, query.attachment))
+        reply_model(
+            query, SceneDescription(reply="I see a mailbox.", model="fake-vl", server_time_s=0.1)
+        )
+
+    world.start()
+    world.ready()
+    assert world.submit("what do you see?", "d0").reply is not None  # no describe: says why
+    handle = world.bus.serve(keys.vlm_describe(), describe)
+    try:
+        answer = world.submit("What do you see?", "d1")
+    finally:
+        handle.close()
+    assert answer.intent is Intent.DESCRIBE and answer.reply == "I see a mailbox."
+    assert len(seen) == 1 and world.vlm.calls == []

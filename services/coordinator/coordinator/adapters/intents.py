@@ -172,7 +172,13 @@ class IntentAnswers:
         except CaptureError as exc:
             return f"I cannot see right now: {exc.error.message}"
         except BusError as exc:
-            return f"I cannot say what I see right now: {pipeline.vlm_error(exc).message}"
+            # Bounded by reply_wait_s here, not the locate's vlm_timeout_s.
+            why = (
+                f"the vision model did not answer within {self._settings.reply_wait_s:g} s"
+                if exc.timed_out
+                else pipeline.vlm_error(exc).message
+            )
+            return f"I cannot say what I see right now: {why}"
         if scene is None or not scene.reply.strip():
             return "I cannot make out anything in view."
         return scene.reply.strip()
