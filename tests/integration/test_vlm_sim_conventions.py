@@ -73,8 +73,8 @@ def history() -> FrameHistory:
             HEIGHT,
             thumbnail(TWO_CHAIRS),
             (
-                VisibleObject("chair", 3, CHAIRS[1], 1, 5.0),
-                VisibleObject("chair", 4, CHAIRS[0], 1, 3.0),
+                VisibleObject("chair", 3, CHAIRS[1], 80 * 160, 5.0),
+                VisibleObject("chair", 4, CHAIRS[0], 100 * 200, 3.0),
             ),
         )
     )
@@ -147,13 +147,18 @@ def test_proxy_reads_every_convention_from_every_backend(server: SimServer, back
     assert box == pytest.approx(_edges(MAILBOX), abs=1.0)
 
 
-def test_several_instances_come_back_nearest_first(server: SimServer) -> None:
+def test_several_instances_come_back_left_to_right_with_the_one_the_words_pick(
+    server: SimServer,
+) -> None:
     with VlmClient(_proxy_settings(server)) as client:
         result = client.locate(TWO_CHAIRS, "I want to sit")
+        right = client.locate(TWO_CHAIRS, "Take me to the chair on the right")
     assert result.target == "chair" and len(result.detections) == 2
     for got, expected in zip(_boxes(result), CHAIRS, strict=True):
         assert got == pytest.approx(_edges(expected), abs=1.0)
     assert result.reply.startswith("You can sit on the chair. Two chairs are in view")
+    assert result.selected is None and result.unmet is None  # nothing in the words picks one
+    assert right.selected == 1 and right.detections[1].bbox.x_min > 300
 
 
 def test_absent_target_is_not_visible(server: SimServer) -> None:

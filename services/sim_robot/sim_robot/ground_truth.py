@@ -27,6 +27,9 @@ class VisibleObject:
     bbox: BBox
     pixel_count: int
     distance_m: float
+    """Exact median depth: the simulator's truth, which the RGB image sent to a VLM lacks."""
+    colours: tuple[str, ...] = ()
+    """Names of the colours most of its pixels show, most first (``sim_robot.colours``)."""
 
 
 @dataclass(frozen=True)

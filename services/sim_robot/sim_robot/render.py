@@ -35,6 +35,7 @@ from typing import Protocol
 import numpy as np
 
 from shared.messages import BBox
+from sim_robot.colours import dominant_colours
 from sim_robot.ground_truth import GroundTruthFrame, VisibleObject, thumbnail
 from sim_robot.world import BoxPart, Ceiling, Colour, CylinderPart, SpherePart, Wall, World
 
@@ -623,7 +624,7 @@ class Renderer:
         rgb: np.ndarray = np.take(palette, view.sid, axis=0)  # 4× faster than palette[sid]
         instances: np.ndarray = np.take(instance_of, view.sid)
         depth = view.depth
-        visible = self._visible(view, instances, depth, labels)
+        visible = self._visible(view, instances, depth, labels, palette)
         true_depth = np.where(np.isfinite(depth), depth, np.float32(0.0))
         for array in (rgb, instances, depth, true_depth):
             array.flags.writeable = False  # shared by every frame of a still view
@@ -715,7 +716,12 @@ class Renderer:
             np.copyto(view.sid[v0:v1, u0:u1], patch_sid, where=inside)
 
     def _visible(
-        self, view: _View, instances: np.ndarray, depth: np.ndarray, labels: dict[int, str]
+        self,
+        view: _View,
+        instances: np.ndarray,
+        depth: np.ndarray,
+        labels: dict[int, str],
+        palette: np.ndarray,
     ) -> tuple[VisibleObject, ...]:
         out = []
         for instance, label in labels.items():
@@ -736,7 +742,13 @@ class Renderer:
                 y_max=float(v0 + rows[-1] + 1),
             )
             distance = float(np.median(depth[v0:v1, u0:u1][mask]))
-            out.append(VisibleObject(label, instance, bbox, count, distance))
+            # The colours as drawn (shaded), from the surfaces its pixels show.
+            shown = np.bincount(view.sid[v0:v1, u0:u1][mask])
+            surfaces = np.flatnonzero(shown)
+            colours = dominant_colours(
+                (tuple(int(c) for c in palette[sid]), int(shown[sid])) for sid in surfaces
+            )
+            out.append(VisibleObject(label, instance, bbox, count, distance, colours))
         return tuple(out)
 
     def _sensor_depth(self, z: np.ndarray) -> np.ndarray:

@@ -104,8 +104,12 @@ def histories() -> list[FrameHistory]:
         _frame(
             two_chairs,
             (
-                VisibleObject("chair", 1, BBox(x_min=400, y_min=220, x_max=480, y_max=380), 1, 5.0),
-                VisibleObject("chair", 2, BBox(x_min=50, y_min=200, x_max=150, y_max=400), 1, 3.0),
+                VisibleObject(
+                    "chair", 1, BBox(x_min=400, y_min=220, x_max=480, y_max=380), 80 * 160, 5.0
+                ),
+                VisibleObject(
+                    "chair", 2, BBox(x_min=50, y_min=200, x_max=150, y_max=400), 100 * 200, 3.0
+                ),
             ),
             3.0,
         )
@@ -195,7 +199,7 @@ def test_a_scaled_copy_gets_boxes_in_its_own_resized_pixels(client: TestClient) 
     assert np.allclose(back, (PERSON.x_min, PERSON.y_min, PERSON.x_max, PERSON.y_max), atol=2.0)
 
 
-def test_every_instance_of_the_target_is_listed_nearest_first(client: TestClient) -> None:
+def test_every_instance_of_the_target_is_listed_left_to_right(client: TestClient) -> None:
     chairs = np.full((HEIGHT, WIDTH, 3), 60, np.uint8)
     chairs[200:400, 50:150] = 240
     chairs[220:380, 400:480] = 240
@@ -219,6 +223,8 @@ def test_absent_object_is_not_found(client: TestClient, request_text: str) -> No
         "found": False,
         "reply": "I cannot see a microwave: it is not visible from here.",
         "objects": [],
+        "selected": None,
+        "unmet": None,
     }
 
 
@@ -374,7 +380,7 @@ def test_warm_up_embeds_every_label_a_request_is_matched_against(
     chooser.warm_up(["mailbox", "bus stop", " "])
     warmed = len(encoded)
     assert warmed == 1  # one batch: the built-in labels and the world's
-    chooser.choose("Go to the bus stop", [])
+    chooser.choose("Go to the bus stop", [], width=WIDTH)
     # The request's own text is all that is left to embed.
     assert encoded[warmed:] == [["Go to the bus stop"]]
     # A failing model is logged, not raised: requests try again.
@@ -404,7 +410,7 @@ def test_a_request_during_the_warm_up_waits_for_it_instead_of_embedding_again() 
     warm_up.start()
     with changed:
         assert changed.wait_for(lambda: len(encoded) == 1, timeout=10.0)
-    choice = chooser.choose("Go to the mailbox", [])
+    choice = chooser.choose("Go to the mailbox", [], width=WIDTH)
     warm_up.join(timeout=10.0)
     assert choice.target == "mailbox"
     assert len(encoded) == 2 and encoded[1] == ["Go to the mailbox"]
@@ -479,7 +485,7 @@ def test_every_convention_writes_its_key_and_frame(
     client, settings = _app(histories, chooser, convention=convention)
     answer = _post(client, "Reach the mailbox", model=settings.served_model)
     (obj,) = answer["objects"]
-    assert set(obj) == {convention.key, "label"}
+    assert set(obj) == {convention.key, "label", "description"}
     values = obj[convention.key]
     assert all(isinstance(v, int) for v in values) is convention.integral
     back = BoxFrame(convention, WIDTH, HEIGHT).to_source(values)
@@ -493,7 +499,9 @@ def test_gemini_answers_y_first_under_box_2d(
     client, _ = _app(histories, chooser, convention="gemini")
     answer = _post(client, "Reach the person", model="gemini-2.5-flash")
     # PERSON: x 101..181, y 150..421 -> ymin 150/480, xmin 101/640, ymax 421/480, xmax 181/640
-    assert answer["objects"] == [{"box_2d": [313, 158, 877, 283], "label": "person"}]
+    assert answer["objects"] == [
+        {"box_2d": [313, 158, 877, 283], "label": "person", "description": "person"}
+    ]
 
 
 def test_each_convention_is_served_as_its_model() -> None:
@@ -576,6 +584,8 @@ def test_miss_rate_answers_not_visible(
         "found": False,
         "reply": "I cannot see a person: it is not visible from here.",
         "objects": [],
+        "selected": None,
+        "unmet": None,
     }
 
     def run() -> list[bool]:
@@ -613,7 +623,7 @@ def test_replies_of_the_papers_experiment_2(
     assert _post(client, request_text)["reply"] == reply
 
 
-def test_replies_count_several_instances_and_name_the_nearest_side(client: TestClient) -> None:
+def test_replies_count_several_instances_and_tell_them_apart_by_side(client: TestClient) -> None:
     chairs = np.full((HEIGHT, WIDTH, 3), 60, np.uint8)
     chairs[200:400, 50:150] = 240
     chairs[220:380, 400:480] = 240
@@ -622,10 +632,14 @@ def test_replies_count_several_instances_and_name_the_nearest_side(client: TestC
         body = _body(_data_url(chairs), text)
         return str(_answer(client.post("/v1/chat/completions", json=body))["reply"])
 
-    nearest = "the nearest is on the left side of the image."
-    assert reply("I want to sit") == f"You can sit on the chair. Two chairs are in view; {nearest}"
-    assert reply("Reach the chair") == f"I have located two chairs; {nearest}"
-    assert reply("Find a chair") == f"I found two chairs; {nearest}"
+    # The image carries no depth: which one is nearest is not the VLM's to say.
+    both = "a chair on the left side of the image and a chair on the right side of the image."
+    assert reply("I want to sit") == f"You can sit on the chair. Two chairs are in view: {both}"
+    assert reply("Reach the chair") == f"I have located two chairs: {both}"
+    assert reply("Find a chair") == f"I found two chairs: {both}"
+    assert reply("Reach the chair on the right") == (
+        "I have located the chair on the right side of the image."
+    )
 
 
 def _seen(label: str, x_min: float, distance: float = 3.0) -> VisibleObject:
@@ -660,7 +674,8 @@ def _seen(label: str, x_min: float, distance: float = 3.0) -> VisibleObject:
         (
             "Take me to my dad",
             Choice("person", (_seen("person", 300), _seen("person", 10, 5.0)), 0.5),
-            "I found two people; the nearest is in the centre of the image.",
+            "I found two people: a person in the centre of the image and a person on the left "
+            "side of the image.",
         ),
         (
             "Tell me a joke",

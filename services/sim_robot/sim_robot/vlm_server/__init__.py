@@ -13,6 +13,8 @@ Rooms:
   * ``settings``: ``VlmServerSettings`` and the model each convention is served as;
   * ``wire``: the OpenAI and Ollama request bodies, their images and texts;
   * ``choice``: the target class a request means (``TargetChooser``);
+  * ``tasks``: locate, describe or choose, read from the instructions; what is seen;
+  * ``pick``: the instance the words pick by what the image shows;
   * ``replies``: the reply sentences;
   * ``noise``: the seeded misses and box jitter;
   * ``answers``: the answer JSON, boxes in the configured convention;

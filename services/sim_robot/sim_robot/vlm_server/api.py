@@ -21,11 +21,13 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from shared.boxes import QWEN_FACTOR, BoxFrame, smart_resize
 from sim_robot.embedder import get_embedder
 from sim_robot.ground_truth import FrameHistory, GroundTruthFrame, thumbnail
-from sim_robot.vlm_server.answers import answer_json
-from sim_robot.vlm_server.choice import Choice, TargetChooser
+from sim_robot.vlm_server.answers import answer_json, objects_json
+from sim_robot.vlm_server.choice import TargetChooser
 from sim_robot.vlm_server.noise import Imperfection
-from sim_robot.vlm_server.replies import compose_reply
+from sim_robot.vlm_server.pick import Pick, in_image_order
+from sim_robot.vlm_server.replies import compose_reply, describe_scene
 from sim_robot.vlm_server.settings import VlmServerSettings
+from sim_robot.vlm_server.tasks import Task, seen, split_options, task_of
 from sim_robot.vlm_server.wire import (
     ApiError,
     ChatCompletionRequest,
@@ -86,9 +88,11 @@ def _image_tokens(height: int, width: int, settings: VlmServerSettings) -> int:
 @dataclass(frozen=True)
 class _Answered:
     content: str
-    choice: Choice
     prompt_tokens: int
     completion_tokens: int
+
+
+_SYSTEM = ("system", "developer")
 
 
 def create_app(
@@ -124,9 +128,61 @@ def create_app(
     async def _api_error(request: Request, exc: ApiError) -> JSONResponse:
         return _error(request, exc.status, exc.code, exc.message)
 
-    def answer(rgb: np.ndarray, text: str, texts: Sequence[str], constrained: bool) -> _Answered:
-        """Answer ``text`` about ``rgb`` from ground truth; ``texts`` are all message texts."""
+    def answer(
+        task: Task, rgb: np.ndarray | None, text: str, texts: Sequence[str], constrained: bool
+    ) -> _Answered:
+        """Answer ``text`` (about ``rgb``, unless choosing) from ground truth; ``texts`` are
+        all message texts, counted as prompt tokens."""
         started = time.perf_counter()
+        prompt_tokens = 0
+        if task is Task.CHOOSE:
+            request, options = split_options(text)
+            index, score = chooser.choose_option(request, options)
+            reply = (
+                f"You mean the {options[index]}."
+                if index is not None
+                else "None of the objects listed fits your request."
+            )
+            result: dict[str, Any] = {"index": index, "reply": reply}
+            summary = f"option={index} score={score:.3f}"
+        else:
+            assert rgb is not None
+            frame, box_frame = frame_of(rgb)
+            prompt_tokens = _image_tokens(box_frame.height, box_frame.width, settings)
+            objects = seen(frame.visible, settings)
+            if task is Task.DESCRIBE:
+                result = {
+                    "reply": describe_scene(in_image_order(objects), frame.width),
+                    "objects": objects_json(
+                        in_image_order(objects), frame, box_frame, imperfection.offsets
+                    ),
+                }
+                summary = f"{len(objects)} objects"
+            else:
+                choice = chooser.choose(text, objects, width=frame.width)
+                if choice.found and imperfection.missed():
+                    choice = replace(choice, objects=(), pick=Pick(None))
+                reply = compose_reply(text, choice, frame.width)
+                result = answer_json(choice, reply, frame, box_frame, imperfection.offsets)
+                summary = (
+                    f"target={choice.target} found={choice.found} "
+                    f"selected={choice.pick.selected} score={choice.score:.3f}"
+                )
+        payload = json.dumps(result)
+        content = payload if constrained else f"```json\n{payload}\n```"
+        embedder = get_embedder()
+        prompt_tokens += sum(embedder.count_tokens(t) for t in texts)
+        log.info(
+            "%s %r -> %s in %.1f ms",
+            task.value,
+            text,
+            summary,
+            (time.perf_counter() - started) * 1000.0,
+        )
+        return _Answered(content, prompt_tokens, embedder.count_tokens(content))
+
+    def frame_of(rgb: np.ndarray) -> tuple[GroundTruthFrame, BoxFrame]:
+        """Find the frame ``rgb`` came from, and the box frame of ``rgb`` as received."""
         height, width = rgb.shape[:2]
         try:
             box_frame = BoxFrame(
@@ -146,25 +202,7 @@ def create_app(
                 "the image is not from a recent simulated frame; this server can only "
                 "answer about frames the simulator published",
             )
-        choice = chooser.choose(text, frame.visible)
-        if choice.found and imperfection.missed():
-            choice = replace(choice, objects=())
-        reply = compose_reply(text, choice, frame.width)
-        payload = json.dumps(answer_json(choice, reply, frame, box_frame, imperfection.offsets))
-        content = payload if constrained else f"```json\n{payload}\n```"
-        embedder = get_embedder()
-        prompt_tokens = _image_tokens(height, width, settings) + sum(
-            embedder.count_tokens(t) for t in texts
-        )
-        log.info(
-            "request %r -> target=%s found=%s score=%.3f in %.1f ms",
-            text,
-            choice.target,
-            choice.found,
-            choice.score,
-            (time.perf_counter() - started) * 1000.0,
-        )
-        return _Answered(content, choice, prompt_tokens, embedder.count_tokens(content))
+        return frame, box_frame
 
     def check_model(name: str, ollama: bool) -> None:
         if name != model:
@@ -213,15 +251,23 @@ def create_app(
         check_model(body.model, ollama=False)
         if body.stream:
             raise ApiError(400, "stream_unsupported", "streaming responses are not supported")
-        url, text = split_user_message(body)
-        rgb = decode_data_url(url, settings.max_image_bytes)
         texts = [
             m.content
             if isinstance(m.content, str)
             else " ".join(p.text for p in m.content or [] if isinstance(p, TextPart))
             for m in body.messages
         ]
-        answered = answer(rgb, text, texts, body.constrained)
+        system = "\n".join(
+            t for m, t in zip(body.messages, texts, strict=True) if m.role in _SYSTEM
+        )
+        task = task_of(system, body.answer_schema)
+        url, text = split_user_message(body, needs_image=task is not Task.CHOOSE)
+        rgb = (
+            decode_data_url(url, settings.max_image_bytes)
+            if url is not None and task is not Task.CHOOSE
+            else None
+        )
+        answered = answer(task, rgb, text, texts, body.constrained)
         return {
             "id": f"chatcmpl-{uuid.uuid4().hex}",
             "object": "chat.completion",
@@ -252,9 +298,15 @@ def create_app(
                 "stream_unsupported",
                 'streaming responses are not supported; send "stream": false',
             )
-        image, text = split_ollama_message(body)
-        rgb = decode_base64_image(image, settings.max_image_bytes)
-        answered = answer(rgb, text, [m.content for m in body.messages], bool(body.format))
+        system = "\n".join(m.content for m in body.messages if m.role in _SYSTEM)
+        task = task_of(system, body.format if isinstance(body.format, dict) else None)
+        image, text = split_ollama_message(body, needs_image=task is not Task.CHOOSE)
+        rgb = (
+            decode_base64_image(image, settings.max_image_bytes)
+            if image is not None and task is not Task.CHOOSE
+            else None
+        )
+        answered = answer(task, rgb, text, [m.content for m in body.messages], bool(body.format))
         total_ns = time.perf_counter_ns() - started
         return {
             "model": model,

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 from sim_robot.embedder import FloatArray, SentenceEmbedder
 from sim_robot.ground_truth import VisibleObject
+from sim_robot.vlm_server.pick import ADJECTIVES, Pick, in_image_order, pick
 from sim_robot.vlm_server.settings import VlmServerSettings
 
 log = logging.getLogger(__name__)
@@ -63,7 +64,10 @@ def _mentions(text: str, labels: Sequence[str]) -> tuple[set[str], dict[str, str
     residual = text
     for label in labels:
         pattern = _label_pattern(label)
-        spatial = re.compile(rf"\b({_SPATIAL})\s+(?:{_DETERMINER}\s+)?{pattern}", re.IGNORECASE)
+        spatial = re.compile(
+            rf"\b({_SPATIAL})\s+(?:{_DETERMINER}\s+)?(?:(?:{ADJECTIVES})\s+){{0,2}}{pattern}",
+            re.IGNORECASE,
+        )
         hit = spatial.search(residual)
         if hit is not None:
             landmarks[label] = hit.group(1).lower()
@@ -82,7 +86,7 @@ def _article(label: str) -> str:
 
 @dataclass(frozen=True)
 class Choice:
-    """The chosen target class (or none), its visible instances nearest first, and why."""
+    """The chosen target class (or none), its visible instances left to right, and why."""
 
     target: str | None
     objects: tuple[VisibleObject, ...]
@@ -91,6 +95,8 @@ class Choice:
     """The request names the target class (a direct request)."""
     landmark: tuple[str, str] | None = None
     """(label, preposition) of a visible reference object the request placed the target by."""
+    pick: Pick = Pick(None)
+    """The instance the words pick (an index into ``objects``) and an attribute none has."""
 
     @property
     def found(self) -> bool:
@@ -171,8 +177,9 @@ class TargetChooser:
         """Return the labels a request is matched against: the known ones, then ``visible``."""
         return list(dict.fromkeys([*self._builtin, *self._settings.descriptions, *visible]))
 
-    def choose(self, text: str, visible: Sequence[VisibleObject]) -> Choice:
-        """Pick the target class for ``text`` among the known and visible labels."""
+    def choose(self, text: str, visible: Sequence[VisibleObject], *, width: int) -> Choice:
+        """Pick the target class for ``text`` among the known and visible labels, and the
+        instance its words pick (``width``: of the frame, for "in the middle")."""
         visible_labels = list(dict.fromkeys(o.label for o in visible if o.label.strip()))
         labels = self._labels(visible_labels)
         named, landmarks, residual = _mentions(text, labels)
@@ -197,14 +204,49 @@ class TargetChooser:
                 best_label = label
         if best_label is None:
             return Choice(None, (), best_score)
-        instances = tuple(
-            sorted((o for o in visible if o.label == best_label), key=lambda o: o.distance_m)
-        )
+        instances = in_image_order([o for o in visible if o.label == best_label])
         visible_landmarks = [(lb, prep) for lb, prep in landmarks.items() if lb in visible_labels]
+        landmark = visible_landmarks[0] if visible_landmarks else None
+        reference = (
+            max((o for o in visible if o.label == landmark[0]), key=lambda o: o.pixel_count)
+            if landmark is not None
+            else None
+        )
         return Choice(
             best_label,
             instances,
             best_score,
             named=best_label in named,
-            landmark=visible_landmarks[0] if visible_landmarks else None,
+            landmark=landmark,
+            pick=pick(
+                residual if landmark is not None else text,
+                instances,
+                landmark=reference,
+                relation=landmark[1] if landmark is not None else "",
+                width=width,
+            ),
         )
+
+    def choose_option(self, text: str, options: Sequence[str]) -> tuple[int | None, float]:
+        """Return the option ``text`` refers to (None below the threshold) and its score.
+
+        An option is scored like a class: its own words and, when it names a known class,
+        that class's phrases; a request naming that class as a word gets the bonus.
+        """
+        query = self._embedder().encode([text])[0]
+        own = self._embedder().encode(list(options))
+        known = self._labels([])
+        embeddings = self.class_embeddings(known)
+        named, _, _ = _mentions(text, known)
+        scores = []
+        for k, option in enumerate(options):
+            classes = [lb for lb in known if re.search(_label_pattern(lb), option, re.I)]
+            score = float(own[k] @ query)
+            for label in classes:
+                score = max(score, float((embeddings[label] @ query).max()))
+            if named & set(classes):
+                score += self._settings.word_match_bonus
+            scores.append(score)
+        best = max(range(len(options)), key=lambda k: scores[k])
+        score = scores[best]
+        return (best if score >= self._settings.match_threshold else None), score

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from shared.messages import BBox
+from sim_robot.ground_truth import VisibleObject
 from sim_robot.vlm_server.choice import Choice, _article, _spoken
+from sim_robot.vlm_server.pick import describe, plural
 
 
 @dataclass(frozen=True)
@@ -50,15 +53,7 @@ PURPOSES: dict[str, Purpose] = {
     "door": Purpose("You can leave the room through the door."),
 }
 _FIND = re.compile(r"\b(?:find|look for|looking for|search for|spot)\b", re.IGNORECASE)
-_PLURALS = {"person": "people"}
 _NUMBERS = ("no", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten")
-
-
-def _plural(label: str) -> str:
-    spoken = _spoken(label)
-    if spoken in _PLURALS:
-        return _PLURALS[spoken]
-    return spoken + ("es" if spoken.endswith(("s", "x", "z", "ch", "sh")) else "s")
 
 
 def _count(n: int) -> str:
@@ -87,28 +82,71 @@ def _purpose_reply(label: str, text: str) -> str | None:
 
 
 def compose_reply(text: str, choice: Choice, width: int) -> str:
-    """Write the reply sentence the way the paper's VLM did, always naming the target."""
+    """Write the reply sentence the way the paper's VLM did, always naming the target.
+
+    Several instances are told apart by what the image shows (colour and side), never by
+    distance: the one the words pick, or all of them when the words pick none.
+    """
     if choice.target is None:
         return "I could not find anything in view that matches your request."
     spoken = _spoken(choice.target)
     if not choice.objects:
         return f"I cannot see {_article(choice.target)} {spoken}: it is not visible from here."
+    if choice.pick.unmet is not None:
+        unmet = choice.pick.unmet
+        return f"{unmet[:1].upper()}{unmet[1:]}."
     count = len(choice.objects)
-    side = image_side(choice.objects[0].bbox, width)
-    several = f"{_count(count).capitalize()} {_plural(choice.target)} are in view"
+    verb = "found" if _FIND.search(text) else "have located"
+    purpose = None if choice.named else _purpose_reply(choice.target, text)
+    if count == 1:
+        return _one(text, choice, verb, purpose, width)
+    selected = choice.pick.selected
+    if selected is not None:
+        obj = choice.objects[selected]
+        chosen = f"the {describe(obj)} {image_side(obj.bbox, width)}"
+        if choice.landmark is not None:
+            label, preposition = choice.landmark
+            return f"I found the {spoken} {preposition} the {_spoken(label)}: {chosen}."
+        if choice.named:
+            return f"I {verb} {chosen}."
+        if purpose is not None:
+            return f"{purpose} Of the {_count(count)} {plural(choice.target)} in view, {chosen}."
+        return f"I found {chosen}."
+    listing = _listing(choice.objects, width)
+    several = f"{_count(count)} {plural(choice.target)}"
+    if choice.named:
+        return f"I {verb} {several}: {listing}."
+    if purpose is not None:
+        return f"{purpose} {several.capitalize()} are in view: {listing}."
+    return f"I found {several}: {listing}."
+
+
+def _one(text: str, choice: Choice, verb: str, purpose: str | None, width: int) -> str:
+    """The reply for a single visible instance (the paper's table)."""
+    assert choice.target is not None
+    spoken = _spoken(choice.target)
     if choice.landmark is not None:
         label, preposition = choice.landmark
-        reply = f"I found the {spoken} {preposition} the {_spoken(label)}."
-        return reply if count == 1 else f"{reply} {several}; the nearest is {side}."
+        return f"I found the {spoken} {preposition} the {_spoken(label)}."
     if choice.named:
-        verb = "found" if _FIND.search(text) else "have located"
-        if count == 1:
-            thing = f"{_article(choice.target)} {spoken}" if verb == "found" else f"the {spoken}"
-            return f"I {verb} {thing}."
-        return f"I {verb} {_count(count)} {_plural(choice.target)}; the nearest is {side}."
-    purpose = _purpose_reply(choice.target, text)
+        thing = f"{_article(choice.target)} {spoken}" if verb == "found" else f"the {spoken}"
+        return f"I {verb} {thing}."
     if purpose is not None:
-        return purpose if count == 1 else f"{purpose} {several}; the nearest is {side}."
-    if count == 1:
-        return f"I found {_article(choice.target)} {spoken} {side}."
-    return f"I found {_count(count)} {_plural(choice.target)}; the nearest is {side}."
+        return purpose
+    return (
+        f"I found {_article(choice.target)} {spoken} {image_side(choice.objects[0].bbox, width)}."
+    )
+
+
+def _listing(objects: Sequence[VisibleObject], width: int) -> str:
+    """Name each instance by its looks and side: "a red chair on the left … and a green …"."""
+    parts = [f"{_article(describe(o))} {describe(o)} {image_side(o.bbox, width)}" for o in objects]
+    return parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + f" and {parts[-1]}"
+
+
+def describe_scene(objects: Sequence[VisibleObject], width: int) -> str:
+    """Say in a sentence or two what is in view (the most prominent four at most)."""
+    if not objects:
+        return "I cannot see anything in particular from here, only walls and floor."
+    prominent = sorted(objects, key=lambda o: -o.pixel_count)[:4]
+    return f"I can see {_listing([o for o in objects if o in prominent], width)}."

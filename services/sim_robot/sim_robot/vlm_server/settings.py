@@ -41,6 +41,10 @@ class VlmServerSettings(BaseModel):
     match_threshold: float = 0.38
     word_match_bonus: float = 0.25
     max_image_bytes: int = Field(default=20_000_000, ge=1)
+    min_visible_pixels: int = Field(default=150, ge=1)
+    """An object covering fewer pixels of the frame is not seen (a real model misses it too)."""
+    min_visible_side_px: float = Field(default=6.0, ge=1.0)
+    """Nor is one whose box is narrower or shorter than this (pixels of the frame)."""
 
     @field_validator("descriptions")
     @classmethod

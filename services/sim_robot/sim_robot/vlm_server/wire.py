@@ -71,6 +71,21 @@ class ChatCompletionRequest(_Open):
     seed: int | None = None
 
     @property
+    def answer_schema(self) -> dict[str, Any] | None:
+        """Return the answer's JSON schema, in whichever server's field it came."""
+        extra = self.model_extra or {}
+        structured = extra.get("structured_outputs")
+        candidates = [
+            structured.get("json") if isinstance(structured, dict) else None,
+            extra.get("guided_json"),
+        ]
+        if self.response_format is not None:
+            schema = self.response_format.json_schema
+            candidates.append(schema.get("schema") if isinstance(schema, dict) else None)
+            candidates.append((self.response_format.model_extra or {}).get("schema"))
+        return next((c for c in candidates if isinstance(c, dict)), None)
+
+    @property
     def constrained(self) -> bool:
         """Return whether the request holds the answer to JSON (any server's field for it)."""
         extra = self.model_extra or {}
@@ -141,8 +156,11 @@ def decode_base64_image(data: str, max_bytes: int) -> np.ndarray:
     return rgb
 
 
-def split_user_message(request: ChatCompletionRequest) -> tuple[str, str]:
-    """Return (image URL, request text) from the last user message."""
+def split_user_message(
+    request: ChatCompletionRequest, *, needs_image: bool = True
+) -> tuple[str | None, str]:
+    """Return (image URL, request text) from the last user message (no image: None, unless
+    ``needs_image``, which makes it an error)."""
     user = next((m for m in reversed(request.messages) if m.role == "user"), None)
     if user is None:
         raise ApiError(400, "missing_user_message", "messages contain no user message")
@@ -156,24 +174,29 @@ def split_user_message(request: ChatCompletionRequest) -> tuple[str, str]:
     )
     images = [p.image_url.url for p in parts if isinstance(p, ImagePart)]
     texts = [p.text for p in parts if isinstance(p, TextPart)]
-    if not images:
+    if not images and needs_image:
         raise ApiError(400, "missing_image", "the last user message has no image_url part")
-    if len(images) > 1:
-        raise ApiError(400, "too_many_images", f"expected one image, got {len(images)}")
-    return images[0], _request_text(texts)
+    return _one_image(images), _request_text(texts)
 
 
-def split_ollama_message(request: OllamaChatRequest) -> tuple[str, str]:
-    """Return (base64 image, request text) from the last user message of an Ollama chat."""
+def split_ollama_message(
+    request: OllamaChatRequest, *, needs_image: bool = True
+) -> tuple[str | None, str]:
+    """Return (base64 image, request text) from the last user message of an Ollama chat
+    (no image: as for :func:`split_user_message`)."""
     user = next((m for m in reversed(request.messages) if m.role == "user"), None)
     if user is None:
         raise ApiError(400, "missing_user_message", "messages contain no user message")
     images = user.images or []
-    if not images:
+    if not images and needs_image:
         raise ApiError(400, "missing_image", "the last user message has no images entry")
+    return _one_image(images), _request_text([user.content])
+
+
+def _one_image(images: Sequence[str]) -> str | None:
     if len(images) > 1:
         raise ApiError(400, "too_many_images", f"expected one image, got {len(images)}")
-    return images[0], _request_text([user.content])
+    return images[0] if images else None
 
 
 def _request_text(texts: Sequence[str]) -> str:
