@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -121,7 +122,9 @@ def test_behind_it_turns_and_finds_then_goes_where_it_remembers(stack: Stack) ->
     with httpx.Client(base_url=stack.config.gateway_url, timeout=10) as client:
         sent = client.post("/api/v1/robots/bot1/requests", json={"text": "where are you?"})
     assert sent.status_code == 202 and sent.json()["intent"] == "where", sent.text
-    assert "Near me: the mailbox" in sent.json()["reply"], sent.json()["reply"]
+    # The green chair beside the mailbox is remembered too (the VLM describes all it sees).
+    near = re.search(r"Near me: .*\bthe mailbox (\d+(?:\.\d+)?) m away", sent.json()["reply"])
+    assert near is not None and float(near.group(1)) < 1.5, sent.json()["reply"]
 
 
 def test_a_full_turn_without_it_says_it_found_none(stack: Stack) -> None:
