@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import logging
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -76,6 +77,12 @@ def thumbnail(codec: RosCodec, view: Capture, detection: Detection) -> str | Non
     return base64.b64encode(bytes(jpeg)).decode()
 
 
+def _seen_at(link: RobotLink, view: Capture) -> float:
+    """When ``view``'s frame came, in wall-clock seconds (its stamp is the robot's clock,
+    simulated time on the simulator)."""
+    return time.time() - max(0.0, link.frames.clock() - view.pair.received)
+
+
 class MemoryKeeper:
     """The coordinator's object memory: kept, asked, looked after."""
 
@@ -125,7 +132,7 @@ class MemoryKeeper:
             detection.label,
             estimate.target,
             description=detection.description,
-            seen_at=view.pair.stamp,
+            seen_at=_seen_at(link, view),
             thumbnail_jpeg=thumbnail(self._codecs[link.name], view, detection),
         )
         self._keep([kept], dropped)
@@ -139,7 +146,7 @@ class MemoryKeeper:
             view.camera_to_map,
             view.intrinsics,
             max_range_m=self._settings.memory_view_range_m,
-            before=view.pair.stamp,
+            before=_seen_at(link, view),
         )
         if gone:
             log.info("%s: forgot %d %s no longer where they were seen", link.name, len(gone), label)
