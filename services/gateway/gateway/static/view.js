@@ -39,6 +39,7 @@ const CameraMap = (() => {
     scene: null,
     requests: new Map(), // robot -> its latest request, as its events tell it
     unit: 0.05, // metres per CSS pixel on the map as drawn: markers keep a readable size
+    boxesDrawn: "", // what the camera's boxes show now
   };
 
   function svg(tag, attrs, parent) {
@@ -116,13 +117,19 @@ const CameraMap = (() => {
   }
 
   function drawBoxes() {
-    ui.boxes.replaceChildren();
     const req = st.requests.get(st.robot);
-    if (!st.source || !req || !req.detection) return;
+    const moved = Boolean(req) && req.stage === "navigating";
+    // Once the request has ended the frame it was asked on is long gone: no box.
+    const shown = Boolean(req) && Boolean(req.detection) && !TERMINAL_STAGES.has(req.stage);
+    // Drawn again only when something it shows changed, not on every frame.
+    const drawn = JSON.stringify([shown && req.id, shown && req.detection, moved, st.source, ui.boxes.clientWidth]);
+    if (drawn === st.boxesDrawn) return;
+    st.boxesDrawn = drawn;
+    ui.boxes.replaceChildren();
+    if (!st.source || !shown) return;
     ui.boxes.setAttribute("viewBox", `0 0 ${st.source.width} ${st.source.height}`);
     // The box is where the object was in the frame the request was asked on: once the robot
     // moves it is drawn dashed, as what was seen then.
-    const moved = req.stage === "navigating" || TERMINAL_STAGES.has(req.stage);
     const { bbox, label } = req.detection;
     const group = svg("g", { class: moved ? "camera-box seen" : "camera-box" }, ui.boxes);
     svg(
@@ -370,6 +377,7 @@ const CameraMap = (() => {
     ui.image.removeAttribute("src");
     ui.frame.classList.remove("has-frame");
     ui.boxes.replaceChildren();
+    st.boxesDrawn = "";
     ui.map.replaceChildren();
     ui.root.hidden = !robot;
     if (!robot) return;
