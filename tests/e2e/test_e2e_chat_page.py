@@ -4,8 +4,11 @@ At desktop width a person sends bot1 a request and sees it drive, reloads the pa
 and still sees the drive with its Cancel, switches the picker to bot2 and sends it a request,
 switches back and cancels bot1's request from bot1's card — bot1 stops, bot2 drives on and
 arrives — and after another reload both outcomes are still there. At phone width the page
-shows that history, and a request drives to its arrival. Screenshots go to
-``test-artifacts/screenshots/`` (look at them).
+shows that history, and a request drives to its arrival. At both widths, while a robot drives,
+the page shows its camera frame with the detected box and label, and its map with the robot,
+the other robot, the target, the goal and Nav2's planned path (and at phone width the path
+driven, after arrival); for those looks bot1 is put back at its start first.
+Screenshots go to ``test-artifacts/screenshots/`` (look at them).
 """
 
 from __future__ import annotations
@@ -19,7 +22,11 @@ from typing import Any
 
 import pytest
 
+from shared import access, keys
+from shared.bus import query_model
+from shared.messages import Pose2D, SimSetPose, encode
 from shared.stack import Stack, StackConfig, free_port
+from shared.zenoh_bus import ZenohBus, open_session
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(420)]
 
@@ -76,6 +83,42 @@ def history(stack: Stack, robot: str) -> list[dict[str, Any]]:
     with urllib.request.urlopen(url, timeout=10) as response:
         records: list[dict[str, Any]] = json.load(response)["records"]
     return records
+
+
+def put_back(stack: Stack, robot: str) -> None:
+    """Place ``robot`` at the world's start, 5 m from the mailbox (the simulator's queryable):
+    a drive long enough to look at."""
+    with open_session(stack.session_settings(access.TOOLS)) as session:
+        bus = ZenohBus(session)
+        query_model(
+            bus,
+            keys.sim_pose(robot),
+            Pose2D,
+            encode(SimSetPose(pose=Pose2D(x=0.07, y=-0.05))),
+            timeout=10.0,
+            service="sim_robot",
+        )
+        bus.close()
+
+
+def sees_the_robot(page: Any, label: str) -> None:
+    """Check the camera frame with the detected box and label, and the map with the robot, the
+    other robot, the target and the goal, as a person would see them."""
+    from playwright.sync_api import expect
+
+    frame = page.locator("#camera-frame")
+    expect(frame).to_have_class("camera-frame has-frame", timeout=15_000)
+    assert page.locator("#camera-image").evaluate("img => img.complete && img.naturalWidth") > 0
+    box = frame.locator(".camera-box")
+    expect(box).to_be_visible(timeout=15_000)
+    expect(box.locator("text")).to_contain_text(label)
+    width, height = box.locator("rect").first.evaluate(
+        "r => [r.getBoundingClientRect().width, r.getBoundingClientRect().height]"
+    )
+    assert width > 4 and height > 4, (width, height)
+    the_map = page.locator("#map")
+    for mark in ("map-grid", "map-robot", "map-other", "map-target", "map-goal"):
+        expect(the_map.locator(f".{mark}")).to_be_visible(timeout=15_000)
 
 
 def test_desktop_follow_reload_switch_and_cancel_the_right_robot(
@@ -146,6 +189,7 @@ def test_phone_width_shows_the_history_and_a_drive_to_the_end(
 ) -> None:
     from playwright.sync_api import expect
 
+    put_back(stack, "bot1")
     page = browser.new_page(viewport=PHONE, is_mobile=True, has_touch=True)
     page.goto(stack.config.gateway_url + "/")
     expect(page.locator("#connection")).to_have_class("pill pill-on", timeout=15_000)
@@ -156,9 +200,36 @@ def test_phone_width_shows_the_history_and_a_drive_to_the_end(
     page.locator("#send").tap()
     card = bot1.locator("li.robot").last
     expect(card.locator(".status-text")).to_contain_text("m to go", timeout=60_000)
+    sees_the_robot(page, "mailbox")
+    # Nav2's global path, while it drives.
+    expect(page.locator("#map .map-plan")).to_be_visible(timeout=15_000)
     page.screenshot(path=str(screenshots / "1-phone-driving.png"))
     expect(card.locator(".result")).to_have_class("result succeeded", timeout=150_000)
+    # The path it drove stays on the map.
+    expect(page.locator("#map .map-trail")).to_be_visible(timeout=5_000)
     # Nothing wider than the phone: no sideways scrolling.
     assert page.evaluate("document.documentElement.scrollWidth") <= PHONE["width"]
     page.screenshot(path=str(screenshots / "2-phone-arrived.png"))
+    page.close()
+
+
+def test_desktop_shows_the_camera_box_and_the_map_while_driving(
+    stack: Stack, browser: Any, screenshots: Path
+) -> None:
+    from playwright.sync_api import expect
+
+    put_back(stack, "bot1")
+    page = browser.new_page(viewport=DESKTOP)
+    page.goto(stack.config.gateway_url + "/")
+    expect(page.locator("#connection")).to_have_class("pill pill-on", timeout=15_000)
+    bot1 = page.locator('ol[data-robot="bot1"]')
+    page.locator("#text").fill("Reach the mailbox")
+    page.locator("#text").press("Enter")
+    card = bot1.locator("li.robot").last
+    expect(card.locator(".status-text")).to_contain_text("m to go", timeout=60_000)
+    sees_the_robot(page, "mailbox")
+    expect(page.locator("#map .map-plan")).to_be_visible(timeout=15_000)
+    page.screenshot(path=str(screenshots / "desktop-driving.png"))
+    card.locator("button.danger").click()
+    expect(card.locator(".result")).to_contain_text("Canceled", timeout=30_000)
     page.close()
