@@ -398,7 +398,8 @@ def _view_routes(views: RobotViews) -> APIRouter:
 
     @view.get("/robots/{robot}/scene", responses=_responses(404, 422))
     async def scene(robot: RobotName) -> SceneView:
-        """Return the robot's pose, the other robots on its map and its latest planned path."""
+        """Return the robot's pose, the other robots on its map, its latest planned path and the
+        objects the coordinator remembers there."""
         return await views.scene(robot)
 
     return view

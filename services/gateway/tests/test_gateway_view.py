@@ -19,9 +19,10 @@ from PIL import Image
 
 from gateway.config import GatewaySettings
 from gateway.view import downscale, thin_path
+from shared import keys
 from shared.access import robot_keys
-from shared.bus import Closeable, InMemoryBus, Query, Sample
-from shared.messages import Pose2D
+from shared.bus import Closeable, InMemoryBus, Query, Sample, reply_model
+from shared.messages import MemoryQuery, MemorySnapshot, Point3, Pose2D, RememberedObject, decode
 from shared.ros import OCCUPANCY_GRID, RosCodec, path_message, rgb_image, seconds_to_stamp
 from shared.settings import RobotConfig
 
@@ -89,12 +90,24 @@ class RobotSide:
         self.plan = codec.encode(path_message(codec, points, seconds_to_stamp(1.0), "map"))
         self.camera_on = threading.Event()
         self._stop = threading.Event()
-        self._handle = bus.serve(BOT1.map, self._on_map)
+        self._handles = [bus.serve(BOT1.map, self._on_map), bus.serve(keys.memory(), self._memory)]
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _on_map(self, query: Query) -> None:
         query.reply(self.map)
+
+    def _memory(self, query: Query) -> None:
+        # The coordinator's object memory (its queryable), one object seen by bot1.
+        assert decode(MemoryQuery, query.payload).robot == "bot1"
+        seen = RememberedObject(
+            object_id="o1",
+            label="mailbox",
+            position=Point3(x=5.0, y=-1.0),
+            robot="bot1",
+            seen_at=1.0,
+        )
+        reply_model(query, MemorySnapshot(objects=[seen]))
 
     def _run(self) -> None:
         while not self._stop.wait(0.05):
@@ -105,7 +118,8 @@ class RobotSide:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(5)
-        self._handle.close()
+        for handle in self._handles:
+            handle.close()
 
 
 @pytest.fixture
@@ -130,7 +144,7 @@ def view_client(
     settings = GatewaySettings(
         query_timeout_s=2.0,
         robots=[RobotConfig(name="bot1"), RobotConfig(name="bot2")],
-        view_idle_s=0.4,
+        view_idle_s=1.0,
     )
     return make_client(settings)
 
@@ -175,7 +189,7 @@ def test_nobody_watching_drops_the_subscriptions(
     assert view_client.get("/api/v1/robots/bot1/scene").status_code == 200
     assert {BOT1.color, BOT1.plan} <= set(bus.live)
     deadline = threading.Event()
-    for _ in range(50):  # view_idle_s is 0.4 s: gone within a few tenths
+    for _ in range(200):  # view_idle_s is 1 s: gone within 1.5 s (the reaper looks every 0.5 s)
         if not bus.live:
             break
         # The reaper runs on the app's event loop: a request keeps the loop turning.
@@ -244,7 +258,7 @@ def test_the_scene_has_the_pose_the_others_and_the_thinned_plan(
     assert 2 <= len(plan["points"]) <= 200
     assert plan["points"][0] == [0.0, 0.0]
     assert plan["points"][-1] == pytest.approx([99.9, 0.0])
-    assert scene["objects"] == []
+    assert scene["objects"] == [{"label": "mailbox", "x": 5.0, "y": -1.0, "description": None}]
 
 
 def test_downscale_and_thinning_keep_the_ends() -> None:

@@ -33,6 +33,9 @@ from shared.messages import (
     ErrorCode,
     ErrorInfo,
     HistoryQuery,
+    MemoryQuery,
+    MemorySnapshot,
+    RememberedObject,
     RequestEvent,
     RequestPage,
     RequestRecord,
@@ -234,6 +237,12 @@ class CoordinatorClient:
                 ),
             )
         return _first(replies, RequestPage)
+
+    async def remembered(self, robot: str) -> list[RememberedObject]:
+        """Return the objects the coordinator remembers for the robot's site (none if no
+        coordinator answers)."""
+        replies, _ = await self._query(keys.memory(), encode(MemoryQuery(robot=robot)))
+        return _first(replies, MemorySnapshot).objects if replies else []
 
     async def cancel(self, robot: str, request_id: str) -> CancelReply:
         """Ask the coordinator to cancel one request."""

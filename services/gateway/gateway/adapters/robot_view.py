@@ -23,6 +23,7 @@ from gateway.view import (
     MapView,
     OtherRobot,
     PathView,
+    SceneObject,
     SceneView,
     camera_jpeg,
     colour_pixels,
@@ -41,6 +42,9 @@ log = logging.getLogger(__name__)
 
 FIRST_FRAME_WAIT_S = 2.0
 """How long a request that starts the camera subscription waits for its first frame."""
+MEMORY_PERIOD_S = 5.0
+"""The remembered objects are asked of the coordinator at most this often per robot (their
+answer carries thumbnails; a page asks for the scene twice a second)."""
 
 
 class Watched:
@@ -157,6 +161,7 @@ class RobotViews:
         self._plan_max_age_s = plan_max_age_s
         self._query_timeout_s = query_timeout_s
         self._reaper: asyncio.TimerHandle | None = None
+        self._remembered: dict[str, tuple[float, list[SceneObject]]] = {}
 
     def feeds(self, robot: str) -> RobotFeeds:
         """Return a configured robot's feeds (404 ``unknown_robot`` otherwise)."""
@@ -290,7 +295,32 @@ class RobotViews:
             for s in statuses
             if s.robot != robot and s.pose is not None and s.pose.frame_id == frame_id
         ]
-        return SceneView(robot=robot, pose=pose, others=others, plan=plan)
+        return SceneView(
+            robot=robot,
+            pose=pose,
+            others=others,
+            plan=plan,
+            objects=await self._objects(robot),
+        )
+
+    async def _objects(self, robot: str) -> list[SceneObject]:
+        """Return the objects remembered on the robot's map, asked at most every few seconds."""
+        asked = self._remembered.get(robot)
+        now = time.monotonic()
+        if asked is not None and now - asked[0] < MEMORY_PERIOD_S:
+            return asked[1]
+        try:
+            remembered = await self._coordinator.remembered(robot)
+        except ApiError as exc:
+            log.info("scene of %s without remembered objects: %s", robot, exc.info.message)
+            remembered = []
+        # The coordinator answers with the objects of the robot's site (its map).
+        objects = [
+            SceneObject(label=o.label, x=o.position.x, y=o.position.y, description=o.description)
+            for o in remembered
+        ]
+        self._remembered[robot] = (now, objects)
+        return objects
 
     # ------------------------------------------------------------ idle subscriptions
 
