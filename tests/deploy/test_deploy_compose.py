@@ -42,8 +42,8 @@ SECRETS = {"LANGNAV_GATEWAY_API_KEY": "gateway-key", "LANGNAV_VLM_API_KEY": "vlm
 OPTIONAL_SECRETS = {"LANGNAV_GATEWAY_API_KEYS"}
 """Secret settings that may stay unset: more keys beside a required one (passed through)."""
 NON_PYTHON = {"router", "bridge"}
-NOT_DEPLOYED = {"evaluator"}
-"""Workspace packages that are tools, not services (the evaluation harness)."""
+NOT_DEPLOYED = {"evaluator", "cli"}
+"""Workspace packages that are tools, not services (the evaluation harness, the langnav command)."""
 
 _ASSIGNMENT = re.compile(
     r"^(?P<mark>#\s*(?P<eg>e\.g\.\s+)?)?(?P<name>[A-Z][A-Z0-9_]*)=(?P<value>.*)$"
