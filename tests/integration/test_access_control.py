@@ -425,18 +425,21 @@ def test_the_bridges_routes_are_seen_by_the_tools_only(deployment: Deployment) -
 
 
 @pytest.mark.parametrize("identity", [access.CLIENT, access.GATEWAY, access.TOOLS, access.VLM])
-def test_other_apps_see_no_camera_and_no_router_internals(
+def test_other_apps_see_no_camera_but_the_pages_colour_and_no_router_internals(
     deployment: Deployment, identity: str
 ) -> None:
-    # The camera images are an asset: the coordinator hears them, nobody else.
+    # The camera images are an asset: the coordinator hears them, and the gateway the colour
+    # topic the chat page shows (never the depth); nobody else.
     for key in BOT1.images:
-        assert not overheard(
+        shown = identity == access.GATEWAY and key == BOT1.color
+        heard = overheard(
             deployment,
             listener=identity,
             publisher=access.SIMULATOR,
             witness=access.COORDINATOR,
             key=key,
         )
+        assert heard == shown, f"{identity} {'does not hear' if shown else 'hears'} {key}"
     # Nor the router's admin space (its sessions and configuration); a session answers for
     # its own admin space itself.
     bus = deployment.bus(identity)
