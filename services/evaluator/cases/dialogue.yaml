@@ -25,9 +25,10 @@ cases:
     target_radius_m: 0.225
     standoff_m: 0.3
   - id: chair-then-mailbox-mid-route
-    prompt: "go to the green chair"
+    prompt: "go to the chair"
     start: {x: 0.0, y: 0.0}
     then:
+      - {when: asking, say: "the right one"}
       - {when: navigating, after_m: 0.5, say: "take me to the mailbox instead"}
     target: mailbox
     ground_truth: {x: 4.8, y: -2.0}
