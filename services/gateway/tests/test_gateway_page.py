@@ -194,8 +194,10 @@ def test_the_page_follows_the_robot_and_each_card_its_own_robot(
             page.locator("#robot").select_option("bot1")
             expect(drive.locator(".status-text")).to_have_text("1.0 m to go · about 4 s")
             # Its Cancel stops bot1's request, not bot2's.
+            expect(page.locator('#robot option[value="bot1"]')).to_have_text("bot1 (busy)")
             drive.locator("button.danger").click()
             expect(drive.locator(".result")).to_have_text("Canceled")
+            expect(page.locator('#robot option[value="bot1"]')).to_have_text("bot1")
             assert not coordinator.requests["drive-2"].active
             assert coordinator.requests[bot2_id].active
 

@@ -24,6 +24,7 @@ const state = {
   apiKey: sessionStorage.getItem(KEY_STORAGE) || "",
   robot: "",
   views: new Map(), // robot -> RobotView
+  noCamera: new Set(), // robots whose status said "no camera frames" at the last listing
   nextRef: 1,
 };
 
@@ -35,6 +36,13 @@ function setConnection(text, kind) {
   ui.connection.textContent = text;
   ui.connection.className = `pill pill-${kind}`;
   ui.send.disabled = kind !== "on";
+}
+
+function robotLabel(robot, noCamera, busy) {
+  const flags = [];
+  if (noCamera) flags.push("no camera");
+  if (busy) flags.push("busy");
+  return flags.length ? `${robot} (${flags.join(", ")})` : robot;
 }
 
 function authHeaders() {
@@ -55,6 +63,11 @@ const page = {
   onNeedKey: askForKey,
   onConnection(view) {
     if (view.robot === state.robot) setConnection(view.connection.text, view.connection.kind);
+  },
+  // The picker says "busy" while the robot's view follows a request not ended yet.
+  onBusy(view, busy) {
+    const option = [...ui.robot.options].find((o) => o.value === view.robot);
+    if (option) option.textContent = robotLabel(view.robot, state.noCamera.has(view.robot), busy);
   },
 };
 
@@ -106,10 +119,9 @@ async function loadRobots() {
   ui.keyForm.hidden = true;
   ui.robot.replaceChildren();
   for (const robot of body) {
-    const flags = [];
-    if (!robot.frames_ok) flags.push("no camera");
-    if (robot.active_request) flags.push("busy");
-    const label = flags.length ? `${robot.robot} (${flags.join(", ")})` : robot.robot;
+    if (robot.frames_ok) state.noCamera.delete(robot.robot);
+    else state.noCamera.add(robot.robot);
+    const label = robotLabel(robot.robot, !robot.frames_ok, Boolean(robot.active_request));
     const option = el("option", null, label);
     option.value = robot.robot;
     ui.robot.append(option);

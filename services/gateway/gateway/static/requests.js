@@ -323,7 +323,8 @@ class RequestCard {
 // ---------------------------------------------------------------- one robot's conversation
 
 class RobotView {
-  // `page`: {main, apiKey(), onConnection(view), onNeedKey(), authHeaders()} from app.js.
+  // `page`: {main, apiKey(), authHeaders(), onConnection(view), onBusy(view, busy), onNeedKey()}
+  // from app.js.
   constructor(robot, page) {
     this.robot = robot;
     this.page = page;
@@ -514,6 +515,15 @@ class RobotView {
   }
 
   onFrame(frame) {
+    this.handle(frame);
+    const busy = [...this.byId.values()].some((card) => !card.done);
+    if (busy !== this.busy) {
+      this.busy = busy;
+      this.page.onBusy(this, busy);
+    }
+  }
+
+  handle(frame) {
     switch (frame.type) {
       case "accepted": {
         const card = this.byRef.get(frame.ref);
