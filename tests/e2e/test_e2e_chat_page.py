@@ -1,13 +1,13 @@
 """The chat page in headless Chromium, against the whole system on the simulator, two robots.
 
-At desktop width a person sends bot1 a request and sees it drive, reloads the page mid-drive
-and still sees the drive with its Cancel, switches the picker to bot2 and sends it a request,
-switches back and cancels bot1's request from bot1's card — bot1 stops, bot2 drives on and
-arrives — and after another reload both outcomes are still there. At phone width the page
-shows that history, and a request drives to its arrival. At both widths, while a robot drives,
-the page shows its camera frame with the detected box and label, and its map with the robot,
-the other robot, the target, the goal and Nav2's planned path (and at phone width the path
-driven, after arrival); for those looks bot1 is put back at its start first.
+At desktop width a person sends bot2 a request, then bot1 one and sees it drive, reloads the
+page mid-drive and still sees the drive with its Cancel, looks at bot2 driving, switches back
+and cancels bot1's request from bot1's card — bot1 stops, bot2 drives on and arrives — and
+after another reload both outcomes are still there. At phone width the page shows that
+history, and a request drives to its arrival. At both widths, while a robot drives, the page
+shows its camera frame with the detected box and label, and its map with the robot, the other
+robot, the target, the goal and Nav2's planned path (and at phone width the path driven, after
+arrival); for those looks bot1 is put back at its start first.
 Screenshots go to ``test-artifacts/screenshots/`` (look at them).
 """
 
@@ -58,8 +58,8 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
             vlm_server_port=free_port(),
             log_dir=log_dir,
             robots=ROBOTS,  # the launcher starts them side by side
-            # Slow enough that a reload and two switches fit in bot1's drive.
-            env={"LANGNAV_SIM_SPEED": "1.5"},
+            # Slow enough that a reload and two switches fit in bot1's drive (~20 s).
+            env={"LANGNAV_SIM_SPEED": "1"},
         )
     )
     stack.start(timeout=120)
@@ -133,6 +133,17 @@ def test_desktop_follow_reload_switch_and_cancel_the_right_robot(
     bot1 = page.locator('ol[data-robot="bot1"]')
     bot2 = page.locator('ol[data-robot="bot2"]')
 
+    # bot2 first: it drives while everything below happens.
+    page.locator("#robot").select_option("bot2")
+    expect(page.locator("#connection")).to_have_text("connected to bot2", timeout=15_000)
+    page.locator("#text").fill("Reach the person")
+    page.locator("#text").press("Enter")
+    other = bot2.locator("li.robot").last
+    expect(other.locator(".stage")).not_to_have_text("Sending", timeout=15_000)
+
+    page.locator("#robot").select_option("bot1")
+    expect(bot2).to_be_hidden()
+    expect(page.locator("#connection")).to_have_text("connected to bot1", timeout=15_000)
     page.locator("#text").fill("Reach the mailbox")
     page.locator("#send").click()
     drive = bot1.locator("li.robot").last
@@ -143,21 +154,15 @@ def test_desktop_follow_reload_switch_and_cancel_the_right_robot(
 
     # A reload mid-drive: the drive is still there, following on, with its Cancel.
     page.reload()
-    drive = bot1.locator("li.robot").last
     expect(bot1.locator("li.user").last).to_have_text("Reach the mailbox", timeout=15_000)
     expect(drive.locator(".stage")).to_have_class("stage navigating", timeout=15_000)
     expect(drive.locator("button.danger")).to_be_visible()
     expect(page.locator("#connection")).to_have_class("pill pill-on", timeout=15_000)
 
-    # bot2 gets a request of its own; then back to bot1, whose Cancel stops bot1.
+    # A look at bot2, then back to bot1, whose Cancel stops bot1 and only bot1.
     page.locator("#robot").select_option("bot2")
-    expect(page.locator("#connection")).to_have_text("connected to bot2", timeout=15_000)
-    expect(bot1).to_be_hidden()
-    page.locator("#text").fill("Reach the person")
-    page.locator("#text").press("Enter")
-    other = bot2.locator("li.robot").last
-    expect(other.locator(".stage")).not_to_have_text("Sending", timeout=15_000)
-    page.screenshot(path=str(screenshots / "2-bot2-asked.png"))
+    expect(other.locator(".stage")).to_have_class("stage navigating", timeout=15_000)
+    page.screenshot(path=str(screenshots / "2-bot2-driving.png"))
     page.locator("#robot").select_option("bot1")
     expect(drive.locator(".stage")).to_have_class("stage navigating")
     drive.locator("button.danger").click()
