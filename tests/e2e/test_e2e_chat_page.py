@@ -108,7 +108,12 @@ def sees_the_robot(page: Any, label: str) -> None:
 
     frame = page.locator("#camera-frame")
     expect(frame).to_have_class("camera-frame has-frame", timeout=15_000)
-    assert page.locator("#camera-image").evaluate("img => img.complete && img.naturalWidth") > 0
+    # Bounded wait: each new frame's blob is decoded after its src is set.
+    page.wait_for_function(
+        "() => { const i = document.getElementById('camera-image');"
+        " return i.complete && i.naturalWidth > 0; }",
+        timeout=15_000,
+    )
     box = frame.locator(".camera-box")
     expect(box).to_be_visible(timeout=15_000)
     expect(box.locator("text")).to_contain_text(label)
