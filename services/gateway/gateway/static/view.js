@@ -96,7 +96,10 @@ const CameraMap = (() => {
         ui.image.src = url;
         if (previous) URL.revokeObjectURL(previous);
         const age = Number(response.headers.get("X-Frame-Age")) || 0;
-        setCameraState(age > 2 ? `frame ${age.toFixed(0)} s old` : "live", age > 2 ? "stale" : "live");
+        setCameraState(
+          age > 2 ? `frame ${age.toFixed(0)} s old` : "live",
+          age > 2 ? "stale" : "live",
+        );
         ui.frame.classList.add("has-frame");
         drawBoxes();
       } else {
@@ -122,7 +125,13 @@ const CameraMap = (() => {
     // Once the request has ended the frame it was asked on is long gone: no box.
     const shown = Boolean(req) && Boolean(req.detection) && !TERMINAL_STAGES.has(req.stage);
     // Drawn again only when something it shows changed, not on every frame.
-    const drawn = JSON.stringify([shown && req.id, shown && req.detection, moved, st.source, ui.boxes.clientWidth]);
+    const drawn = JSON.stringify([
+      shown && req.id,
+      shown && req.detection,
+      moved,
+      st.source,
+      ui.boxes.clientWidth,
+    ]);
     if (drawn === st.boxesDrawn) return;
     st.boxesDrawn = drawn;
     ui.boxes.replaceChildren();
@@ -271,22 +280,42 @@ const CameraMap = (() => {
     const req = st.requests.get(st.robot);
     const sameFrame = (pose) => !pose.frame_id || pose.frame_id === info.frame_id;
     if (scene && scene.plan && req && req.stage === "navigating" && scene.plan.points.length > 1) {
-      svg("polyline", { points: scene.plan.points.map(([x, y]) => pt(x, y)).join(" "), class: "map-plan" }, ui.map);
+      svg(
+        "polyline",
+        { points: scene.plan.points.map(([x, y]) => pt(x, y)).join(" "), class: "map-plan" },
+        ui.map,
+      );
     }
     if (req && req.trail.length > 1) {
-      svg("polyline", { points: req.trail.map(([x, y]) => pt(x, y)).join(" "), class: "map-trail" }, ui.map);
+      svg(
+        "polyline",
+        { points: req.trail.map(([x, y]) => pt(x, y)).join(" "), class: "map-trail" },
+        ui.map,
+      );
     }
     for (const object of (scene && scene.objects) || []) {
-      const mark = svg("g", { class: "map-object", transform: `translate(${pt(object.x, object.y)})` }, ui.map);
+      const mark = svg(
+        "g",
+        { class: "map-object", transform: `translate(${pt(object.x, object.y)})` },
+        ui.map,
+      );
       const half = 4 * st.unit;
       svg("rect", { x: -half, y: -half, width: 2 * half, height: 2 * half, rx: half / 3 }, mark);
       label(mark, object.label, 2 * half);
     }
     if (req && req.target) {
-      const mark = svg("g", { class: "map-target", transform: `translate(${pt(req.target.x, req.target.y)})` }, ui.map);
+      const mark = svg(
+        "g",
+        { class: "map-target", transform: `translate(${pt(req.target.x, req.target.y)})` },
+        ui.map,
+      );
       const r = Math.max(0.12, 6 * st.unit);
       svg("circle", { r, "vector-effect": "non-scaling-stroke" }, mark);
-      svg("path", { d: `M ${-r} 0 H ${r} M 0 ${-r} V ${r}`, "vector-effect": "non-scaling-stroke" }, mark);
+      svg(
+        "path",
+        { d: `M ${-r} 0 H ${r} M 0 ${-r} V ${r}`, "vector-effect": "non-scaling-stroke" },
+        mark,
+      );
       if (req.label) label(mark, req.label, 1.5 * r);
     }
     if (req && req.goal) {
@@ -294,7 +323,10 @@ const CameraMap = (() => {
       const yaw = typeof g.yaw === "number" ? g.yaw : 0;
       const mark = svg(
         "g",
-        { class: "map-goal", transform: `translate(${pt(g.position.x, g.position.y)}) rotate(${(-yaw * 180) / Math.PI})` },
+        {
+          class: "map-goal",
+          transform: `translate(${pt(g.position.x, g.position.y)}) rotate(${(-yaw * 180) / Math.PI})`,
+        },
         ui.map,
       );
       const r = Math.max(ROBOT_RADIUS_M, 7 * st.unit);
@@ -314,19 +346,32 @@ const CameraMap = (() => {
   function drawRobot(pose, className, name) {
     const mark = svg(
       "g",
-      { class: className, transform: `translate(${pt(pose.x, pose.y)}) rotate(${(-pose.yaw * 180) / Math.PI})` },
+      {
+        class: className,
+        transform: `translate(${pt(pose.x, pose.y)}) rotate(${(-pose.yaw * 180) / Math.PI})`,
+      },
       ui.map,
     );
     const r = Math.max(ROBOT_RADIUS_M, 7 * st.unit);
     svg("circle", { r, "vector-effect": "non-scaling-stroke" }, mark);
     // The heading: a wedge pointing along the robot's +x.
     const f = r / 0.22;
-    svg("path", { d: `M ${0.2 * f} 0 L ${-0.1 * f} ${0.13 * f} L ${-0.03 * f} 0 L ${-0.1 * f} ${-0.13 * f} Z` }, mark);
+    svg(
+      "path",
+      {
+        d: `M ${0.2 * f} 0 L ${-0.1 * f} ${0.13 * f} L ${-0.03 * f} 0 L ${-0.1 * f} ${-0.13 * f} Z`,
+      },
+      mark,
+    );
     if (name) label(mark, name, 1.4 * r, (pose.yaw * 180) / Math.PI);
   }
 
   function label(parent, text, dy, unturn = 0) {
-    const node = svg("text", { y: -dy, "font-size": 11 * st.unit, transform: `rotate(${unturn})` }, parent);
+    const node = svg(
+      "text",
+      { y: -dy, "font-size": 11 * st.unit, transform: `rotate(${unturn})` },
+      parent,
+    );
     node.textContent = text;
   }
 
@@ -338,7 +383,17 @@ const CameraMap = (() => {
     if (!req || req.id !== ev.request_id) {
       // The robot's latest request is the one with the latest event (a history comes too).
       if (req && ev.stamp < req.stamp) return;
-      req = { id: ev.request_id, seq: -1, stamp: 0, stage: ev.stage, detection: null, label: null, target: null, goal: null, trail: [] };
+      req = {
+        id: ev.request_id,
+        seq: -1,
+        stamp: 0,
+        stage: ev.stage,
+        detection: null,
+        label: null,
+        target: null,
+        goal: null,
+        trail: [],
+      };
       st.requests.set(ev.robot, req);
     }
     if (ev.seq <= req.seq) return;
@@ -356,7 +411,8 @@ const CameraMap = (() => {
     const pose = (ev.progress && ev.progress.current_pose) || (ev.result && ev.result.final_pose);
     if (pose) {
       const last = req.trail[req.trail.length - 1];
-      if (!last || Math.hypot(pose.x - last[0], pose.y - last[1]) >= TRAIL_STEP_M) req.trail.push([pose.x, pose.y]);
+      if (!last || Math.hypot(pose.x - last[0], pose.y - last[1]) >= TRAIL_STEP_M)
+        req.trail.push([pose.x, pose.y]);
     }
     if (ev.robot !== st.robot) return;
     drawBoxes();
