@@ -38,6 +38,7 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 ROBOT = "bot1"
 START = Pose2D(x=0.0, y=0.0, yaw=0.0)
 RED_CHAIR = (3.0, 1.0)
+GREEN_CHAIR = (4.0, -1.0)
 MAILBOX = (4.8, -2.0)
 DRIVE_S = 150.0
 """Bound on one request's end (the VLM's first answer waits for its embeddings)."""
@@ -106,7 +107,17 @@ def http(stack: Stack, tools: ZenohBus) -> Iterator[httpx.Client]:
     )
     with httpx.Client(base_url=stack.config.gateway_url, timeout=10) as client:
         wait_until(lambda: _at(client, START, 0.05), timeout=10, what="the robot at its start")
+        # The next request must see from the start: a frame taken after the robot got there.
+        settled = _frame_stamp(client)
+        wait_until(
+            lambda: _frame_stamp(client) > settled + 0.3, timeout=10, what="a frame from there"
+        )
         yield client
+
+
+def _frame_stamp(client: httpx.Client) -> float:
+    [status] = [r for r in client.get("/api/v1/robots").json() if r["robot"] == ROBOT]
+    return float(status["last_frame_stamp"] or 0.0)
 
 
 def _pose(client: httpx.Client) -> Pose2D | None:
@@ -207,7 +218,10 @@ def test_two_alike_ask_and_the_answer_drives_to_the_chosen_one(
     assert end.stage is RequestStage.SUCCEEDED, end
     assert end.result is not None and end.result.final_pose is not None
     final = end.result.final_pose
-    assert math.hypot(final.x - RED_CHAIR[0], final.y - RED_CHAIR[1]) < 1.0, final
+    to_red = math.hypot(final.x - RED_CHAIR[0], final.y - RED_CHAIR[1])
+    to_green = math.hypot(final.x - GREEN_CHAIR[0], final.y - GREEN_CHAIR[1])
+    # Before the red chair: its half depth, the standoff and Nav2's tolerance from its centre.
+    assert to_red < 1.3 and to_green > to_red + 1.0, final
     assert end.arrival is not None and end.arrival.verified, end.arrival
     assert end.message == "I'm at the chair."
 
