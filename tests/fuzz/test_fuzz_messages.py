@@ -65,6 +65,29 @@ _EVENT = {
     "result": _RESULT,
     "error": _ERROR,
 }
+_RECORD = {
+    "request_id": "r1",
+    "robot": "bot1",
+    "text": "go to the chair",
+    "created": 1797184470.0,
+    "stage": "navigating",
+    "events": [_EVENT],
+    "goal_id": "cd" * 16,
+}
+_REMEMBERED = {
+    "object_id": "o1",
+    "label": "sofa",
+    "description": "teal sofa",
+    "position": _POINT,
+    "robot": "bot1",
+    "seen_at": 1797184400.0,
+    "thumbnail_jpeg": None,
+}
+_QUESTION = {
+    "text": "I see two chairs: the one on the left or the one on the right?",
+    "options": [{"index": 0, "label": "left"}, {"index": 1, "label": "right"}],
+    "timeout_s": 60.0,
+}
 
 SEEDS: dict[type[BaseModel], dict[str, Any]] = {
     m.Point3: _POINT,
@@ -108,18 +131,34 @@ SEEDS: dict[type[BaseModel], dict[str, Any]] = {
     m.SubmitRequest: {"text": "go to the chair", "request_id": "abc-1", "navigate": False},
     m.SubmitReply: {"request_id": "r1", "accepted": False, "error": _ERROR},
     m.RequestEvent: _EVENT,
-    m.RequestRecord: {
-        "request_id": "r1",
-        "robot": "bot1",
-        "text": "go to the chair",
-        "created": 1797184470.0,
-        "stage": "navigating",
-        "events": [_EVENT],
-        "goal_id": "cd" * 16,
-    },
+    m.RequestRecord: _RECORD,
     m.SimSetPose: {"pose": _POSE},
     m.SimRobotState: {"robot": "bot2", "pose": _POSE, "radius": 0.2, "stamp": 12.5},
     m.RobotStatus: {"robot": "bot1", "frames_ok": True, "pose": _POSE, "active_request": "r1"},
+    m.DescribeQuery: {"request_id": "r1", "compressed": True},
+    m.SceneDescription: {
+        "objects": [{"label": "chair", "bbox": _BBOX, "description": "red chair"}],
+        "reply": "I see a red chair.",
+        "model": "qwen",
+        "server_time_s": 0.4,
+    },
+    m.ChooseQuery: {"request_id": "r1", "text": "I want to sit", "options": ["sofa", "mailbox"]},
+    m.ChooseResult: {"index": 0, "reply": "The sofa.", "model": "qwen", "server_time_s": 0.1},
+    m.SpinCommand: {"request_id": "r1", "angle": 1.57, "time_allowance_s": 10.0},
+    m.SpinProgress: {"request_id": "r1", "angular_distance_traveled": 0.5},
+    m.RememberedObject: _REMEMBERED,
+    m.MemoryQuery: {"robot": "bot1"},
+    m.MemorySnapshot: {"objects": [_REMEMBERED]},
+    m.QuestionOption: {"index": 1, "label": "the red chair on the left, 3.1 m away"},
+    m.Question: _QUESTION,
+    m.ArrivalCheck: {
+        "verified": False,
+        "reply": "I don't see the chair in front of me.",
+        "detection": {"label": "chair", "bbox": _BBOX},
+    },
+    m.HistoryQuery: {"limit": 5, "before": 1797184470.0},
+    m.RequestPage: {"records": [_RECORD], "next_before": 1797184460.0},
+    m.SimHideObjects: {"label": "mailbox", "hidden": True, "labels": ["chair"]},
 }
 MODELS = sorted(SEEDS, key=lambda model: model.__name__)
 
