@@ -66,8 +66,11 @@ browser:
 	  || echo "chromium is not installed: the chat-page test will be skipped"; }
 
 # The real router and bridge are built (once, into the cache) so their tests always run.
+# Two pytest workers, a test file each at a time (a file's stack fixture is started once): most
+# tests wait on processes, not on the CPU. `make test PYTEST_JOBS=0` runs them one by one.
+PYTEST_JOBS ?= 2
 test: lint typecheck browser compose-check zenohd bridge containers
-	$(VENV)/bin/pytest
+	$(VENV)/bin/pytest $(if $(filter-out 0,$(PYTEST_JOBS)),-n $(PYTEST_JOBS) --dist loadfile)
 
 # The fuzzers with a larger budget than make test's few seconds: LANGNAV_FUZZ_EXAMPLES examples
 # per property and per REST operation (the gateway's schemathesis and websocket fuzzers, and
