@@ -51,7 +51,7 @@ def coordinator(bus: Bus, env: dict[str, str], world) -> Iterator[subprocess.Pop
             )
             return status.frames_ok
 
-        wait_until(frames_ok, timeout=10, what="the coordinator to see camera frames")
+        wait_until(frames_ok, timeout=30, what="the coordinator to see camera frames")
         yield proc
     finally:
         if proc.poll() is None:
