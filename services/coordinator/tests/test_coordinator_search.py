@@ -110,3 +110,32 @@ def test_a_cancel_while_turning_ends_canceled_only_once_the_robot_stopped(world)
         assert events[-1].result is not None and events[-1].result.outcome is NavOutcome.CANCELED
     finally:
         spin.close()
+
+
+def test_a_turn_the_navigator_never_answers_may_be_turning_and_says_so(world) -> None:
+    # The navigator is there (its token) but its spin answer never comes: it may have sent the
+    # turn before it stalled, so the request must not end as if the robot stood still.
+    token = world.bus.declare_token(keys.alive("navigator", "stalled-1"))
+    stalled = threading.Event()
+    handle = world.bus.serve(keys.spin(ROBOT), lambda _query: stalled.wait(5))
+    cancels = world.bus.serve(
+        keys.spin_cancel(ROBOT, keys.ANY),
+        lambda query: reply_model(
+            query, CancelReply(request_id="r1", accepted=False, message="no answer")
+        ),
+    )
+    try:
+        world.start(navigate_timeout_s=0.5)
+        _not_found(world)
+        world.ready()
+        assert world.submit("go to the sofa", "r1").accepted
+        events = world.events.wait_terminal("r1")
+        world.assert_well_formed(events)
+        last = events[-1]
+        assert last.stage is RequestStage.FAILED and last.error is not None
+        assert last.error.code is ErrorCode.STOP_UNCONFIRMED
+        assert "may be turning" in last.error.message
+    finally:
+        stalled.set()
+        for closeable in (cancels, handle, token):
+            closeable.close()

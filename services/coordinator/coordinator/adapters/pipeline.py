@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from coordinator.adapters.grounding import ground
 from coordinator.adapters.memory import MemoryKeeper
 from coordinator.adapters.robot import NavigatorChange, NavMessage, RobotGoalStatus, RobotLink
-from coordinator.adapters.search import NotInView
+from coordinator.adapters.search import NotInView, navigator_error
 from coordinator.config import CoordinatorSettings
 from coordinator.core.dialogue import (
     ArrivalView,
@@ -479,7 +479,7 @@ class RequestPipeline:
             try:
                 accepted = self._command(link, command)
             except BusError as exc:
-                error = self._navigator_error(exc)
+                error = navigator_error(self._bus, exc, what="the goal", motion="moving")
                 if error.code is ErrorCode.STOP_UNCONFIRMED:
                     # No answer does not mean no goal: make sure the robot does not drive off.
                     self._cancel_navigation(link, run)
@@ -755,22 +755,6 @@ class RequestPipeline:
             error_msg=""
             if status is GoalStatus.SUCCEEDED
             else f"the robot's action server reports the goal {status.name}",
-        )
-
-    def _navigator_error(self, exc: BusError) -> ErrorInfo:
-        """Say why the navigator did not take the goal, and whether the robot may have it."""
-        if exc.error.code is not ErrorCode.SERVICE_UNAVAILABLE:
-            return exc.error
-        if exc.timed_out or self._bus.alive(keys.alive("navigator"), timeout=0.5):
-            # It was there and did not answer: it may have sent the goal before it stalled.
-            return ErrorInfo(
-                code=ErrorCode.STOP_UNCONFIRMED,
-                message="The navigator did not answer: the robot may have been given the goal "
-                "and may be moving",
-            )
-        return ErrorInfo(
-            code=ErrorCode.NAVIGATION_UNAVAILABLE,
-            message="No navigator is running: the robot was not given the goal",
         )
 
     def _not_navigating(self, run: RequestRun, error: ErrorInfo) -> None:

@@ -94,7 +94,10 @@ class Spinner:
                 )
             except BusError as exc:
                 self._cancel(link, run)  # no answer does not mean no turn
-                return exc.error
+                if not exc.timed_out:
+                    # Nothing took it (no spin queryable: a navigator without Spin): not given.
+                    return exc.error
+                return navigator_error(self._bus, exc, what="the turn", motion="turning")
             if not accepted.accepted:
                 return accepted.error or ErrorInfo(
                     code=ErrorCode.NAVIGATION_REJECTED, message="The navigator refused the turn"
@@ -162,6 +165,23 @@ class Spinner:
             return CancelReply(request_id=run.request_id, accepted=False, message=str(exc))
 
 
+def navigator_error(bus: Bus, exc: BusError, *, what: str, motion: str) -> ErrorInfo:
+    """Say why the navigator did not take ``what`` (a goal, a turn), and whether the robot may
+    have it: a navigator that is there but did not answer may have sent it before it stalled."""
+    if exc.error.code is not ErrorCode.SERVICE_UNAVAILABLE:
+        return exc.error
+    if exc.timed_out or bus.alive(keys.alive("navigator"), timeout=0.5):
+        return ErrorInfo(
+            code=ErrorCode.STOP_UNCONFIRMED,
+            message=f"The navigator did not answer: the robot may have been given {what} "
+            f"and may be {motion}",
+        )
+    return ErrorInfo(
+        code=ErrorCode.NAVIGATION_UNAVAILABLE,
+        message=f"No navigator is running: the robot was not given {what}",
+    )
+
+
 Ask = Callable[[Capture], LocateResult | None]
 """Ask the VLM for the request's target in a capture (None: the request has ended)."""
 Recapture = Callable[[], Capture | None]
@@ -202,6 +222,9 @@ class NotInView:
             try:
                 error = self.spinner.turn(link, run, angle)
             except Stopped:
+                return None
+            if error is not None and error.code is ErrorCode.STOP_UNCONFIRMED:
+                run.fail(error, reply=located.reply)  # the robot may be turning: say so
                 return None
             if error is not None:
                 # Not a failure of the request's own: what was not in view still is not.
