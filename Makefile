@@ -155,10 +155,11 @@ images: engine zenohd zenoh-rest $(if $(BRIDGED),bridge) \
 	    --parallel 1 build --quiet
 	@docker image ls --format '{{.Repository}}:{{.Tag}} {{.Size}}' | grep '^langnav/' | sort
 
-# `make test` runs the container e2e (tests/deploy/test_deploy_containers.py) where an engine
-# answers or can be started (root): it builds the images first; elsewhere that test skips.
+# `make test` runs the container e2e (tests/deploy/test_deploy_containers*.py: profiles sim and
+# robot-sim) where an engine answers or can be started (root): it builds the images first
+# (robot-sim's are sim's plus the bridge's); elsewhere those tests skip.
 containers:
-	@if deploy/images/engine.sh; then $(MAKE) --no-print-directory images PROFILE=sim; \
+	@if deploy/images/engine.sh; then $(MAKE) --no-print-directory images PROFILE=robot-sim; \
 	  else echo "no Docker engine: the container e2e test will be skipped"; fi
 
 up: images zenoh-access

@@ -8,6 +8,13 @@ robot (deploy/bridge/bridge.json5, ``--namespace /bot1``), is the only way betwe
 Zenoh. So the camera frames, camera_info, TF, the map and every NavigateToPose call and
 publication of the request below cross DDS and the bridge; only the simulator's own keys (its
 liveliness, pose, the VLM server) do not.
+
+Then beyond one box (issue 15): the same request with two zenohd routers meshed as a site is
+(docs/deploy.md, "A site with many robots"). The edge box's zenohd serves the gateway,
+coordinator, grounding and navigator; a second zenohd, standing in for the robot's own router,
+serves the bridge, the simulator and the vlm (beside its VLM server, as on a GPU host) and logs
+in to the edge's. Each runs the deny-by-default access control ``shared.access`` writes for its
+side, so every frame, goal and locate of the request crosses the routers' link and both ACLs.
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ import pytest
 
 from shared import access
 from shared.messages import RequestEvent, RequestRecord, RequestStage
-from shared.stack import Stack, StackConfig, free_port, wait_until
+from shared.stack import MeshedRouterConfig, Stack, StackConfig, free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.dds import LOOPBACK_CONFIG
 from sim_robot.world import load_world
@@ -66,7 +73,10 @@ def _request_over_http(base_url: str, text: str, timeout: float) -> list[Request
     raise AssertionError(f"request did not end within {timeout} s: {record}")
 
 
-def test_a_chat_request_runs_over_dds_and_the_bridge(tmp_path: Path, bridge_binary: str) -> None:
+@pytest.mark.parametrize("meshed", [False, True], ids=["one-router", "two-zenohd-routers"])
+def test_a_chat_request_runs_over_dds_and_the_bridge(
+    tmp_path: Path, bridge_binary: str, request: pytest.FixtureRequest, meshed: bool
+) -> None:
     bridge = bridge_binary
     domain = random.randrange(100, 200)
     router_port = free_port()
@@ -77,6 +87,19 @@ def test_a_chat_request_runs_over_dds_and_the_bridge(tmp_path: Path, bridge_bina
     identity = access.bridge_identity("bot1")
     access.write_credentials(secrets, [identity])
     password = access.password_file(secrets, identity).read_text().strip()
+    router_command: list[str] | None = None  # None: the Python router
+    meshed_routers: list[MeshedRouterConfig] = []
+    if meshed:
+        zenohd = request.getfixturevalue("zenohd_binary")
+        robot_router = MeshedRouterConfig(
+            name="robot",
+            port=free_port(),
+            identities=(identity, access.SIMULATOR, access.VLM),
+            command=[zenohd, "-c", str(access.meshed_file(secrets, "robot"))],
+        )
+        router = robot_router.endpoint  # where the bridge connects
+        router_command = [zenohd, "-c", str(secrets / access.ROUTER_CONFIG)]
+        meshed_routers = [robot_router]
     stack = Stack(
         StackConfig(
             router_port=router_port,
@@ -113,6 +136,8 @@ def test_a_chat_request_runs_over_dds_and_the_bridge(tmp_path: Path, bridge_bina
                     f"transport/auth/usrpwd/password:{json.dumps(password)}",
                 ]  # fmt: skip
             },
+            router_command=router_command,
+            meshed=meshed_routers,
         )
     )
     try:
