@@ -28,6 +28,7 @@ from shared.messages import (
     NavOutcome,
     NavResult,
     Point3,
+    Pose2D,
     RequestEvent,
     RequestStage,
     decode,
@@ -63,7 +64,14 @@ class Journaled:
         self.journal.append([event])
         self.published.append(event)
 
-    def open(self, request_id: str, *, navigate: bool = True, created: float = 1.0) -> RequestRun:
+    def open(
+        self,
+        request_id: str,
+        *,
+        navigate: bool = True,
+        created: float = 1.0,
+        start: Pose2D | None = None,
+    ) -> RequestRun:
         run = RequestRun(
             robot=self.robot,
             request_id=request_id,
@@ -71,6 +79,7 @@ class Journaled:
             publish=self.publish,
             created=created,
             navigate=navigate,
+            start=start,
         )
         self.book.open(run)
         return run
@@ -173,6 +182,71 @@ def test_a_pending_cancel_and_a_goal_id_are_kept_when_they_are_set(path: Path) -
         again.close()
     assert (after.record.goal_id, after.cancel_reason) == ("goal-1", "cancel requested")
     assert not after.record.stage.terminal
+
+
+def test_the_start_pose_is_kept_and_an_unreadable_one_is_left_out(
+    path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    journal = open_journal(path)
+    kept = Journaled(journal)
+    start = Pose2D(x=3.1, y=1.0, yaw=1.57)
+    kept.open("r1", start=start).succeed("done")
+    kept.open("r2", start=start).succeed("done")
+    kept.open("r3").succeed("done")
+    journal.close()
+    db = sqlite3.connect(path)
+    with db:
+        db.execute("UPDATE requests SET start = '{\"x\": \"far\"}' WHERE request_id = 'r2'")
+    db.close()
+
+    caplog.set_level(logging.WARNING)
+    again = open_journal(path)
+    try:
+        restored = again.restore(ROBOT)
+    finally:
+        again.close()
+    assert [r.start for r in restored] == [start, None, None]
+    assert [r.record.request_id for r in restored] == ["r1", "r2", "r3"]
+    assert any("start pose of bot1 request r2" in r.getMessage() for r in caplog.records)
+
+
+# The requests table as journals were written before the start pose was kept.
+_BEFORE_START = """
+CREATE TABLE requests (
+    id INTEGER PRIMARY KEY,
+    robot TEXT NOT NULL,
+    request_id TEXT NOT NULL,
+    text TEXT NOT NULL,
+    created REAL NOT NULL,
+    navigate INTEGER NOT NULL,
+    goal_id TEXT,
+    cancel_reason TEXT,
+    ended REAL,
+    UNIQUE (robot, request_id)
+);
+INSERT INTO requests (robot, request_id, text, created, navigate, goal_id)
+VALUES ('bot1', 'old', 'to the mailbox', 1.0, 1, 'goal-old');
+PRAGMA user_version = 1;
+"""
+
+
+def test_a_journal_from_before_the_start_pose_opens_with_its_requests(path: Path) -> None:
+    path.parent.mkdir(parents=True)
+    db = sqlite3.connect(path)
+    db.executescript(_BEFORE_START)
+    db.close()
+
+    journal = open_journal(path)
+    try:
+        Journaled(journal).open("new", start=Pose2D(x=1.0, y=2.0))
+        restored = journal.restore(ROBOT)
+    finally:
+        journal.close()
+    assert [(r.record.request_id, r.record.goal_id, r.start) for r in restored] == [
+        ("old", "goal-old", None),
+        ("new", None, Pose2D(x=1.0, y=2.0)),
+    ]
+    assert not [p for p in path.parent.iterdir() if ".unreadable-" in p.name]
 
 
 def test_count_retention_drops_the_oldest_finished_requests_per_robot(path: Path) -> None:

@@ -223,3 +223,23 @@ def test_a_restarted_coordinator_has_a_navigator_adopt_the_goal(world) -> None:
     assert events[0].seq == kept[-1].seq + 1
     world.assert_well_formed([*kept, *events])
     assert record(world, "driving").events == [*kept, *events]
+
+
+def test_go_back_after_a_restart_drives_to_the_journaled_start(world) -> None:
+    world.start(arrival_check=False)
+    world.ready()
+    assert world.submit(TEXT, "r1").accepted
+    world.navigator.wait_command()
+    world.navigator.finish("r1", NavOutcome.SUCCEEDED)
+    world.events.wait_terminal("r1")
+    assert world.service is not None
+    world.service.close()
+
+    world.start(arrival_check=False)
+    world.ready()
+    back = world.submit("go back", "b1")
+    assert back.accepted and back.request_id == "b1"
+    command = world.navigator.wait_command(1)
+    assert command.request_id == "b1"
+    # Where the robot stood when r1 came (the fake TF's base pose), not "no starting point".
+    assert (round(command.goal.position.x, 1), round(command.goal.position.y, 1)) == (3.1, 1.0)

@@ -1,7 +1,8 @@
 """The coordinator's durable request journal: an SQLite file in WAL mode.
 
 One row per request (``requests``: what a restart needs to take the request back: its text,
-creation time, ``navigate``, the robot's goal id, a pending cancel's reason, when it ended) and
+creation time, ``navigate``, where the robot started (the ``Pose2D`` JSON "go back" drives to),
+the robot's goal id, a pending cancel's reason, when it ended) and
 one per event (``events``: the ``RequestEvent`` JSON). A request is committed with its
 ``accepted`` event before its submit is answered; each later event by the event publisher before
 it is published. Finished requests are forgotten beyond ``max_per_robot`` per robot (oldest
@@ -35,6 +36,7 @@ from pydantic import ValidationError
 
 from coordinator.core.lifecycle import RequestRun
 from shared.messages import (
+    Pose2D,
     RememberedObject,
     RequestEvent,
     RequestPage,
@@ -47,7 +49,10 @@ from shared.messages import (
 log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
-"""``PRAGMA user_version`` of the journal's tables; a file of another version is set aside."""
+"""``PRAGMA user_version`` of the journal's tables; a file of another version is set aside.
+
+An additive change (a table, a nullable column) keeps the version: opening a file adds what it
+lacks (:data:`_COLUMNS_ADDED`), and an older coordinator still reads and writes the file."""
 
 PRUNE_EVERY = 16
 """Finished requests between two retention passes (a robot overshoots its count by at most
@@ -67,6 +72,7 @@ CREATE TABLE IF NOT EXISTS requests (
     text TEXT NOT NULL,
     created REAL NOT NULL,
     navigate INTEGER NOT NULL,
+    start TEXT,
     goal_id TEXT,
     cancel_reason TEXT,
     ended REAL,
@@ -90,11 +96,14 @@ CREATE TABLE IF NOT EXISTS objects (
 PRAGMA user_version = {SCHEMA_VERSION};
 """
 
+_COLUMNS_ADDED = {"requests": (("start", "TEXT"),)}
+"""Columns added since a table was first made: a file written before them gets them, NULL."""
+
 # A reused request id (it left the journal in memory) replaces the old request; with
 # recursive_triggers on, the replaced row's events go with it (requests_forget).
 _OPEN_REQUEST = (
-    "INSERT OR REPLACE INTO requests (robot, request_id, text, created, navigate) "
-    "VALUES (?, ?, ?, ?, ?)"
+    "INSERT OR REPLACE INTO requests (robot, request_id, text, created, navigate, start) "
+    "VALUES (?, ?, ?, ?, ?, ?)"
 )
 _EVENT = "INSERT OR REPLACE INTO events (robot, request_id, seq, event) VALUES (?, ?, ?, ?)"
 _ENDED = "UPDATE requests SET ended = ? WHERE robot = ? AND request_id = ?"
@@ -147,6 +156,8 @@ class JournaledRequest:
     record: RequestRecord
     navigate: bool
     cancel_reason: str | None
+    start: Pose2D | None = None
+    """Where the robot was when the request came (None: not known, or not readable)."""
 
 
 def _text(value: object) -> str:
@@ -158,6 +169,31 @@ def _text(value: object) -> str:
 
 def _optional_text(value: object) -> str | None:
     return None if value is None else _text(value)
+
+
+def _add_columns(db: sqlite3.Connection) -> None:
+    """Give a file written before a column was added that column (see :data:`_COLUMNS_ADDED`)."""
+    for table, columns in _COLUMNS_ADDED.items():
+        have = {row[1] for row in db.execute(f"PRAGMA table_info({table})")}
+        for name, kind in columns:
+            if name not in have:
+                db.execute(f"ALTER TABLE {table} ADD COLUMN {name} {kind}")
+
+
+def _start(robot: str, request_id: str, value: object) -> Pose2D | None:
+    """The journaled start pose; None when there is none or it does not parse (logged)."""
+    if value is None:
+        return None
+    try:
+        return decode(Pose2D, _text(value))
+    except (ValueError, TypeError, ValidationError) as exc:
+        log.warning(
+            "journal: the start pose of %s request %s is unreadable, left out: %s",
+            robot,
+            request_id,
+            str(exc).splitlines()[0],
+        )
+        return None
 
 
 class RequestJournal:
@@ -234,6 +270,7 @@ class RequestJournal:
             db.execute(f"PRAGMA journal_size_limit={WAL_SIZE_LIMIT}")
             db.execute("PRAGMA recursive_triggers=ON")  # see _OPEN_REQUEST
             db.executescript(_SCHEMA)
+            _add_columns(db)
         except BaseException:
             db.close()
             raise
@@ -260,9 +297,13 @@ class RequestJournal:
 
     def opened(self, run: RequestRun, event: RequestEvent) -> None:
         """Keep a new request and its ``accepted`` event, durably (raises :class:`JournalError`)."""
+        start = None if run.start is None else encode(run.start).decode()
         try:
             self._commit(
-                (_OPEN_REQUEST, [(run.robot, run.request_id, run.text, run.created, run.navigate)]),
+                (
+                    _OPEN_REQUEST,
+                    [(run.robot, run.request_id, run.text, run.created, run.navigate, start)],
+                ),
                 (_EVENT, [(run.robot, run.request_id, event.seq, encode(event).decode())]),
             )
         except sqlite3.Error as exc:
@@ -433,7 +474,7 @@ class RequestJournal:
             self._db.text_factory = bytes
             try:
                 heads = self._db.execute(
-                    "SELECT request_id, text, created, navigate, goal_id, cancel_reason "
+                    "SELECT request_id, text, created, navigate, start, goal_id, cancel_reason "
                     f"FROM requests WHERE robot = ? {order}",
                     (robot, *params),
                 ).fetchall()
@@ -455,7 +496,7 @@ class RequestJournal:
             if event is not None:
                 events.setdefault(raw_id, []).append(event)
         restored = []
-        for raw_id, text, created, navigate, goal_id, cancel_reason in heads:
+        for raw_id, text, created, navigate, start, goal_id, cancel_reason in heads:
             try:
                 if not isinstance(navigate, int):
                     raise TypeError(f"navigate is {navigate!r}")
@@ -475,6 +516,7 @@ class RequestJournal:
                         record=record,
                         navigate=bool(navigate),
                         cancel_reason=_optional_text(cancel_reason),
+                        start=_start(robot, record.request_id, start),
                     )
                 )
             except (ValueError, TypeError, ValidationError) as exc:

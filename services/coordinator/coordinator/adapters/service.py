@@ -510,6 +510,7 @@ class CoordinatorService:
                 cancel_reason=kept.cancel_reason,
                 publish=self._publisher(link.name, kept.record.request_id),
                 progress_interval_s=self._settings.progress_interval_s,
+                start=kept.start,
             )
             for kept in journal.restore(link.name)
         ]

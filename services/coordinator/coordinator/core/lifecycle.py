@@ -204,6 +204,7 @@ class RequestRun:
         publish: Callable[[RequestEvent], None],
         progress_interval_s: float = 0.5,
         clock: Callable[[], float] = time.monotonic,
+        start: Pose2D | None = None,
     ) -> RequestRun:
         """Rebuild a run from its journaled record: its next event follows the last one kept."""
         run = cls(
@@ -215,6 +216,7 @@ class RequestRun:
             clock=clock,
             created=record.created,
             navigate=navigate,
+            start=start,
         )
         run._events = list(record.events)
         run._stage = record.stage
