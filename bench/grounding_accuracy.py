@@ -46,10 +46,10 @@ from shared.messages import (
     Pose2D,
     Transform,
 )
-from sim_robot.camera import OPTICAL_FRAME, camera_pose
-from sim_robot.ground_truth import VisibleObject
-from sim_robot.render import Frame, Renderer
-from sim_robot.world import DepthNoise, World, load_world
+from sim_robot.core.camera import OPTICAL_FRAME, camera_pose
+from sim_robot.core.ground_truth import VisibleObject
+from sim_robot.core.render import Frame, Renderer
+from sim_robot.core.world import DepthNoise, World, load_world
 
 METHODS = (GroundingMethod.PAPER, GroundingMethod.ROBUST)
 RANGE_BINS = ((0.0, 3.5), (3.5, 6.5), (6.5, 10.0), (10.0, 16.0), (16.0, 30.0))

@@ -18,10 +18,10 @@ import time
 import numpy as np
 
 from shared.ros import Nav2Error
-from sim_robot.mapping import MapParams, build_map
-from sim_robot.nav import NavParams
-from sim_robot.planner import INSCRIBED, PlanError, Planner, inflate
-from sim_robot.world import available_worlds, load_world
+from sim_robot.core.mapping import MapParams, build_map
+from sim_robot.core.nav import NavParams
+from sim_robot.core.planner import INSCRIBED, PlanError, Planner, inflate
+from sim_robot.core.world import available_worlds, load_world
 
 
 def bench_world(name: str, goals: int) -> None:

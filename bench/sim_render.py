@@ -20,9 +20,9 @@ import time
 
 from shared.messages import Pose2D
 from shared.ros import RosCodec, depth_image, now_stamp, rgb_image
-from sim_robot.camera import OPTICAL_FRAME, camera_pose
-from sim_robot.render import Renderer
-from sim_robot.world import available_worlds, load_world
+from sim_robot.core.camera import OPTICAL_FRAME, camera_pose
+from sim_robot.core.render import Renderer
+from sim_robot.core.world import available_worlds, load_world
 
 
 def _pin_to_one_core() -> str:

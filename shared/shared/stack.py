@@ -619,8 +619,8 @@ def simulated_world_environment(env: Mapping[str, str], robots: Sequence[str]) -
     start poses in a row beside the world's start. A world that does not load adds nothing:
     the simulator says what is wrong with it."""
     from sim_robot.config import SimSettings
-    from sim_robot.starts import spread_starts
-    from sim_robot.world import WorldError, load_world
+    from sim_robot.core.starts import spread_starts
+    from sim_robot.core.world import WorldError, load_world
 
     try:
         world = load_world(env.get("LANGNAV_SIM_WORLD", SimSettings.model_fields["world"].default))

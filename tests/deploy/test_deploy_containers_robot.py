@@ -40,7 +40,7 @@ from shared.messages import (
 from shared.settings import RobotConfig
 from shared.stack import free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 if TYPE_CHECKING:
     from conftest import ComposeProject

@@ -16,7 +16,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from evaluator.cases import CaseFile, CaseFileError, load_cases
-from sim_robot.world import MAX_PROBLEMS, World, WorldError, available_worlds, parse_world
+from sim_robot.core.world import MAX_PROBLEMS, World, WorldError, available_worlds, parse_world
 
 FUZZ = settings.get_profile("langnav-fuzz")
 

@@ -45,7 +45,7 @@ from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.dds import LOOPBACK_CONFIG, RosNode
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 BRIDGE_CONFIG = Path(__file__).resolve().parents[2] / "deploy" / "bridge" / "bridge.json5"
 NAMESPACE = "bot1"

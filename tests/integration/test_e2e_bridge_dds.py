@@ -33,7 +33,7 @@ from shared.messages import RequestEvent, RequestRecord, RequestStage
 from shared.stack import MeshedRouterConfig, Stack, StackConfig, free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.dds import LOOPBACK_CONFIG
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
 

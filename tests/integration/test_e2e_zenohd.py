@@ -51,7 +51,7 @@ from shared.stack import (
     wait_until,
 )
 from shared.zenoh_bus import ZenohBus, open_session
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 WORLD = "exp2_person_mailbox"
 PROMPT = "I need to send a letter. Can you give me a way to send it?"

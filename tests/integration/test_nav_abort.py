@@ -37,7 +37,7 @@ from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 WAIT = 10.0
 

@@ -17,8 +17,8 @@ import pytest
 from shared.boxes import BoxConvention
 from shared.messages import BBox, ErrorCode, LocateResult
 from sim_robot.adapters.http_server import UvicornThread
-from sim_robot.embedder import get_embedder
-from sim_robot.ground_truth import FrameHistory, GroundTruthFrame, VisibleObject, thumbnail
+from sim_robot.core.embedder import get_embedder
+from sim_robot.core.ground_truth import FrameHistory, GroundTruthFrame, VisibleObject, thumbnail
 from sim_robot.vlm_server import TargetChooser, VlmServerSettings, create_app
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings

@@ -20,13 +20,13 @@ from fastapi.testclient import TestClient
 
 from shared.messages import LocateResult, Pose2D
 from sim_robot.adapters.simulator import vlm_settings_for
-from sim_robot.camera import camera_pose
-from sim_robot.colours import colour_name
-from sim_robot.embedder import get_embedder
-from sim_robot.ground_truth import FrameHistory, GroundTruthFrame
-from sim_robot.render import Renderer
+from sim_robot.core.camera import camera_pose
+from sim_robot.core.colours import colour_name
+from sim_robot.core.embedder import get_embedder
+from sim_robot.core.ground_truth import FrameHistory, GroundTruthFrame
+from sim_robot.core.render import Renderer
+from sim_robot.core.world import load_world
 from sim_robot.vlm_server import TargetChooser, VlmServerSettings, create_app
-from sim_robot.world import load_world
 from vlm.config import VlmSettings
 from vlm.core import (
     CallConfig,

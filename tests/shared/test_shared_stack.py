@@ -23,7 +23,7 @@ import pytest
 from shared import keys
 from shared.stack import RestartPolicy, Stack, StackConfig, free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 BACKOFF_S = 0.2
 

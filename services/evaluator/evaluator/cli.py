@@ -98,7 +98,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     configure_logging("INFO")
     interrupt_on_signals()
 
-    from sim_robot.world import WorldError, load_world
+    from sim_robot.core.world import WorldError, load_world
 
     try:
         cases = load_cases(args.cases)

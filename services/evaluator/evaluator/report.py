@@ -12,7 +12,7 @@ from PIL import Image, ImageDraw
 
 from evaluator.cases import XY, CaseFile
 from evaluator.core import CaseResult, Summary, ideal_goal, paper_summary, summarise
-from sim_robot.world import BoxPart, CylinderPart, SpherePart, World
+from sim_robot.core.world import BoxPart, CylinderPart, SpherePart, World
 
 
 def _num(value: float | None, digits: int = 2) -> str:

@@ -24,7 +24,7 @@ from shared.runtime import interrupt_on_signals
 from shared.settings import configure_logging
 from shared.stack import Stack, StackConfig, free_port
 from shared.zenoh_bus import ZenohBus, open_session
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 log = logging.getLogger("langnav.eval")
 

@@ -26,7 +26,7 @@ from shared.messages import (
     RequestEvent,
     RequestStage,
 )
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
 

@@ -33,7 +33,7 @@ from shared.stack import wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 ROBOT = "bot1"
 WAIT_S = 10.0

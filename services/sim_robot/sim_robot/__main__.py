@@ -17,7 +17,7 @@ from shared.settings import configure_logging
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 log = logging.getLogger("sim_robot")
 

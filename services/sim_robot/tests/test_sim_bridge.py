@@ -57,7 +57,7 @@ from sim_robot.adapters.robot_node import RobotNode
 from sim_robot.adapters.ros_link import BadRequest, ZenohRosLink
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 WAIT = 10.0
 codec = RosCodec()

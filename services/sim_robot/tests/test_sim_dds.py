@@ -59,7 +59,7 @@ from sim_robot.adapters.dds import (
 from sim_robot.adapters.ros_link import BadRequest
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 VECTORS = (
     Path(__file__).resolve().parents[3] / "tests" / "shared" / "data" / "ros2-cdr-vectors.json"

@@ -9,7 +9,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from sim_robot.embedder import SentenceEmbedder, erf, gelu, get_embedder
+from sim_robot.core.embedder import SentenceEmbedder, erf, gelu, get_embedder
 
 # First six dimensions of SentenceTransformers("all-MiniLM-L6-v2").encode(...) for these inputs,
 # with their token ids, as recorded in the test suite of an R port of sbert (its values were

@@ -11,8 +11,8 @@ import pytest
 
 from shared.messages import Pose2D
 from shared.ros import CancelReturn, GoalStatus, Nav2Error, SpinError
-from sim_robot.mapping import MapParams, build_map
-from sim_robot.nav import (
+from sim_robot.core.mapping import MapParams, build_map
+from sim_robot.core.nav import (
     ZERO_UUID,
     Action,
     Feedback,
@@ -23,8 +23,8 @@ from sim_robot.nav import (
     PlanRequest,
     SpinRequest,
 )
-from sim_robot.planner import Circle, PlanError
-from sim_robot.world import World, parse_world
+from sim_robot.core.planner import Circle, PlanError
+from sim_robot.core.world import World, parse_world
 
 V, W, TOL, RADIUS = 0.26, 1.82, 0.25, 0.22
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from shared.ros import OCCUPANCY_GRID, Nav2Error, RosCodec
-from sim_robot.mapping import MapParams, build_map, occupancy_grid_values
-from sim_robot.planner import (
+from sim_robot.core.mapping import MapParams, build_map, occupancy_grid_values
+from sim_robot.core.planner import (
     CANCEL_CHECK_EVERY,
     INSCRIBED,
     LETHAL,
@@ -20,7 +20,7 @@ from sim_robot.planner import (
     Planner,
     inflate,
 )
-from sim_robot.world import load_world, parse_world
+from sim_robot.core.world import load_world, parse_world
 
 WORLD = parse_world(
     """

@@ -34,13 +34,13 @@ from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.robot_node import RobotNode
 from sim_robot.adapters.simulator import Simulator
-from sim_robot.clock import SimClock
 from sim_robot.config import SimSettings
-from sim_robot.ground_truth import FrameHistory
-from sim_robot.mapping import MapParams, OccupancyMap, build_map
-from sim_robot.nav import NavParams
-from sim_robot.planner import Circle, CostParams, Path, Planner
-from sim_robot.world import Pose, load_world
+from sim_robot.core.clock import SimClock
+from sim_robot.core.ground_truth import FrameHistory
+from sim_robot.core.mapping import MapParams, OccupancyMap, build_map
+from sim_robot.core.nav import NavParams
+from sim_robot.core.planner import Circle, CostParams, Path, Planner
+from sim_robot.core.world import Pose, load_world
 
 codec = RosCodec()
 TF_RATE = 20.0

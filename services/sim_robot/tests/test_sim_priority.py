@@ -11,7 +11,7 @@ from shared.settings import RobotConfig
 from sim_robot.adapters.priority import MAX_NICE, lower_this_thread
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
-from sim_robot.world import load_world
+from sim_robot.core.world import load_world
 
 
 def _nice_of(tid: int | None) -> int:

@@ -33,10 +33,10 @@ from shared.ros import (
 from shared.settings import RobotConfig
 from sim_robot.adapters.robot_node import RobotNode
 from sim_robot.adapters.simulator import Simulator, vlm_settings_for
-from sim_robot.clock import SimClock
 from sim_robot.config import SimSettings
+from sim_robot.core.clock import SimClock
+from sim_robot.core.world import Pose, load_world
 from sim_robot.vlm_server import VlmServerSettings
-from sim_robot.world import Pose, load_world
 
 codec = RosCodec()
 

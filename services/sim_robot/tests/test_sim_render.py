@@ -13,14 +13,14 @@ import pytest
 
 from shared.geometry import transform_matrix
 from shared.messages import Pose2D
-from sim_robot.camera import (
+from sim_robot.core.camera import (
     camera_info_values,
     camera_pose,
     mount_transforms,
     robot_transform,
 )
-from sim_robot.render import BACKGROUND_ID, FLOOR_ID, STILL_TOLERANCE, Frame, Renderer, shade
-from sim_robot.world import Mount, World, available_worlds, load_world, parse_world
+from sim_robot.core.render import BACKGROUND_ID, FLOOR_ID, STILL_TOLERANCE, Frame, Renderer, shade
+from sim_robot.core.world import Mount, World, available_worlds, load_world, parse_world
 
 CAMERA = "camera: {width: 640, height: 480, fx: 500, cx: 320, cy: 240, mount: {x: 0.07, z: 0.5}}"
 FX, CX, CY = 500.0, 320.0, 240.0

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from sim_robot.mapping import MapParams, footprints
-from sim_robot.nav import NavParams
-from sim_robot.starts import spread_starts
-from sim_robot.world import World, available_worlds, load_world
+from sim_robot.core.mapping import MapParams, footprints
+from sim_robot.core.nav import NavParams
+from sim_robot.core.starts import spread_starts
+from sim_robot.core.world import World, available_worlds, load_world
 
 
 @pytest.mark.parametrize("name", available_worlds())

@@ -25,9 +25,9 @@ from shared.ros import (
 )
 from shared.settings import RobotConfig
 from sim_robot.adapters.simulator import Simulator
-from sim_robot.clock import SimClock
 from sim_robot.config import SimSettings
-from sim_robot.world import load_world
+from sim_robot.core.clock import SimClock
+from sim_robot.core.world import load_world
 
 codec = RosCodec()
 EPOCH = 1_000_000.0

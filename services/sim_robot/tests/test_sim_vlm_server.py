@@ -20,8 +20,8 @@ from pydantic import ValidationError
 from shared.boxes import BoxConvention, BoxFrame, smart_resize
 from shared.messages import BBox
 from sim_robot.config import SimSettings
-from sim_robot.embedder import get_embedder
-from sim_robot.ground_truth import FrameHistory, GroundTruthFrame, VisibleObject, thumbnail
+from sim_robot.core.embedder import get_embedder
+from sim_robot.core.ground_truth import FrameHistory, GroundTruthFrame, VisibleObject, thumbnail
 from sim_robot.vlm_server import (
     DEFAULT_MODELS,
     Choice,

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from sim_robot.world import (
+from sim_robot.core.world import (
     WAFFLE_PARTS,
     BoxPart,
     CylinderPart,

@@ -68,7 +68,7 @@ from shared.settings import RobotConfig
 from sim_robot.adapters.plan_worker import PlanWorker
 from sim_robot.adapters.priority import lower_this_thread
 from sim_robot.adapters.ros_link import BadRequest, RosLink, ZenohRosLink
-from sim_robot.camera import (
+from sim_robot.core.camera import (
     OPTICAL_FRAME,
     camera_info_values,
     camera_pose,
@@ -76,10 +76,10 @@ from sim_robot.camera import (
     odom_transform,
     robot_transform,
 )
-from sim_robot.clock import SimClock
-from sim_robot.ground_truth import FrameHistory
-from sim_robot.mapping import OccupancyMap, occupancy_grid_values
-from sim_robot.nav import (
+from sim_robot.core.clock import SimClock
+from sim_robot.core.ground_truth import FrameHistory
+from sim_robot.core.mapping import OccupancyMap, occupancy_grid_values
+from sim_robot.core.nav import (
     Action,
     Goal,
     GoalRequest,
@@ -89,9 +89,9 @@ from sim_robot.nav import (
     PlanRequest,
     SpinRequest,
 )
-from sim_robot.planner import Circle, Planner
-from sim_robot.render import Renderer
-from sim_robot.world import World
+from sim_robot.core.planner import Circle, Planner
+from sim_robot.core.render import Renderer
+from sim_robot.core.world import World
 
 log = logging.getLogger(__name__)
 

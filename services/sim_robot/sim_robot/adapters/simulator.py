@@ -15,13 +15,13 @@ from sim_robot.adapters.dds import RosNode
 from sim_robot.adapters.http_server import UvicornThread
 from sim_robot.adapters.robot_node import RobotNode, Roster
 from sim_robot.adapters.ros_link import RosLink, ZenohRosLink
-from sim_robot.clock import SimClock
 from sim_robot.config import SimSettings
-from sim_robot.embedder import get_embedder
-from sim_robot.ground_truth import FrameHistory
-from sim_robot.mapping import build_map
+from sim_robot.core.clock import SimClock
+from sim_robot.core.embedder import get_embedder
+from sim_robot.core.ground_truth import FrameHistory
+from sim_robot.core.mapping import build_map
+from sim_robot.core.world import Pose, World
 from sim_robot.vlm_server import TargetChooser, VlmServerSettings, create_app
-from sim_robot.world import Pose, World
 
 log = logging.getLogger(__name__)
 

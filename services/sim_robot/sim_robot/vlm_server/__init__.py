@@ -3,7 +3,7 @@
 The vlm proxy sends the robot's RGB frame (a JPEG/PNG image) and ``Request: <user text>``.
 This server finds the simulated frame the image came from (``FrameHistory.match``), chooses the
 target class among the objects visible in it with a real sentence embedder (all-MiniLM-L6-v2,
-``sim_robot.embedder``), and answers the way the configured model family does: a JSON object,
+``sim_robot.core.embedder``), and answers the way the configured model family does: a JSON object,
 by default inside a ```json fence, with every visible instance of the target under the family's
 key (``bbox_2d``; ``box_2d`` for Gemini) in its box convention (``settings.convention``, see
 ``shared.boxes``). Like a real model it can be wrong on purpose (``box_jitter_px``,

@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from shared.boxes import BoxConvention, BoxFrame
-from sim_robot.ground_truth import GroundTruthFrame, VisibleObject
+from sim_robot.core.ground_truth import GroundTruthFrame, VisibleObject
 from sim_robot.vlm_server.choice import Choice
 from sim_robot.vlm_server.noise import box_in_image
 from sim_robot.vlm_server.pick import describe

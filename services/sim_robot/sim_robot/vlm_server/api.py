@@ -19,8 +19,8 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from shared.boxes import QWEN_FACTOR, BoxFrame, smart_resize
-from sim_robot.embedder import get_embedder
-from sim_robot.ground_truth import FrameHistory, GroundTruthFrame, thumbnail
+from sim_robot.core.embedder import get_embedder
+from sim_robot.core.ground_truth import FrameHistory, GroundTruthFrame, thumbnail
 from sim_robot.vlm_server.answers import answer_json, objects_json
 from sim_robot.vlm_server.choice import TargetChooser
 from sim_robot.vlm_server.noise import Imperfection

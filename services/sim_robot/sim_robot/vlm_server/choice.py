@@ -17,8 +17,8 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from sim_robot.embedder import FloatArray, SentenceEmbedder
-from sim_robot.ground_truth import VisibleObject
+from sim_robot.core.embedder import FloatArray, SentenceEmbedder
+from sim_robot.core.ground_truth import VisibleObject
 from sim_robot.vlm_server.pick import ADJECTIVES, Pick, in_image_order, pick
 from sim_robot.vlm_server.settings import VlmServerSettings
 

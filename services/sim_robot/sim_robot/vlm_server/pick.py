@@ -14,8 +14,8 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from sim_robot.colours import COLOUR_NAMES, SYNONYMS
-from sim_robot.ground_truth import VisibleObject
+from sim_robot.core.colours import COLOUR_NAMES, SYNONYMS
+from sim_robot.core.ground_truth import VisibleObject
 
 _COLOUR_WORD = re.compile(r"\b(" + "|".join((*COLOUR_NAMES, *SYNONYMS)) + r")\b", re.IGNORECASE)
 _LEFT = re.compile(r"\b(?:left|leftmost)\b", re.IGNORECASE)

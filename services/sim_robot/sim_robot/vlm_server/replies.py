@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from shared.messages import BBox
-from sim_robot.ground_truth import VisibleObject
+from sim_robot.core.ground_truth import VisibleObject
 from sim_robot.vlm_server.choice import Choice, _article, _spoken
 from sim_robot.vlm_server.pick import describe, plural
 

@@ -16,7 +16,7 @@ import re
 from collections.abc import Sequence
 from enum import StrEnum
 
-from sim_robot.ground_truth import VisibleObject
+from sim_robot.core.ground_truth import VisibleObject
 from sim_robot.vlm_server.settings import VlmServerSettings
 from sim_robot.vlm_server.wire import ApiError
 

@@ -1,7 +1,7 @@
 """A NavigateToPose action server as a pure state machine with Nav2's semantics.
 
 Goals carry client-made 16-byte UUIDs. An accepted goal goes straight to EXECUTING and behaves
-like Nav2 Jazzy's default behaviour tree with the grid planner of :mod:`sim_robot.planner`:
+like Nav2 Jazzy's default behaviour tree with the grid planner of :mod:`sim_robot.core.planner`:
 
 - **Plan** from the robot to the goal on the inflated grid (other robots are obstacles). A
   goal off the map, inside an obstacle or within the robot radius of one, or a start inside an
@@ -58,8 +58,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from shared.messages import Pose2D
 from shared.ros import CancelReturn, GoalStatus, Nav2Error, SpinError
-from sim_robot.mapping import OccupancyMap
-from sim_robot.planner import Circle, CostParams, Path, PlanError, Planner
+from sim_robot.core.mapping import OccupancyMap
+from sim_robot.core.planner import Circle, CostParams, Path, PlanError, Planner
 
 UUID_LENGTH = 16
 ZERO_UUID = bytes(UUID_LENGTH)

@@ -29,7 +29,7 @@ class VisibleObject:
     distance_m: float
     """Exact median depth: the simulator's truth, which the RGB image sent to a VLM lacks."""
     colours: tuple[str, ...] = ()
-    """Names of the colours most of its pixels show, most first (``sim_robot.colours``)."""
+    """Names of the colours most of its pixels show, most first (``sim_robot.core.colours``)."""
 
 
 @dataclass(frozen=True)

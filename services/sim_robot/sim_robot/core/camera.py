@@ -15,7 +15,7 @@ import numpy as np
 
 from shared.geometry import quaternion_multiply, transform_matrix
 from shared.messages import Point3, Pose2D, Quaternion, Transform
-from sim_robot.world import CameraSpec, Mount
+from sim_robot.core.world import CameraSpec, Mount
 
 CAMERA_LINK = "camera_link"
 OPTICAL_FRAME = "camera_color_optical_frame"

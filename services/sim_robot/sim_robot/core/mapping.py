@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from sim_robot.world import BoxPart, CylinderPart, World, WorldObject
+from sim_robot.core.world import BoxPart, CylinderPart, World, WorldObject
 
 FREE = 0
 OCCUPIED = 100

@@ -15,7 +15,7 @@ How a frame is made (every step vectorized over pixels, float32):
    side (24) or of a sphere (16 × 8), per floor colour. Each surface has a precomputed shaded
    colour (Lambert with a key, a fill and a floor-bounce light + ambient) and an instance id,
    so RGB and segmentation are one table look-up each.
-4. The sensor depth: ideal inside the range (0 outside), or with :class:`~sim_robot.world.
+4. The sensor depth: ideal inside the range (0 outside), or with :class:`~sim_robot.core.world.
    DepthNoise`: z² Gaussian noise (i.i.d. per pixel, taken at a random offset from a table of
    four frames' worth of normals drawn once per renderer), the stereo occlusion band, edge
    holes, dropout.
@@ -35,9 +35,9 @@ from typing import Protocol
 import numpy as np
 
 from shared.messages import BBox
-from sim_robot.colours import dominant_colours
-from sim_robot.ground_truth import GroundTruthFrame, VisibleObject, thumbnail
-from sim_robot.world import BoxPart, Ceiling, Colour, CylinderPart, SpherePart, Wall, World
+from sim_robot.core.colours import dominant_colours
+from sim_robot.core.ground_truth import GroundTruthFrame, VisibleObject, thumbnail
+from sim_robot.core.world import BoxPart, Ceiling, Colour, CylinderPart, SpherePart, Wall, World
 
 BACKGROUND_ID = 0
 FLOOR_ID = 1

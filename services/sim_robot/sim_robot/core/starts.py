@@ -7,8 +7,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sim_robot.mapping import Footprint, MapParams, footprints
-from sim_robot.world import Pose, World
+from sim_robot.core.mapping import Footprint, MapParams, footprints
+from sim_robot.core.world import Pose, World
 
 SPACING_M = 0.6
 """Between neighbours' centres: more than two robot radii (0.22 m each) and a margin."""

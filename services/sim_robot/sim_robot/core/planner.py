@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.ros import Nav2Error
-from sim_robot.mapping import OccupancyMap
+from sim_robot.core.mapping import OccupancyMap
 
 LETHAL = 254
 INSCRIBED = 253
