@@ -19,6 +19,7 @@ from typing import Protocol, TypeVar
 import zenoh
 from pydantic import BaseModel, ValidationError
 
+from shared.errors import error_of
 from shared.messages import ErrorCode, ErrorInfo, ServiceError, decode, encode, encoding_of
 
 log = logging.getLogger(__name__)
@@ -253,22 +254,16 @@ def query_model(
         )
     first = replies[0]
     if not first.ok:
-        try:
-            raise BusError(decode(ServiceError, first.payload).error)
-        except ValidationError:
-            text = first.payload.decode(errors="replace")[:200]
-            if text == ZENOH_TIMEOUT_REPLY:
-                # A queryable that was alive but did not answer in time: Zenoh's own error.
-                raise BusError(
-                    ErrorInfo(
-                        code=ErrorCode.SERVICE_UNAVAILABLE,
-                        message=f"{service} did not answer within {timeout:g} s",
-                    ),
-                    timed_out=True,
-                ) from None
+        if first.payload == ZENOH_TIMEOUT_REPLY.encode():
+            # A queryable that was alive but did not answer in time: Zenoh's own error.
             raise BusError(
-                ErrorInfo(code=ErrorCode.INTERNAL, message=f"{service} failed: {text}")
-            ) from None
+                ErrorInfo(
+                    code=ErrorCode.SERVICE_UNAVAILABLE,
+                    message=f"{service} did not answer within {timeout:g} s",
+                ),
+                timed_out=True,
+            )
+        raise BusError(error_of(first.payload, service))
     try:
         return decode(reply_type, first.payload)
     except ValidationError as exc:

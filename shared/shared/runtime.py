@@ -8,7 +8,7 @@ from collections.abc import Callable
 from types import FrameType
 from typing import Protocol
 
-from shared.bus import Bus
+from shared.bus import Bus, Closeable
 from shared.settings import ZenohSettings
 
 SIGNAL_POLL_S = 0.25
@@ -66,6 +66,22 @@ class Service(Protocol):
 
     def start(self) -> None: ...
     def close(self) -> None: ...
+
+
+class Handles:
+    """What a service declared on its bus, closed last first: each once, then forgotten."""
+
+    def __init__(self) -> None:
+        self._handles: list[Closeable] = []
+
+    def add(self, *handles: Closeable) -> None:
+        """Keep ``handles`` to close, after those kept before."""
+        self._handles += handles
+
+    def close(self) -> None:
+        """Close every handle, the last added first."""
+        while self._handles:
+            self._handles.pop().close()
 
 
 def run_service(zenoh: ZenohSettings, build: Callable[[Bus], Service]) -> None:

@@ -31,6 +31,7 @@ from cli.core import (
     unconfirmed,
 )
 from cli.gateway import ChatSocket, Gateway, GatewayError
+from shared.errors import first_error
 from shared.messages import CancelReply, Intent, RequestEvent, RequestStage
 
 SUBMIT_REF = "langnav-cli"
@@ -444,8 +445,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     try:
         settings = ClientSettings(**{k: v for k, v in flags.items() if v is not None})
     except ValidationError as exc:
-        error = exc.errors()[0]
-        sys.stderr.write(f"langnav: {'.'.join(map(str, error['loc']))}: {error['msg']}\n")
+        sys.stderr.write(f"langnav: {first_error(exc, 'settings')}\n")
         raise SystemExit(ExitStatus.USAGE) from None
     printer = Printer(args.json)
     outcome = asyncio.run(_run(args, settings, printer))

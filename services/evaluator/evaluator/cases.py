@@ -40,6 +40,7 @@ from typing import Literal, Self
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from shared.errors import first_error
 from shared.messages import RequestStage
 
 SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
@@ -143,6 +144,4 @@ def load_cases(path: Path) -> CaseFile:
     try:
         return CaseFile.model_validate(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "file"
-        raise CaseFileError(f"{path}: {where}: {first['msg']}") from None
+        raise CaseFileError(f"{path}: {first_error(exc, 'file')}") from None

@@ -27,6 +27,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
+from shared.errors import first_error
 from shared.messages import ErrorCode
 from vlm.errors import VlmError, quote
 
@@ -174,7 +175,7 @@ def _answer_of(value: dict[Any, Any] | list[Any], content: str) -> VlmAnswer:
         except ValidationError as exc:
             raise VlmError(
                 ErrorCode.VLM_BAD_ANSWER,
-                f"VLM answer has an invalid field ({_first_error(exc)}): {quote(content)}",
+                f"VLM answer has an invalid field ({first_error(exc, 'object')}): {quote(content)}",
             ) from None
     target = _clean(raw.target)
     objects: list[AnswerObject] = []
@@ -184,7 +185,9 @@ def _answer_of(value: dict[Any, Any] | list[Any], content: str) -> VlmAnswer:
         try:
             obj = _RawObject.model_validate(item)
         except ValidationError as exc:
-            log.warning("dropped object %d of the VLM answer: %s", index, _first_error(exc))
+            log.warning(
+                "dropped object %d of the VLM answer: %s", index, first_error(exc, "object")
+            )
             continue
         label = _clean(obj.label) or target
         if label is None:
@@ -370,9 +373,3 @@ def _clean(text: str | None) -> str | None:
         return None
     stripped = text.strip()
     return None if stripped.lower() in ("", "null", "none") else stripped
-
-
-def _first_error(exc: ValidationError) -> str:
-    first = exc.errors()[0]
-    where = ".".join(str(p) for p in first["loc"]) or "object"
-    return f"{where}: {first['msg']}"

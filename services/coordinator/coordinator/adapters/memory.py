@@ -28,6 +28,7 @@ from coordinator.core.frames import Capture, CaptureError, capture
 from coordinator.core.memory import ObjectMemory, same_label
 from shared import keys
 from shared.bus import Bus, BusError, Closeable, Query, query_model, reply_error, reply_model
+from shared.errors import first_error
 from shared.geometry import box_region
 from shared.messages import (
     ChooseQuery,
@@ -220,10 +221,8 @@ class MemoryKeeper:
         try:
             asked = decode(MemoryQuery, query.payload) if query.payload else MemoryQuery()
         except ValidationError as exc:
-            first = exc.errors()[0]
-            where = ".".join(str(part) for part in first["loc"]) or "message"
             reply_error(
-                query, ErrorCode.INVALID_REQUEST, f"invalid MemoryQuery: {where}: {first['msg']}"
+                query, ErrorCode.INVALID_REQUEST, f"invalid MemoryQuery: {first_error(exc)}"
             )
             return
         reply_model(query, MemorySnapshot(objects=self.memory.objects(asked.robot)))

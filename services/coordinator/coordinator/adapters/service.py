@@ -36,6 +36,7 @@ from coordinator.core.lifecycle import (
 )
 from shared import keys
 from shared.bus import Bus, Closeable, Query, publish_model, reply_error, reply_model
+from shared.errors import first_error
 from shared.messages import (
     CancelReply,
     ErrorCode,
@@ -54,12 +55,6 @@ from shared.messages import (
 log = logging.getLogger(__name__)
 
 SERVICE = "coordinator"
-
-
-def _reason(exc: ValidationError) -> str:
-    first = exc.errors()[0]
-    where = ".".join(str(part) for part in first["loc"]) or "message"
-    return f"{where}: {first['msg']}"
 
 
 def _request_id(key: str, prefix: str, suffix: str = "") -> str | None:
@@ -313,7 +308,9 @@ class CoordinatorService:
         try:
             submit = decode(SubmitRequest, query.payload)
         except ValidationError as exc:
-            reply_error(query, ErrorCode.INVALID_REQUEST, f"invalid SubmitRequest: {_reason(exc)}")
+            reply_error(
+                query, ErrorCode.INVALID_REQUEST, f"invalid SubmitRequest: {first_error(exc)}"
+            )
             return
         if submit.answer_to is not None and submit.option is not None:
             asked = link.book.get(submit.answer_to)
@@ -492,7 +489,9 @@ class CoordinatorService:
         try:
             page = decode(HistoryQuery, query.payload) if query.payload else HistoryQuery()
         except ValidationError as exc:
-            reply_error(query, ErrorCode.INVALID_REQUEST, f"invalid HistoryQuery: {_reason(exc)}")
+            reply_error(
+                query, ErrorCode.INVALID_REQUEST, f"invalid HistoryQuery: {first_error(exc)}"
+            )
             return
         if self._journal is None:
             reply_error(query, ErrorCode.SERVICE_UNAVAILABLE, "the journal is not open")

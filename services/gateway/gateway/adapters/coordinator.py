@@ -28,6 +28,7 @@ from pydantic import BaseModel, ValidationError
 from gateway.core import STARTS_REQUEST, ApiError, EventSequencer, Health, assess_health
 from shared import keys
 from shared.bus import Bus, Closeable, Reply, Sample
+from shared.errors import error_of
 from shared.messages import (
     CancelReply,
     ErrorCode,
@@ -40,7 +41,6 @@ from shared.messages import (
     RequestPage,
     RequestRecord,
     RobotStatus,
-    ServiceError,
     SubmitReply,
     SubmitRequest,
     decode,
@@ -56,19 +56,11 @@ COORDINATOR = "coordinator"
 _EVENT_QUEUE_MAX = 10_000
 
 
-def _error_of(reply: Reply) -> ErrorInfo:
-    try:
-        return decode(ServiceError, reply.payload).error
-    except ValidationError:
-        text = reply.payload.decode(errors="replace")[:200]
-        return ErrorInfo(code=ErrorCode.INTERNAL, message=f"the coordinator failed: {text}")
-
-
 def _first(replies: list[Reply], model: type[M]) -> M:
     """Return the first successful reply as ``model``, or raise the first error reply."""
     reply = next((r for r in replies if r.ok), replies[0])
     if not reply.ok:
-        raise ApiError.from_info(_error_of(reply))
+        raise ApiError.from_info(error_of(reply.payload, "the coordinator"))
     try:
         return decode(model, reply.payload)
     except ValidationError as exc:
@@ -138,7 +130,10 @@ class CoordinatorClient:
         found: dict[str, RobotStatus] = {}
         for reply in replies:
             if not reply.ok:
-                log.warning("robot status query answered with an error: %s", _error_of(reply))
+                log.warning(
+                    "robot status query answered with an error: %s",
+                    error_of(reply.payload, "the coordinator"),
+                )
                 continue
             try:
                 status = decode(RobotStatus, reply.payload)

@@ -12,6 +12,7 @@ from grounding.adapters.maps import MapSource
 from grounding.core import FreeSpace, GroundingError, GroundingParameters, estimate_goal
 from shared import keys
 from shared.bus import Bus, Closeable, Query, reply_error, reply_model
+from shared.errors import first_error
 from shared.messages import ErrorCode, GoalQuery, GroundingMethod, decode
 from shared.ros import IMAGE, RosCodec, image_to_array
 
@@ -50,7 +51,9 @@ def handle_goal(
         request = decode(GoalQuery, query.attachment)
     except ValidationError as exc:
         reply_error(
-            query, ErrorCode.INVALID_REQUEST, f"attachment is not a GoalQuery: {_first(exc)}"
+            query,
+            ErrorCode.INVALID_REQUEST,
+            f"attachment is not a GoalQuery: {first_error(exc, 'attachment')}",
         )
         return
     try:
@@ -113,9 +116,3 @@ def _map_for(
         )
         return None
     return free_space
-
-
-def _first(exc: ValidationError) -> str:
-    error = exc.errors()[0]
-    where = ".".join(str(p) for p in error["loc"]) or "attachment"
-    return f"{where}: {error['msg']}"

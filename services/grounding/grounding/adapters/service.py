@@ -8,8 +8,9 @@ from grounding.adapters.goal_service import serve_goal
 from grounding.adapters.maps import MapCache
 from grounding.config import GroundingSettings
 from shared import keys
-from shared.bus import Bus, Closeable
+from shared.bus import Bus
 from shared.ros import RosCodec
+from shared.runtime import Handles
 
 log = logging.getLogger(__name__)
 
@@ -26,16 +27,16 @@ class GroundingService:
             inflation_radius_m=settings.inflation_radius_m,
             query_timeout_s=settings.map_query_timeout_s,
         )
-        self._handles: list[Closeable] = []
+        self._handles = Handles()
 
     def start(self) -> None:
         """Fetch the maps, serve goals and announce the service."""
         settings = self._settings
         self._maps.start()
-        self._handles = [
+        self._handles.add(
             serve_goal(self._bus, settings.parameters(), RosCodec(), self._maps),
             self._bus.declare_token(keys.alive("grounding", settings.instance)),
-        ]
+        )
         log.info(
             "serving %s (default method %s, default standoff %.2f m, maps of %s)",
             keys.grounding_goal(),
@@ -46,7 +47,5 @@ class GroundingService:
 
     def close(self) -> None:
         """Withdraw the token, stop serving and drop the maps."""
-        for handle in reversed(self._handles):
-            handle.close()
-        self._handles.clear()
+        self._handles.close()
         self._maps.close()

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pydantic import ValidationError
 
 from shared.bus import Reply
+from shared.errors import first_error
 
 EARLY_END_S = 0.5
 """A query that ended this much before its timeout without a reply was not waited out."""
@@ -13,9 +14,7 @@ EARLY_END_S = 0.5
 def reason(exc: ValueError) -> str:
     """Say what is wrong with a command: pydantic's first error as ``loc: msg``."""
     if isinstance(exc, ValidationError):
-        first = exc.errors()[0]
-        where = ".".join(str(part) for part in first["loc"]) or "message"
-        return f"{where}: {first['msg']}"
+        return first_error(exc)
     return str(exc)
 
 

@@ -28,6 +28,7 @@ from pydantic import BaseModel, ValidationError
 
 from shared import keys
 from shared.bus import Bus, Closeable, Query, Sample, reply_error, reply_model
+from shared.errors import first_error
 from shared.messages import (
     ChooseQuery,
     ChooseResult,
@@ -46,6 +47,7 @@ from shared.ros import (
     encoded_size,
     image_to_array,
 )
+from shared.runtime import Handles
 from vlm.adapters.abort import Abort, AbortReason
 from vlm.cancels import CanceledIds
 from vlm.core import EncodedImage, Frame, ImageFormat
@@ -115,18 +117,17 @@ class VlmQueryables:
         self._codec = codec
         self._cancellations = Cancellations()
         # Cancels first: a call served before the subscription could miss its cancel.
-        self._handles: list[Closeable] = [bus.subscribe(keys.vlm_cancel(), self._on_cancel)]
-        self._handles += [
+        self._handles = Handles()
+        self._handles.add(bus.subscribe(keys.vlm_cancel(), self._on_cancel))
+        self._handles.add(
             bus.serve(keys.vlm_locate(), self.handle_locate),
             bus.serve(keys.vlm_describe(), self.handle_describe),
             bus.serve(keys.vlm_choose(), self.handle_choose),
-        ]
+        )
 
     def close(self) -> None:
         """Stop serving and listening for cancels."""
-        for handle in reversed(self._handles):
-            handle.close()
-        self._handles.clear()
+        self._handles.close()
 
     def _on_cancel(self, sample: Sample) -> None:
         request_id = sample.key.rsplit("/", 1)[-1]
@@ -250,15 +251,9 @@ def _read(query: Query, data: bytes | None, model: type[M], where: str) -> M | N
         reply_error(
             query,
             ErrorCode.INVALID_REQUEST,
-            f"{where} is not a {model.__name__}: {_first(exc, where)}",
+            f"{where} is not a {model.__name__}: {first_error(exc, where)}",
         )
         return None
-
-
-def _first(exc: ValidationError, where: str) -> str:
-    error = exc.errors()[0]
-    place = ".".join(str(p) for p in error["loc"]) or where
-    return f"{place}: {error['msg']}"
 
 
 def _frame(payload: bytes, codec: RosCodec, *, compressed: bool) -> Frame:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import logging
 
 from shared import keys
-from shared.bus import Bus, Closeable
+from shared.bus import Bus
 from shared.ros import RosCodec
+from shared.runtime import Handles
 from vlm.adapters.queryables import serve_vlm
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
@@ -21,15 +22,15 @@ class VlmService:
         self._bus = bus
         self._settings = settings
         self._client = VlmClient(settings)
-        self._handles: list[Closeable] = []
+        self._handles = Handles()
 
     def start(self) -> None:
         """Serve the queryables and announce the service."""
         settings = self._settings
-        self._handles = [
+        self._handles.add(
             serve_vlm(self._bus, self._client, RosCodec()),
             self._bus.declare_token(keys.alive("vlm", settings.instance)),
-        ]
+        )
         log.info(
             "serving %s, %s and %s with %s (family %s, boxes %s) on %s at %s (%d in flight max)",
             keys.vlm_locate(),
@@ -45,7 +46,5 @@ class VlmService:
 
     def close(self) -> None:
         """Withdraw the token, stop serving and close the client's connections."""
-        for handle in reversed(self._handles):
-            handle.close()
-        self._handles.clear()
+        self._handles.close()
         self._client.close()
