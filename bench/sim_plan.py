@@ -18,8 +18,8 @@ import time
 import numpy as np
 
 from shared.ros import Nav2Error
+from sim_robot.core.goals import NavParams
 from sim_robot.core.mapping import MapParams, build_map
-from sim_robot.core.nav import NavParams
 from sim_robot.core.planner import INSCRIBED, PlanError, Planner, inflate
 from sim_robot.core.world import available_worlds, load_world
 

@@ -8,8 +8,8 @@ from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from shared.settings import RobotConfig, ZenohSettings, default_robots
+from sim_robot.core.goals import NavParams
 from sim_robot.core.mapping import MapParams
-from sim_robot.core.nav import NavParams
 from sim_robot.core.world import Pose
 from sim_robot.vlm_server import VlmServerSettings
 

@@ -11,18 +11,18 @@ import pytest
 
 from shared.messages import Pose2D
 from shared.ros import CancelReturn, GoalStatus, Nav2Error, SpinError
-from sim_robot.core.mapping import MapParams, build_map
-from sim_robot.core.nav import (
+from sim_robot.core.goals import (
     ZERO_UUID,
     Action,
     Feedback,
     GoalRequest,
-    NavCore,
     NavParams,
     PlanOutcome,
     PlanRequest,
     SpinRequest,
 )
+from sim_robot.core.mapping import MapParams, build_map
+from sim_robot.core.nav import NavCore
 from sim_robot.core.planner import Circle, PlanError
 from sim_robot.core.world import World, parse_world
 

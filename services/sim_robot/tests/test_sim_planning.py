@@ -36,9 +36,9 @@ from sim_robot.adapters.robot_node import RobotNode
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.core.clock import SimClock
+from sim_robot.core.goals import NavParams
 from sim_robot.core.ground_truth import FrameHistory
 from sim_robot.core.mapping import MapParams, OccupancyMap, build_map
-from sim_robot.core.nav import NavParams
 from sim_robot.core.planner import Circle, CostParams, Path, Planner
 from sim_robot.core.world import Pose, load_world
 

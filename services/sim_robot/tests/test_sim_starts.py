@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from sim_robot.core.goals import NavParams
 from sim_robot.core.mapping import MapParams, footprints
-from sim_robot.core.nav import NavParams
 from sim_robot.core.starts import spread_starts
 from sim_robot.core.world import World, available_worlds, load_world
 

@@ -24,7 +24,7 @@ from collections.abc import Callable
 
 from shared.ros import Nav2Error
 from sim_robot.adapters.priority import lower_this_thread
-from sim_robot.core.nav import PlanOutcome, PlanRequest
+from sim_robot.core.goals import PlanOutcome, PlanRequest
 from sim_robot.core.planner import PlanCanceled, PlanError, Planner
 
 log = logging.getLogger(__name__)

@@ -77,18 +77,18 @@ from sim_robot.core.camera import (
     robot_transform,
 )
 from sim_robot.core.clock import SimClock
-from sim_robot.core.ground_truth import FrameHistory
-from sim_robot.core.mapping import OccupancyMap, occupancy_grid_values
-from sim_robot.core.nav import (
+from sim_robot.core.goals import (
     Action,
     Goal,
     GoalRequest,
-    NavCore,
     NavParams,
     PlanOutcome,
     PlanRequest,
     SpinRequest,
 )
+from sim_robot.core.ground_truth import FrameHistory
+from sim_robot.core.mapping import OccupancyMap, occupancy_grid_values
+from sim_robot.core.nav import NavCore
 from sim_robot.core.planner import Circle, Planner
 from sim_robot.core.render import Renderer
 from sim_robot.core.world import World
