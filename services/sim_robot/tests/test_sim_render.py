@@ -19,7 +19,8 @@ from sim_robot.core.camera import (
     mount_transforms,
     robot_transform,
 )
-from sim_robot.core.render import BACKGROUND_ID, FLOOR_ID, STILL_TOLERANCE, Frame, Renderer, shade
+from sim_robot.core.primitives import shade
+from sim_robot.core.render import BACKGROUND_ID, FLOOR_ID, STILL_TOLERANCE, Frame, Renderer
 from sim_robot.core.world import Mount, World, available_worlds, load_world, parse_world
 
 CAMERA = "camera: {width: 640, height: 480, fx: 500, cx: 320, cy: 240, mount: {x: 0.07, z: 0.5}}"
