@@ -37,6 +37,7 @@ from vlm.adapters.http_pool import (
     ProxyRefused,
     ReadTimeout,
 )
+from vlm.adapters.transport import Transport
 from vlm.config import VlmSettings
 from vlm.core import (
     Frame,
@@ -58,25 +59,16 @@ _RETRYABLE_ERRORS = (ConnectFailed, Disconnected)
 
 
 class VlmClient:
-    """Ask the VLM server, one call per locate, describe or choose; ``max_in_flight`` at once."""
+    """Ask the VLM server, one call per locate, describe or choose; ``max_in_flight`` at once.
 
-    def __init__(self, settings: VlmSettings) -> None:
+    The calls go through ``transport``, by default a pool of keep-alive HTTP connections to
+    ``settings.chat_url``.
+    """
+
+    def __init__(self, settings: VlmSettings, transport: Transport | None = None) -> None:
         self._settings = settings
         self._config = settings.call_config()
-        headers = {
-            "Accept": "application/json",
-            "Content-Type": "application/json",
-            "User-Agent": USER_AGENT,  # some hosted API gateways refuse requests without one
-        }
-        if settings.api_key is not None:
-            headers["Authorization"] = f"Bearer {settings.api_key.get_secret_value()}"
-        self._http = HttpPool(
-            settings.chat_url,
-            headers=headers,
-            timeout_s=settings.timeout_s,
-            connect_timeout_s=settings.connect_timeout_s,
-            max_idle=settings.max_in_flight,
-        )
+        self._http = transport if transport is not None else http_transport(settings)
         self._slots = _Slots(settings.max_in_flight)
         self._deadlines = Deadlines()
         self._lock = threading.Lock()
@@ -262,6 +254,24 @@ class VlmClient:
                 ErrorCode.VLM_BAD_ANSWER,
                 f"VLM server sent a non-JSON response: {response.text[:BODY_QUOTE_CHARS]!r}",
             ) from None
+
+
+def http_transport(settings: VlmSettings) -> HttpPool:
+    """The pooled HTTP transport to ``settings.chat_url``, with the client's headers."""
+    headers = {
+        "Accept": "application/json",
+        "Content-Type": "application/json",
+        "User-Agent": USER_AGENT,  # some hosted API gateways refuse requests without one
+    }
+    if settings.api_key is not None:
+        headers["Authorization"] = f"Bearer {settings.api_key.get_secret_value()}"
+    return HttpPool(
+        settings.chat_url,
+        headers=headers,
+        timeout_s=settings.timeout_s,
+        connect_timeout_s=settings.connect_timeout_s,
+        max_idle=settings.max_in_flight,
+    )
 
 
 class _Slots:
