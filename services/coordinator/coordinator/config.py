@@ -8,7 +8,7 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from coordinator.core.lifecycle import BusyPolicy
+from coordinator.core.book import BusyPolicy
 from shared.messages import GroundingMethod
 from shared.settings import RobotConfig, ZenohSettings, default_instance, default_robots
 

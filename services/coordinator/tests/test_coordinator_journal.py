@@ -8,15 +8,10 @@ from pathlib import Path
 
 import pytest
 
+from coordinator.adapters.events import EventPublisher
 from coordinator.adapters.journal import PRUNE_EVERY, JournalError, RequestJournal
-from coordinator.adapters.service import EventPublisher
-from coordinator.core.lifecycle import (
-    BusyPolicy,
-    DuplicateRequest,
-    RequestBook,
-    RequestRun,
-    after_restart,
-)
+from coordinator.core.book import BusyPolicy, DuplicateRequest, RequestBook, after_restart
+from coordinator.core.lifecycle import RequestRun
 from coordinator.core.memory import ObjectMemory
 from shared import keys
 from shared.bus import InMemoryBus, Sample

@@ -4,15 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from coordinator.core.lifecycle import (
-    BusyPolicy,
-    CancelOutcome,
-    DuplicateRequest,
-    RequestBook,
-    RequestRun,
-    RobotBusy,
-    new_request_id,
-)
+from coordinator.core.book import BusyPolicy, DuplicateRequest, RequestBook, RobotBusy
+from coordinator.core.lifecycle import CancelOutcome, RequestRun, new_request_id
 from shared.messages import (
     BBox,
     Detection,

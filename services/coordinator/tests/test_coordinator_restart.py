@@ -16,7 +16,8 @@ import coordinator.adapters.service as service_module
 from coordinator.adapters.journal import RequestJournal
 from coordinator.adapters.robot import RobotLink
 from coordinator.config import CoordinatorSettings
-from coordinator.core.lifecycle import BusyPolicy, RequestBook, RequestRun
+from coordinator.core.book import BusyPolicy, RequestBook
+from coordinator.core.lifecycle import RequestRun
 from shared import keys
 from shared.action import goal_id_text, new_goal_id
 from shared.bus import Bus, BusError, query_model

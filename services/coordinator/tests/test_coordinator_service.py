@@ -8,7 +8,7 @@ import threading
 
 import pytest
 
-from coordinator.adapters.service import EventPublisher
+from coordinator.adapters.events import EventPublisher
 from shared import keys
 from shared.bus import BusError, InMemoryBus, Sample, query_model
 from shared.messages import (
@@ -351,7 +351,7 @@ def test_an_event_after_close_is_refused_with_a_warning(caplog: pytest.LogCaptur
     bus.subscribe(keys.request_events(ROBOT, keys.ANY), got.append)
     publisher = EventPublisher(bus)
     publisher.close(1.0)  # never started: nothing to join
-    with caplog.at_level(logging.WARNING, logger="coordinator.adapters.service"):
+    with caplog.at_level(logging.WARNING, logger="coordinator.adapters.events"):
         publisher.publish(keys.request_events(ROBOT, "late"), _event("late", 3, S.FAILED))
     assert got == []
     assert any("#3" in r.getMessage() and "late" in r.getMessage() for r in caplog.records)

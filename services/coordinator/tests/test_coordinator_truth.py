@@ -188,12 +188,12 @@ def test_a_goal_that_ended_while_the_coordinator_was_down_ends_as_the_robot_says
 def test_an_internal_error_while_driving_is_never_reported_as_stopped(
     world, robot_action, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from coordinator.adapters.pipeline import RequestPipeline
+    from coordinator.adapters.navigation import Navigation
 
     def broken(*args: object) -> None:
         raise RuntimeError("a bug while following")
 
-    monkeypatch.setattr(RequestPipeline, "_follow", broken)
+    monkeypatch.setattr(Navigation, "_follow", broken)
     navigating(world)
     events = world.events.wait_terminal("r1")
     assert events[-1].stage is S.FAILED

@@ -11,8 +11,8 @@ import logging
 import math
 import uuid
 
-from coordinator.adapters.pipeline import RequestPipeline
 from coordinator.adapters.robot import RobotLink
+from coordinator.adapters.vision import Vision
 from coordinator.config import CoordinatorSettings
 from coordinator.core.frames import CaptureError
 from coordinator.core.intent import CHAT_REPLIES, Reading, Talk
@@ -52,10 +52,8 @@ def asking_run(link: RobotLink) -> RequestRun | None:
 class IntentAnswers:
     """Answers the intents that make no navigation request."""
 
-    def __init__(
-        self, pipeline: RequestPipeline, settings: CoordinatorSettings, memory: ObjectMemory
-    ) -> None:
-        self._pipeline = pipeline
+    def __init__(self, vision: Vision, settings: CoordinatorSettings, memory: ObjectMemory) -> None:
+        self._vision = vision
         self._settings = settings
         self._memory = memory
 
@@ -154,10 +152,10 @@ class IntentAnswers:
 
     def describe(self, link: RobotLink) -> str:
         """What the robot's camera shows now, in the VLM's words."""
-        pipeline = self._pipeline
+        vision = self._vision
         try:
-            view = pipeline.look(link)
-            scene = pipeline.ask_vlm(
+            view = vision.look(link)
+            scene = vision.ask_vlm(
                 link,
                 None,
                 keys.vlm_describe(),
@@ -176,7 +174,7 @@ class IntentAnswers:
             why = (
                 f"the vision model did not answer within {self._settings.reply_wait_s:g} s"
                 if exc.timed_out
-                else pipeline.vlm_error(exc).message
+                else vision.vlm_error(exc).message
             )
             return f"I cannot say what I see right now: {why}"
         if scene is None or not scene.reply.strip():

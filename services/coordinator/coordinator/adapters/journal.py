@@ -2,11 +2,12 @@
 
 One row per request (``requests``: what a restart needs to take the request back: its text,
 creation time, ``navigate``, where the robot started (the ``Pose2D`` JSON "go back" drives to),
-the robot's goal id, a pending cancel's reason, when it ended) and
-one per event (``events``: the ``RequestEvent`` JSON). A request is committed with its
-``accepted`` event before its submit is answered; each later event by the event publisher before
-it is published. Finished requests are forgotten beyond ``max_per_robot`` per robot (oldest
-first, as the in-memory book does) or once ``max_age_s`` old; a running request never is.
+the robot's goal id, a pending cancel's reason, when it ended) and one per event (``events``:
+the ``RequestEvent`` JSON); the tables and statements are in ``journal_sql``. A request is
+committed with its ``accepted`` event before its submit is answered; each later event by the
+event publisher before it is published. Finished requests are forgotten beyond
+``max_per_robot`` per robot (oldest first, as the in-memory book does) or once ``max_age_s``
+old; a running request never is.
 
 Writers share one connection under a lock. A commit in WAL mode with ``synchronous=NORMAL`` is
 a write to the log (tens of µs) and survives the coordinator being killed; ``fsync`` makes it
@@ -34,6 +35,17 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from coordinator.adapters.journal_sql import (
+    ENDED,
+    EVENT,
+    FORGET_OBJECT,
+    OBJECT,
+    OPEN_REQUEST,
+    ORPHANS,
+    PRUNE,
+    UPDATED,
+    connect,
+)
 from coordinator.core.lifecycle import RequestRun
 from shared.messages import (
     Pose2D,
@@ -48,12 +60,6 @@ from shared.messages import (
 
 log = logging.getLogger(__name__)
 
-SCHEMA_VERSION = 1
-"""``PRAGMA user_version`` of the journal's tables; a file of another version is set aside.
-
-An additive change (a table, a nullable column) keeps the version: opening a file adds what it
-lacks (:data:`_COLUMNS_ADDED`), and an older coordinator still reads and writes the file."""
-
 PRUNE_EVERY = 16
 """Finished requests between two retention passes (a robot overshoots its count by at most
 this)."""
@@ -61,77 +67,6 @@ PRUNE_INTERVAL_S = 60.0
 """Longest time between two retention passes while requests finish (the age bound's slack)."""
 CHECKPOINT_EVERY = 250
 """Commits between two checkpoints (about SQLite's own 1000 pages of log)."""
-WAL_SIZE_LIMIT = 8 << 20
-"""Bytes of log left on the disk after a checkpoint emptied it."""
-
-_SCHEMA = f"""
-CREATE TABLE IF NOT EXISTS requests (
-    id INTEGER PRIMARY KEY,
-    robot TEXT NOT NULL,
-    request_id TEXT NOT NULL,
-    text TEXT NOT NULL,
-    created REAL NOT NULL,
-    navigate INTEGER NOT NULL,
-    start TEXT,
-    goal_id TEXT,
-    cancel_reason TEXT,
-    ended REAL,
-    UNIQUE (robot, request_id)
-);
-CREATE INDEX IF NOT EXISTS requests_ended ON requests (robot, ended);
-CREATE TABLE IF NOT EXISTS events (
-    robot TEXT NOT NULL,
-    request_id TEXT NOT NULL,
-    seq INTEGER NOT NULL,
-    event TEXT NOT NULL,
-    PRIMARY KEY (robot, request_id, seq)
-) WITHOUT ROWID;
-CREATE TRIGGER IF NOT EXISTS requests_forget AFTER DELETE ON requests BEGIN
-    DELETE FROM events WHERE robot = OLD.robot AND request_id = OLD.request_id;
-END;
-CREATE TABLE IF NOT EXISTS objects (
-    object_id TEXT PRIMARY KEY,
-    object TEXT NOT NULL
-) WITHOUT ROWID;
-PRAGMA user_version = {SCHEMA_VERSION};
-"""
-
-_COLUMNS_ADDED = {"requests": (("start", "TEXT"),)}
-"""Columns added since a table was first made: a file written before them gets them, NULL."""
-
-# A reused request id (it left the journal in memory) replaces the old request; with
-# recursive_triggers on, the replaced row's events go with it (requests_forget).
-_OPEN_REQUEST = (
-    "INSERT OR REPLACE INTO requests (robot, request_id, text, created, navigate, start) "
-    "VALUES (?, ?, ?, ?, ?, ?)"
-)
-_EVENT = "INSERT OR REPLACE INTO events (robot, request_id, seq, event) VALUES (?, ?, ?, ?)"
-_ENDED = "UPDATE requests SET ended = ? WHERE robot = ? AND request_id = ?"
-_OBJECT = "INSERT OR REPLACE INTO objects (object_id, object) VALUES (?, ?)"
-_FORGET_OBJECT = "DELETE FROM objects WHERE object_id = ?"
-_UPDATED = "UPDATE requests SET goal_id = ?, cancel_reason = ? WHERE robot = ? AND request_id = ?"
-
-# The oldest finished requests of each robot beyond `keep` requests in all, and every finished
-# one that ended before `before`.
-_PRUNE = """
-WITH finished AS (
-    SELECT id, robot, ROW_NUMBER() OVER (PARTITION BY robot ORDER BY id) AS age_rank
-    FROM requests WHERE ended IS NOT NULL
-), totals AS (
-    SELECT robot, COUNT(*) AS n FROM requests GROUP BY robot
-)
-DELETE FROM requests WHERE id IN (
-    SELECT f.id FROM finished f JOIN totals t ON t.robot = f.robot WHERE f.age_rank <= t.n - :keep
-) OR (ended IS NOT NULL AND ended < :before)
-"""
-
-# Events whose request row is missing (a row lost to damage, say) belong to nobody.
-_ORPHANS = """
-DELETE FROM events WHERE NOT EXISTS (
-    SELECT 1 FROM requests r WHERE r.robot = events.robot AND r.request_id = events.request_id
-)
-"""
-
 _Rows = list[tuple[Any, ...]]
 
 
@@ -169,15 +104,6 @@ def _text(value: object) -> str:
 
 def _optional_text(value: object) -> str | None:
     return None if value is None else _text(value)
-
-
-def _add_columns(db: sqlite3.Connection) -> None:
-    """Give a file written before a column was added that column (see :data:`_COLUMNS_ADDED`)."""
-    for table, columns in _COLUMNS_ADDED.items():
-        have = {row[1] for row in db.execute(f"PRAGMA table_info({table})")}
-        for name, kind in columns:
-            if name not in have:
-                db.execute(f"ALTER TABLE {table} ADD COLUMN {name} {kind}")
 
 
 def _start(robot: str, request_id: str, value: object) -> Pose2D | None:
@@ -228,19 +154,19 @@ class RequestJournal:
                 f"cannot create the journal's directory {path.parent}: {exc}"
             ) from exc
         try:
-            self._db = self._connect(fsync)
+            self._db = connect(path, fsync)
         except sqlite3.OperationalError as exc:
             # Cannot open, lock or write the file: nothing says its contents are bad.
             raise JournalError(f"cannot open the journal {path}: {exc}") from exc
         except sqlite3.DatabaseError as exc:
             self._set_aside(exc)
             try:
-                self._db = self._connect(fsync)
+                self._db = connect(path, fsync)
             except sqlite3.Error as again:
                 raise JournalError(f"cannot open the journal {path}: {again}") from again
         try:
             checkpoints = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
-            self._db.execute(_ORPHANS)
+            self._db.execute(ORPHANS)
         except sqlite3.Error as exc:
             self._db.close()
             raise JournalError(f"cannot open the journal {path}: {exc}") from exc
@@ -252,29 +178,6 @@ class RequestJournal:
             daemon=True,
         )
         self._housekeeper.start()
-
-    def _connect(self, fsync: bool) -> sqlite3.Connection:
-        db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=5.0)
-        try:
-            (check,) = db.execute("PRAGMA quick_check").fetchone()
-            if check != "ok":
-                raise sqlite3.DatabaseError(f"integrity check: {check}")
-            (version,) = db.execute("PRAGMA user_version").fetchone()
-            if version not in (0, SCHEMA_VERSION):
-                raise sqlite3.DatabaseError(f"schema version {version}, not {SCHEMA_VERSION}")
-            (mode,) = db.execute("PRAGMA journal_mode=WAL").fetchone()
-            if mode != "wal":
-                raise sqlite3.OperationalError(f"WAL mode refused (journal_mode is {mode})")
-            db.execute(f"PRAGMA synchronous={'FULL' if fsync else 'NORMAL'}")
-            db.execute("PRAGMA wal_autocheckpoint=0")  # the housekeeping thread's work
-            db.execute(f"PRAGMA journal_size_limit={WAL_SIZE_LIMIT}")
-            db.execute("PRAGMA recursive_triggers=ON")  # see _OPEN_REQUEST
-            db.executescript(_SCHEMA)
-            _add_columns(db)
-        except BaseException:
-            db.close()
-            raise
-        return db
 
     def _set_aside(self, error: Exception) -> None:
         aside = self.path.with_name(f"{self.path.name}.unreadable-{int(self._clock())}")
@@ -301,10 +204,10 @@ class RequestJournal:
         try:
             self._commit(
                 (
-                    _OPEN_REQUEST,
+                    OPEN_REQUEST,
                     [(run.robot, run.request_id, run.text, run.created, run.navigate, start)],
                 ),
-                (_EVENT, [(run.robot, run.request_id, event.seq, encode(event).decode())]),
+                (EVENT, [(run.robot, run.request_id, event.seq, encode(event).decode())]),
             )
         except sqlite3.Error as exc:
             raise JournalError(
@@ -315,7 +218,7 @@ class RequestJournal:
         """Keep the request's goal id and pending cancel (a failure is logged, not raised)."""
         row = (run.goal_id, run.cancel_reason, run.robot, run.request_id)
         try:
-            self._commit((_UPDATED, [row]))
+            self._commit((UPDATED, [row]))
         except sqlite3.Error as exc:
             log.error(
                 "the journal could not keep the goal and cancel of request %s: %s",
@@ -335,7 +238,7 @@ class RequestJournal:
         rows = [(e.robot, e.request_id, e.seq, encode(e).decode()) for e in later]
         ended = [(now, e.robot, e.request_id) for e in later if e.stage.terminal]
         try:
-            self._commit((_EVENT, rows), (_ENDED, ended))
+            self._commit((EVENT, rows), (ENDED, ended))
         except sqlite3.Error as exc:
             raise JournalError(f"the journal could not keep {len(rows)} events: {exc}") from exc
         if ended:
@@ -350,8 +253,8 @@ class RequestJournal:
         """Store remembered objects and drop forgotten ones, in one commit (failures logged)."""
         try:
             self._commit(
-                (_OBJECT, [(o.object_id, encode(o).decode()) for o in kept]),
-                (_FORGET_OBJECT, [(object_id,) for object_id in forgotten]),
+                (OBJECT, [(o.object_id, encode(o).decode()) for o in kept]),
+                (FORGET_OBJECT, [(object_id,) for object_id in forgotten]),
             )
         except sqlite3.Error as exc:
             log.error("the journal could not keep %d remembered objects: %s", len(kept), exc)
@@ -384,7 +287,7 @@ class RequestJournal:
             self._chores.last_prune = now
             try:
                 self._db.execute(
-                    _PRUNE, {"keep": self.max_per_robot, "before": now - self.max_age_s}
+                    PRUNE, {"keep": self.max_per_robot, "before": now - self.max_age_s}
                 )
                 # Not cursor.rowcount: Python leaves it -1 for a statement opening with WITH.
                 (gone,) = self._db.execute("SELECT changes()").fetchone()

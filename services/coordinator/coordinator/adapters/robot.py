@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pydantic import ValidationError
 
 from coordinator.config import CoordinatorSettings
+from coordinator.core.book import RequestBook
 from coordinator.core.frames import (
     COLOR_ENCODINGS,
     DEPTH_ENCODINGS,
@@ -28,7 +29,6 @@ from coordinator.core.frames import (
     read_compressed,
     read_image,
 )
-from coordinator.core.lifecycle import RequestBook
 from coordinator.core.tf import TfBuffer, TfError
 from shared import keys
 from shared.action import cancel_goal_values, status_of

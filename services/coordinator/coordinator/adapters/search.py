@@ -16,24 +16,27 @@ import time
 from collections.abc import Callable
 
 from coordinator.adapters.memory import MemoryKeeper
+from coordinator.adapters.navigation import (
+    cancel_at_navigator,
+    command_navigator,
+    navigator_error,
+)
 from coordinator.adapters.robot import RobotLink
 from coordinator.config import CoordinatorSettings
 from coordinator.core.frames import Capture
 from coordinator.core.lifecycle import RequestRun
 from shared import keys
-from shared.bus import Bus, BusError, Sample, query_model
+from shared.bus import Bus, BusError, Sample
 from shared.messages import (
     CancelReply,
     ErrorCode,
     ErrorInfo,
     LocateResult,
-    NavigateAccepted,
     NavOutcome,
     NavResult,
     RememberedObject,
     SpinCommand,
     decode,
-    encode,
 )
 
 log = logging.getLogger(__name__)
@@ -84,13 +87,8 @@ class Spinner:
                 time_allowance_s=self._settings.spin_timeout_s,
             )
             try:
-                accepted = query_model(
-                    self._bus,
-                    keys.spin(link.name),
-                    NavigateAccepted,
-                    encode(command),
-                    timeout=self._settings.navigate_timeout_s,
-                    service="navigator",
+                accepted = command_navigator(
+                    self._bus, self._settings, keys.spin(link.name), command
                 )
             except BusError as exc:
                 self._cancel(link, run)  # no answer does not mean no turn
@@ -120,8 +118,7 @@ class Spinner:
                 result = None
             if result is None and run.cancel_reason is not None and not canceled:
                 canceled = True
-                reply = self._cancel(link, run)
-                log.info("%s: turn of %s canceled: %s", link.name, run.request_id, reply.message)
+                self._cancel(link, run)
                 deadline = time.monotonic() + self._settings.nav_cancel_timeout_s
                 continue
             if result is None and time.monotonic() < deadline:
@@ -153,33 +150,9 @@ class Spinner:
         )
 
     def _cancel(self, link: RobotLink, run: RequestRun) -> CancelReply:
-        try:
-            return query_model(
-                self._bus,
-                keys.spin_cancel(link.name, run.request_id),
-                CancelReply,
-                timeout=self._settings.nav_cancel_timeout_s,
-                service="navigator",
-            )
-        except BusError as exc:
-            return CancelReply(request_id=run.request_id, accepted=False, message=str(exc))
-
-
-def navigator_error(bus: Bus, exc: BusError, *, what: str, motion: str) -> ErrorInfo:
-    """Say why the navigator did not take ``what`` (a goal, a turn), and whether the robot may
-    have it: a navigator that is there but did not answer may have sent it before it stalled."""
-    if exc.error.code is not ErrorCode.SERVICE_UNAVAILABLE:
-        return exc.error
-    if exc.timed_out or bus.alive(keys.alive("navigator"), timeout=0.5):
-        return ErrorInfo(
-            code=ErrorCode.STOP_UNCONFIRMED,
-            message=f"The navigator did not answer: the robot may have been given {what} "
-            f"and may be {motion}",
-        )
-    return ErrorInfo(
-        code=ErrorCode.NAVIGATION_UNAVAILABLE,
-        message=f"No navigator is running: the robot was not given {what}",
-    )
+        key = keys.spin_cancel(link.name, run.request_id)
+        timeout = self._settings.nav_cancel_timeout_s
+        return cancel_at_navigator(self._bus, link, run, key, what="turn", timeout=timeout)
 
 
 Ask = Callable[[Capture], LocateResult | None]

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from coordinator.core.intent import Choice
-from shared.messages import Detection, Question, QuestionOption
+from shared.messages import ArrivalCheck, Detection, Question, QuestionOption
 
 NUMBERS = ("no", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine")
 
@@ -23,6 +23,12 @@ class Candidate:
     """Its index in the VLM's detections."""
     detection: Detection
     distance_m: float | None = None
+
+
+def area(detection: Detection) -> float:
+    """The detection's box area (px²): the largest boxes are grounded first."""
+    box = detection.bbox
+    return (box.x_max - box.x_min) * (box.y_max - box.y_min)
 
 
 def plural(label: str) -> str:
@@ -151,3 +157,24 @@ def most_central(detections: Sequence[Detection], width: int) -> int | None:
     if not detections:
         return None
     return min(range(len(detections)), key=lambda i: abs(detections[i].bbox.center[0] - width / 2))
+
+
+def missed_arrival(label: str, seen: ArrivalView | None, instead: str) -> ArrivalCheck:
+    """The arrival check when the target is not in front: where it was seen, if at all, and
+    ``instead``, what the VLM sees there (may be empty)."""
+    why = "it is not in front of me" if seen is not None else "I don't see it in front of me"
+    return ArrivalCheck(
+        verified=False,
+        reply=f"I arrived where I expected the {label}, but {why}."
+        + (f" {instead}" if instead else ""),
+        detection=seen.detection if seen is not None else None,
+    )
+
+
+def unchecked_arrival(label: str, why: str) -> ArrivalCheck:
+    """The arrival check that could not look: say so, do not claim either way."""
+    return ArrivalCheck(
+        verified=False,
+        reply=f"I arrived where I expected the {label}, but could not check that it is in "
+        f"front of me: {why}",
+    )

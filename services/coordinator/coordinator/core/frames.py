@@ -39,6 +39,10 @@ class CaptureError(Exception):
         self.error = error
 
 
+def _no_frame(message: str) -> CaptureError:
+    return CaptureError(ErrorInfo(code=ErrorCode.NO_FRAME, message=message))
+
+
 @dataclass(frozen=True)
 class ImageHeader:
     """What the coordinator needs to know of an image without its pixels."""
@@ -268,37 +272,26 @@ def capture(
             why = f"the newest RGB-D pair is {age:.1f} s old (limit {max_age_s:g} s)"
         problems = "; ".join(f"{k}: {v}" for k, v in sorted(frames.problems().items()))
         message = f"No camera frame from the robot: {why}" + (f" ({problems})" if problems else "")
-        raise CaptureError(ErrorInfo(code=ErrorCode.NO_FRAME, message=message))
+        raise _no_frame(message)
     intrinsics = frames.intrinsics
     color = pair.color.header
     if intrinsics is None:
-        raise CaptureError(
-            ErrorInfo(code=ErrorCode.NO_FRAME, message="No camera_info received from the robot")
-        )
+        raise _no_frame("No camera_info received from the robot")
     if (intrinsics.width, intrinsics.height) != (color.width, color.height):
-        raise CaptureError(
-            ErrorInfo(
-                code=ErrorCode.NO_FRAME,
-                message=f"camera_info is {intrinsics.width}x{intrinsics.height} but the image "
-                f"is {color.width}x{color.height}",
-            )
+        raise _no_frame(
+            f"camera_info is {intrinsics.width}x{intrinsics.height} but the image "
+            f"is {color.width}x{color.height}"
         )
     if intrinsics.frame_id != color.frame_id:
-        raise CaptureError(
-            ErrorInfo(
-                code=ErrorCode.NO_FRAME,
-                message=f"camera_info is for frame {intrinsics.frame_id!r} but the image is in "
-                f"{color.frame_id!r}",
-            )
+        raise _no_frame(
+            f"camera_info is for frame {intrinsics.frame_id!r} but the image is in "
+            f"{color.frame_id!r}"
         )
     depth = pair.depth.header
     if (depth.width, depth.height) != (color.width, color.height):
-        raise CaptureError(
-            ErrorInfo(
-                code=ErrorCode.NO_FRAME,
-                message=f"the depth image is {depth.width}x{depth.height} but the colour image "
-                f"is {color.width}x{color.height}; depth must be aligned to colour",
-            )
+        raise _no_frame(
+            f"the depth image is {depth.width}x{depth.height} but the colour image "
+            f"is {color.width}x{color.height}; depth must be aligned to colour"
         )
     try:
         camera_to_map = tf.lookup_message(map_frame, color.frame_id, color.stamp)
