@@ -331,10 +331,7 @@ class Navigation:
     def cancel(self, link: RobotLink, run: RequestRun) -> bool:
         """Ask the navigator to cancel the request's goal; whether Nav2 took the cancel."""
         key = keys.nav_cancel(link.name, run.request_id)
-        timeout = self._settings.nav_cancel_timeout_s
-        return cancel_at_navigator(
-            self._bus, link, run, key, what="navigation", timeout=timeout
-        ).accepted
+        return cancel_at_navigator(self._bus, self._settings, link, run, key, "navigation").accepted
 
 
 class _Nothing:
@@ -359,10 +356,11 @@ def navigator_error(bus: Bus, exc: BusError, *, what: str, motion: str) -> Error
 
 
 def cancel_at_navigator(
-    bus: Bus, link: RobotLink, run: RequestRun, key: str, *, what: str, timeout: float
+    bus: Bus, settings: CoordinatorSettings, link: RobotLink, run: RequestRun, key: str, what: str
 ) -> CancelReply:
     """Ask the navigator to cancel the request's ``what`` (its navigation, a turn) at ``key``;
     a cancel that got no answer is a refused one, saying why."""
+    timeout = settings.nav_cancel_timeout_s
     try:
         reply = query_model(bus, key, CancelReply, timeout=timeout, service="navigator")
     except BusError as exc:

@@ -28,7 +28,6 @@ from coordinator.core.lifecycle import RequestRun
 from shared import keys
 from shared.bus import Bus, BusError, Sample
 from shared.messages import (
-    CancelReply,
     ErrorCode,
     ErrorInfo,
     LocateResult,
@@ -149,10 +148,10 @@ class Spinner:
             )
         )
 
-    def _cancel(self, link: RobotLink, run: RequestRun) -> CancelReply:
+    def _cancel(self, link: RobotLink, run: RequestRun) -> None:
+        """Ask the navigator to cancel the turn (the robot's word on it is awaited elsewhere)."""
         key = keys.spin_cancel(link.name, run.request_id)
-        timeout = self._settings.nav_cancel_timeout_s
-        return cancel_at_navigator(self._bus, link, run, key, what="turn", timeout=timeout)
+        cancel_at_navigator(self._bus, self._settings, link, run, key, "turn")
 
 
 Ask = Callable[[Capture], LocateResult | None]

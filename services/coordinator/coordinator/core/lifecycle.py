@@ -1,17 +1,17 @@
-"""The lifecycle of a request: stages, events, cancel, and each robot's journal.
+"""The lifecycle of a request: stages, events, the question, cancel.
 
 A request moves ``accepted -> capturing -> locating -> grounding -> navigating`` (``asking``
 after ``locating`` while the user picks one of several; ``accepted -> navigating`` for a goal
 known without looking, as going back) and ends in exactly one of ``succeeded``, ``failed`` or
-``canceled``. Every change is a
-:class:`RequestEvent` (``seq`` from 0) handed to the publisher in order, under one lock, so
-concurrent callers (the pipeline thread, a cancel, a preemption) can never emit a second
-terminal event or anything after it.
+``canceled``. Every change is a :class:`RequestEvent` (``seq`` from 0) handed to the publisher
+in order, under one lock, so concurrent callers (the pipeline thread, a cancel, a preemption)
+can never emit a second terminal event or anything after it.
 
 Cancel before ``navigating`` ends the request at once (whatever is in flight is dropped when
 it returns). Once navigating, the goal is already on the robot: cancel only *asks* the
 pipeline — through :meth:`RequestRun.on_stop` — to cancel it through the navigator, and
-the request ends when the navigation's result (or a bounded wait) says so.
+the request ends when the navigation's result (or a bounded wait) says so. A robot's requests
+together are :mod:`coordinator.core.book`'s.
 """
 
 from __future__ import annotations
@@ -274,11 +274,7 @@ class RequestRun:
             return list(self._choices) if self._stage is RequestStage.ASKING else []
 
     def ask(
-        self,
-        question: Question,
-        choices: Sequence[Choice],
-        *,
-        reply: str | None = None,
+        self, question: Question, choices: Sequence[Choice], *, reply: str | None = None
     ) -> bool:
         """Move from ``locating`` to ``asking`` with ``question``; False if already ended."""
         with self._lock:
@@ -342,10 +338,7 @@ class RequestRun:
         while locating (looking around) or navigating.
         """
         with self._lock:
-            if self.terminal or self._stage not in (
-                RequestStage.LOCATING,
-                RequestStage.NAVIGATING,
-            ):
+            if self.terminal or self._stage not in (RequestStage.LOCATING, RequestStage.NAVIGATING):
                 return False
             self._emit(self._stage, message, progress=progress)
             return True
@@ -371,11 +364,7 @@ class RequestRun:
         return self._end(RequestStage.SUCCEEDED, message, result=result, goal=goal, arrival=arrival)
 
     def fail(
-        self,
-        error: ErrorInfo,
-        *,
-        reply: str | None = None,
-        result: NavResult | None = None,
+        self, error: ErrorInfo, *, reply: str | None = None, result: NavResult | None = None
     ) -> bool:
         """End the request ``failed`` with ``error``; False if it had already ended."""
         return self._end(
