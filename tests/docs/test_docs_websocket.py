@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from pydantic import BaseModel
 
-from gateway import core
+from gateway.core import frames as core_frames
 from shared.messages import RequestEvent
 
 DOC = (Path(__file__).resolve().parents[2] / "docs" / "websocket.md").read_text()
@@ -33,7 +33,7 @@ def documented(part: str) -> dict[str, set[str]]:
 def server_frames() -> dict[str, set[str]]:
     """Return every server frame model of the gateway: its type and its other fields."""
     frames = {}
-    for model in vars(core).values():
+    for model in vars(core_frames).values():
         if (
             isinstance(model, type)
             and issubclass(model, BaseModel)
@@ -50,7 +50,7 @@ def test_every_server_frame_is_documented_with_its_fields() -> None:
 
 def test_every_client_frame_is_documented_with_its_fields() -> None:
     # The fields parse_client_frame accepts for each type (the frames' one definition).
-    accepted = {kind: set(fields) - {"type"} for kind, fields in core._FIELDS.items()}
+    accepted = {kind: set(fields) - {"type"} for kind, fields in core_frames._FIELDS.items()}
     assert documented(section("Client frames")) == accepted
 
 

@@ -26,28 +26,21 @@ from gateway.adapters.chat import ChatSession, Gate, admit
 from gateway.adapters.coordinator import CoordinatorClient
 from gateway.adapters.robot_view import RobotViews
 from gateway.config import GatewaySettings
-from gateway.core import (
+from gateway.core.access import KeyRing, RateLimiter, bearer_token, is_json_media_type
+from gateway.core.errors import ApiError, code_for_status, describe_validation_errors
+from gateway.core.frames import STARTS_REQUEST, ErrorFrame
+from gateway.core.health import Health
+from gateway.core.inputs import (
     ID_PATTERN,
-    STARTS_REQUEST,
-    ApiError,
-    ErrorFrame,
-    Health,
-    KeyRing,
-    RateLimiter,
     SubmissionAccepted,
     SubmissionBody,
-    bearer_token,
     check_cancel_body,
-    code_for_status,
-    describe_validation_errors,
-    is_json_media_type,
     parse_json,
     request_answer,
     request_navigate,
     request_text,
-    welcome_page,
 )
-from gateway.view import MapView, SceneView
+from gateway.view import MapView, SceneView, welcome_page
 from shared.bus import Bus
 from shared.messages import (
     HISTORY_LIMIT_MAX,

@@ -8,7 +8,8 @@ from typing import Self
 from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from gateway.core import ID_PATTERN, is_loopback
+from gateway.core.access import is_loopback
+from gateway.core.inputs import ID_PATTERN
 from shared.messages import MAX_TEXT_LENGTH
 from shared.settings import RobotConfig, ZenohSettings, default_robots
 

@@ -1,4 +1,5 @@
-"""What the chat page shows of a robot: its camera frame as a small JPEG, its map, its path.
+"""What the chat page shows: its welcome sentence, and of a robot its camera frame as a small
+JPEG, its map, its path.
 
 Pure: decoded ROS messages and numpy arrays in, bytes and models out. The adapter
 (``adapters/robot_view.py``) keeps the latest samples and calls these on demand.
@@ -6,9 +7,11 @@ Pure: decoded ROS messages and numpy arrays in, bytes and models out. The adapte
 
 from __future__ import annotations
 
+import html
 import math
 import struct
 import zlib
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -22,6 +25,20 @@ from shared.ros import image_to_array, quaternion_to_yaw
 MAX_PATH_POINTS = 200
 """A path is thinned to at most this many points for the page (a cell-by-cell plan has
 thousands; a drawing needs a few per metre)."""
+
+
+EXAMPLES_MARKER = "<!-- examples -->"
+"""Where the chat page's welcome sentence takes its example requests."""
+
+
+def welcome_page(page: str, examples: Sequence[str]) -> str:
+    """Return the chat page with ``examples`` suggested in its welcome sentence (escaped)."""
+    quoted_examples = [f"<q>{html.escape(e)}</q>" for e in examples]
+    if not quoted_examples:
+        return page
+    listed = ", ".join(quoted_examples[:-1])
+    listed = f"{listed} or {quoted_examples[-1]}" if listed else quoted_examples[-1]
+    return page.replace(EXAMPLES_MARKER, f", for example {listed}", 1)
 
 
 class MapView(Model):

@@ -4,15 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from gateway.core import (
-    ApiError,
-    CancelFrame,
-    EventSequencer,
-    SubmitFrame,
-    code_for_status,
-    parse_client_frame,
-    status_for,
-)
+from gateway.core.errors import ApiError, code_for_status, status_for
+from gateway.core.frames import CancelFrame, EventSequencer, SubmitFrame, parse_client_frame
 from shared.messages import ErrorCode, RequestEvent, RequestStage
 
 

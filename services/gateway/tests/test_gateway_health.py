@@ -4,7 +4,7 @@ only ``ok`` (200) when a request could be served now (issue 13, item 2); /health
 
 from __future__ import annotations
 
-from gateway.core import assess_health
+from gateway.core.health import assess_health
 from shared import keys
 from shared.messages import RobotStatus
 

@@ -18,7 +18,7 @@ from websockets.sync.client import connect
 from gateway.__main__ import server_config
 from gateway.app import create_app
 from gateway.config import GatewaySettings
-from gateway.core import MAX_JSON_DEPTH, json_depth
+from gateway.core.inputs import MAX_JSON_DEPTH, json_depth
 from shared.bus import InMemoryBus
 from shared.messages import RequestEvent
 

@@ -14,7 +14,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from gateway.__main__ import load_settings
 from gateway.config import GatewaySettings
-from gateway.core import KeyRing, RateLimiter, is_loopback, origin_allowed
+from gateway.core.access import KeyRing, RateLimiter, is_loopback, origin_allowed
 
 from .conftest import JSON, assert_error
 

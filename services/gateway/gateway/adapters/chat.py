@@ -24,11 +24,11 @@ from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketDiscon
 
 from gateway.adapters.coordinator import CoordinatorClient, EventSubscription
 from gateway.config import GatewaySettings
-from gateway.core import (
-    ID_PATTERN,
+from gateway.core.access import KeyRing, RateLimiter, bearer_token, origin_allowed
+from gateway.core.errors import ApiError, quoted
+from gateway.core.frames import (
     STARTS_REQUEST,
     AcceptedFrame,
-    ApiError,
     AuthenticatedFrame,
     AuthFrame,
     CancelFrame,
@@ -38,17 +38,13 @@ from gateway.core import (
     FollowedFrame,
     FollowFrame,
     FollowingFrame,
-    KeyRing,
-    RateLimiter,
     ReplyFrame,
     ResumedFrame,
     ResumeFrame,
     SubmitFrame,
-    bearer_token,
-    origin_allowed,
     parse_client_frame,
-    quoted,
 )
+from gateway.core.inputs import ID_PATTERN
 from shared.messages import ErrorCode, ErrorInfo, RequestEvent, decode
 
 log = logging.getLogger(__name__)

@@ -25,7 +25,9 @@ from typing import TypeVar
 
 from pydantic import BaseModel, ValidationError
 
-from gateway.core import STARTS_REQUEST, ApiError, EventSequencer, Health, assess_health
+from gateway.core.errors import ApiError
+from gateway.core.frames import STARTS_REQUEST, EventSequencer
+from gateway.core.health import Health, assess_health
 from shared import keys
 from shared.bus import Bus, Closeable, Reply, Sample
 from shared.errors import error_of

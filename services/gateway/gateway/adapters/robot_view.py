@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from gateway.adapters.coordinator import CoordinatorClient
-from gateway.core import ApiError
+from gateway.core.errors import ApiError
 from gateway.view import (
     MapView,
     OtherRobot,
