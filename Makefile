@@ -43,7 +43,7 @@ setup: $(VENV)/.synced
 # The launcher's flags: make run RUN_ARGS="--world house --robot bot1 --robot bot2".
 RUN_ARGS ?=
 run: setup
-	$(VENV)/bin/python -m shared.stack $(RUN_ARGS)
+	$(VENV)/bin/python -m tooling.stack $(RUN_ARGS)
 
 lint: setup
 	$(VENV)/bin/ruff check .
@@ -133,7 +133,7 @@ DOCKER_COMPOSE ?= $(if $(shell docker compose version 2>/dev/null),docker compos
 ZENOH_SECRETS := deploy/zenoh/secrets
 zenoh-access: setup
 	@test -f .env || { echo "no .env: cp .env.example .env and set the secrets in it" >&2; exit 1; }
-	$(VENV)/bin/python -m shared.access generate --out $(ZENOH_SECRETS) --env-file .env \
+	$(VENV)/bin/python -m tooling.access generate --out $(ZENOH_SECRETS) --env-file .env \
 	  --listen tcp/0.0.0.0:7447 --dictionary /etc/zenoh/secrets/users.txt \
 	  --bridge-config deploy/bridge/bridge.json5 $(if $(filter sim robot-sim,$(PROFILE)),--simulator)
 

@@ -48,7 +48,7 @@ services:
   router:
     image: ${LANGNAV_EDGE_ZENOH_IMAGE:-eclipse/zenoh:1.10.2}
     # The REST plugin serves the admin space on the container's loopback only, for the healthcheck.
-    # router.json5 (generated: shared.access) names /etc/zenoh/secrets/users.txt as its users.
+    # router.json5 (generated: tooling.access) names /etc/zenoh/secrets/users.txt as its users.
     command: ["-c", "/etc/zenoh/secrets/router.json5", "--rest-http-port", "127.0.0.1:8000"]
     volumes:
       - ./deploy/zenoh/secrets:/etc/zenoh/secrets:ro
@@ -307,7 +307,7 @@ services:
       start_period: 20s
       start_interval: 1s
 
-# One password per identity, written by `make zenoh-access` (shared.access); each container
+# One password per identity, written by `make zenoh-access` (tooling.access); each container
 # gets its own at /run/secrets/zenoh_password.
 secrets:
   zenoh_vlm: { file: ./deploy/zenoh/secrets/vlm.password }

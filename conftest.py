@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from shared.stack import free_port, router_process
+from tooling.procs import free_port, router_process
 
 
 @pytest.fixture(scope="module")
 def router() -> Iterator[str]:
-    """Yield the endpoint of a ``python -m shared.router`` on 127.0.0.1, one per test module."""
+    """Yield the endpoint of a ``python -m tooling.router`` on 127.0.0.1, one per test module."""
     with router_process(free_port()) as endpoint:
         yield endpoint
 

@@ -1,7 +1,7 @@
 """Helpers shared by the benchmark scripts: figures, the stack, an instant VLM server, a client.
 
 - :func:`summary` / :func:`verdict`: percentile lines with PASS/FAIL against a target.
-- :func:`running_stack`: the whole system (``shared.stack.Stack``) on free loopback ports, its
+- :func:`running_stack`: the whole system (``tooling.stack.Stack``) on free loopback ports, its
   logs in a temporary directory (their tails are printed when something goes wrong).
 - :class:`InstantVlmServer`: a boundary double of the VLM server that speaks the real OpenAI
   chat-completions protocol. It forwards the first request to the simulated VLM server, records
@@ -61,9 +61,9 @@ from shared.messages import (
 from shared.ros import read_goal_statuses
 from shared.runtime import interrupt_on_signals
 from shared.settings import RobotConfig, ZenohSettings
-from shared.stack import Stack, StackConfig
-from shared.stack import free_port as free_port  # the scripts take it from here
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling.procs import free_port as free_port  # the scripts take it from here
+from tooling.stack import Stack, StackConfig
 
 WORLD = "exp2_person_mailbox"
 TEXT = "I need to send a letter"

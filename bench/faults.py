@@ -58,7 +58,7 @@ from typing import Any
 
 from _common import WORLD, free_port, header, percentile, run_main
 
-from shared import access, keys
+from shared import keys
 from shared.bus import BusError, Sample, query_model
 from shared.messages import (
     CancelReply,
@@ -75,8 +75,10 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.stack import RestartPolicy, Stack, StackConfig, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling import access
+from tooling.procs import wait_until
+from tooling.stack import RestartPolicy, Stack, StackConfig
 
 ROBOT = "bot1"
 START = Pose2D(x=-1.93, y=1.95, yaw=0.0)

@@ -31,8 +31,8 @@ from shared import keys
 from shared.bus import Sample
 from shared.ros import IMAGE, RosCodec, depth_image, now_stamp, rgb_image
 from shared.settings import RobotTopics, ZenohSettings
-from shared.stack import free_port, router_process
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling.procs import free_port, router_process
 
 WIDTH, HEIGHT = 640, 480
 OPTICAL_FRAME = "camera_color_optical_frame"

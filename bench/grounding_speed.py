@@ -48,12 +48,12 @@ from shared.messages import (
 )
 from shared.ros import RosCodec, depth_image, now_stamp
 from shared.settings import ZenohSettings
-from shared.stack import free_port, router_process
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.core.camera import OPTICAL_FRAME, camera_pose
 from sim_robot.core.mapping import MapParams, build_map
 from sim_robot.core.render import Renderer
 from sim_robot.core.world import DepthNoise, load_world
+from tooling.procs import free_port, router_process
 
 ROBOT = "bot1"
 

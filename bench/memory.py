@@ -28,7 +28,7 @@ from _common import (
     verdict,
 )
 
-from shared import access
+from tooling import access
 
 SERVICE_TARGET_MIB = 150.0
 STACK_TARGET_MIB = 1024.0

@@ -1,6 +1,6 @@
 """Pipeline overhead: request accepted -> goal sent, with a zero-latency VLM server.
 
-The whole system runs as processes (``shared.stack.Stack``) on the simulator; the vlm service
+The whole system runs as processes (``tooling.stack.Stack``) on the simulator; the vlm service
 talks to an instant OpenAI-compatible server (``_common.InstantVlmServer``, a process of its
 own) that replays the simulated VLM server's answer for the scene, so what is left is
 langnav's own cost: capture, the vlm proxy (JPEG encoding, HTTP, parsing), grounding, the
@@ -32,7 +32,7 @@ from _common import (
     stack_cpu,
 )
 
-from shared import access
+from tooling import access
 
 TARGET_P95_MS = 50.0
 

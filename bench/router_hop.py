@@ -5,7 +5,7 @@ with many robots"). This measures the query the coordinator sends the vlm for ev
 with the payload it carries (one 640x480 rgb8 ``sensor_msgs/Image``, 0.9 MB, or a 60 kB JPEG
 when the robot's colour is compressed; 100 bytes for the routers' cost alone) and a small
 reply, interleaved in two deployments: the vlm on the edge box's router, and the vlm behind a
-second router meshed with it. Both routers run the configuration ``shared.access`` writes
+second router meshed with it. Both routers run the configuration ``tooling.access`` writes
 (authentication, deny-by-default access control); zenohd when LANGNAV_ZENOHD names it (``make
 zenohd``), else the Python router (the same engine). All on loopback: this is the routers' own
 cost, not a network's.
@@ -28,11 +28,12 @@ from time import perf_counter
 
 from _common import header, run_main, summary
 
-from shared import access, keys
+from shared import keys
 from shared.bus import Query
 from shared.settings import RobotConfig, ZenohSettings
-from shared.stack import free_port, port_open, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling import access
+from tooling.procs import free_port, port_open, wait_until
 
 PAYLOADS = {
     "raw 640x480 rgb8 (0.9 MB)": 640 * 480 * 3 + 54,
@@ -50,7 +51,7 @@ def router(config: Path, port: int) -> Iterator[None]:
     if zenohd and Path(zenohd).is_file():
         command = [zenohd, "-c", str(config)]
     else:
-        command = [sys.executable, "-m", "shared.router"]
+        command = [sys.executable, "-m", "tooling.router"]
         env |= {
             "LANGNAV_ROUTER_CONFIG": str(config),
             "LANGNAV_ROUTER_LISTEN": json.dumps([f"tcp/127.0.0.1:{port}"]),

@@ -46,7 +46,7 @@ from _common import (
     running_stack,
 )
 
-from shared import access
+from tooling import access
 
 TARGET_P95_MS = 50.0
 DEFAULT_FRAME_RATE_HZ = 5.0

@@ -37,8 +37,8 @@ from shared import keys
 from shared.messages import LocateQuery, ServiceError, decode, encode
 from shared.ros import RosCodec, rgb_image
 from shared.settings import ZenohSettings
-from shared.stack import free_port, router_process, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling.procs import free_port, router_process, wait_until
 
 COORDINATOR_WAIT_S = 60.0
 """The coordinator's default ``vlm_timeout_s``: each query's own bound."""

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from shared.boxes import BoxConvention
-from shared.stack import wait_until
+from tooling.procs import wait_until
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
 from vlm.core import finish_call, prepare_call

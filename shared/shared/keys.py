@@ -28,13 +28,17 @@ langnav's own keys, all under ``langnav/v1/`` (the public API for other apps)::
     sim/robots/<robot>/state               publisher  SimRobotState (simulator only)
 
 Robot-side keys follow zenoh-bridge-ros2dds: the ROS name without its leading ``/``, prefixed
-by the robot's namespace (``bot1/camera/color/image_raw``).
+by the robot's namespace (``bot1/camera/color/image_raw``); :func:`robot_keys` names one robot's.
 """
 
 from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from shared.settings import RobotConfig
 
 ROOT = "langnav/v1"
 ANY = "*"
@@ -243,4 +247,61 @@ def action_keys(namespace: str, action_name: str) -> ActionKeys:
         get_result=f"{base}/get_result",
         feedback=f"{base}/feedback",
         status=f"{base}/status",
+    )
+
+
+@dataclass(frozen=True)
+class RobotKeys:
+    """The bridge keys of one robot, grouped by how langnav uses them."""
+
+    images: tuple[str, ...]
+    """Colour (raw, and the JPEG one when the robot is read compressed) and depth."""
+    color: str
+    """The colour topic langnav reads (one of ``images``)."""
+    camera_info: str
+    tf: str
+    tf_static: str
+    map: str
+    plan: str
+    action: ActionKeys
+    spin: ActionKeys
+    """Nav2's Spin behaviour."""
+
+    @property
+    def published(self) -> tuple[str, ...]:
+        """Every key the robot side publishes."""
+        a, s = self.action, self.spin
+        return (
+            *self.images,
+            self.camera_info,
+            self.tf,
+            self.tf_static,
+            self.map,
+            self.plan,
+            a.feedback,
+            a.status,
+            s.feedback,
+            s.status,
+        )
+
+    @property
+    def latched(self) -> tuple[str, ...]:
+        """The transient-local topics, also served to late joiners."""
+        return (self.camera_info, self.tf_static, self.map, self.action.status, self.spin.status)
+
+
+def robot_keys(robot: RobotConfig) -> RobotKeys:
+    """Return the bridge keys of ``robot``."""
+    ns, topics = robot.bridge_namespace, robot.topics
+    colors = dict.fromkeys([topics.color_image, robot.color_topic])
+    return RobotKeys(
+        images=tuple(ros_key(ns, t) for t in (*colors, topics.depth_image)),
+        color=ros_key(ns, robot.color_topic),
+        camera_info=ros_key(ns, topics.camera_info),
+        tf=ros_key(ns, topics.tf),
+        tf_static=ros_key(ns, topics.tf_static),
+        map=ros_key(ns, topics.map),
+        plan=ros_key(ns, topics.plan),
+        action=action_keys(ns, topics.navigate_to_pose),
+        spin=action_keys(ns, topics.spin),
     )

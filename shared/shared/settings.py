@@ -28,10 +28,10 @@ class ZenohSettings(BaseSettings):
     """Endpoints to listen on (used by the router, or a peer)."""
     user: str | None = None
     """Identity to authenticate as (Zenoh's ``transport/auth/usrpwd``); the router's access
-    control grants each identity its keys (``shared.access``). Unset: no authentication, which
+    control grants each identity its keys (``tooling.access``). Unset: no authentication, which
     a router with access control refuses."""
     password_file: Path | None = None
-    """File whose first line is ``user``'s password (made by ``python -m shared.access``)."""
+    """File whose first line is ``user``'s password (made by ``python -m tooling.access``)."""
 
     @model_validator(mode="after")
     def _user_and_password_together(self) -> ZenohSettings:

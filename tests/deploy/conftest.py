@@ -29,10 +29,11 @@ from typing import Any
 import httpx
 import pytest
 
-from shared import access
 from shared.messages import RequestRecord
 from shared.settings import ZenohSettings
-from shared.stack import IDENTITIES, free_port, wait_until
+from tooling import access
+from tooling.procs import free_port, wait_until
+from tooling.stack import IDENTITIES
 
 REPO = Path(__file__).resolve().parents[2]
 BASES = REPO / "deploy" / "images" / "bases.sh"
@@ -152,7 +153,7 @@ def write_project_files(
     secrets = tmp / "secrets"
     made = subprocess.run(
         [
-            sys.executable, "-m", "shared.access", "generate", "--out", str(secrets),
+            sys.executable, "-m", "tooling.access", "generate", "--out", str(secrets),
             "--env-file", str(env_file), "--listen", "tcp/0.0.0.0:7447",
             "--dictionary", "/etc/zenoh/secrets/users.txt",
             "--bridge-config", str(REPO / "deploy" / "bridge" / "bridge.json5"), "--simulator",

@@ -30,9 +30,9 @@ from pydantic.fields import FieldInfo
 from pydantic_settings import BaseSettings
 
 from navigator.config import NavigatorSettings
-from shared.access import ROUTER_CONFIG
 from shared.health import build_parser
-from shared.stack import IDENTITIES
+from tooling.access import ROUTER_CONFIG
+from tooling.stack import IDENTITIES
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE_FILE = REPO / "compose.yaml"
@@ -42,8 +42,9 @@ SECRETS = {"LANGNAV_GATEWAY_API_KEY": "gateway-key", "LANGNAV_VLM_API_KEY": "vlm
 OPTIONAL_SECRETS = {"LANGNAV_GATEWAY_API_KEYS"}
 """Secret settings that may stay unset: more keys beside a required one (passed through)."""
 NON_PYTHON = {"router", "bridge"}
-NOT_DEPLOYED = {"evaluator", "cli"}
-"""Workspace packages that are tools, not services (the evaluation harness, the langnav command)."""
+NOT_DEPLOYED = {"evaluator", "cli", "tooling"}
+"""Workspace packages that are tools, not services (the evaluation harness, the langnav command,
+the launcher, router and access-control generator)."""
 
 _ASSIGNMENT = re.compile(
     r"^(?P<mark>#\s*(?P<eg>e\.g\.\s+)?)?(?P<name>[A-Z][A-Z0-9_]*)=(?P<value>.*)$"
@@ -272,6 +273,22 @@ def _packages() -> list[str]:
 def test_every_service_package_is_deployed(example: dict[str, Any]) -> None:
     # Profile robot-sim runs the sim_robot package once more, in dds mode.
     assert sorted({package for _, package, _ in python_services(example)}) == _packages()
+
+
+def test_no_image_installs_the_tooling() -> None:
+    # deploy/Dockerfile syncs langnav-shared and the service's package as uv.lock locks them:
+    # what they depend on, and nothing of the tooling, goes into an image.
+    lock = tomllib.loads((REPO / "uv.lock").read_text())
+    requires = {p["name"]: [d["name"] for d in p.get("dependencies", [])] for p in lock["package"]}
+    for package in _packages():
+        seen: set[str] = set()
+        todo = ["langnav-" + package.replace("_", "-")]
+        while todo:
+            name = todo.pop()
+            if name not in seen:
+                seen.add(name)
+                todo += requires[name]
+        assert "langnav-tooling" not in seen, package
 
 
 def test_every_build_target_and_command_exist(example: dict[str, Any]) -> None:

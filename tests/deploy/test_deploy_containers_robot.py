@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import pytest
 
-from shared import access, keys
+from shared import keys
 from shared.bus import Sample, query_model
 from shared.messages import (
     Pose2D,
@@ -38,9 +38,10 @@ from shared.messages import (
     encode,
 )
 from shared.settings import RobotConfig
-from shared.stack import free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.core.world import load_world
+from tooling import access
+from tooling.procs import free_port, wait_until
 
 if TYPE_CHECKING:
     from conftest import ComposeProject
@@ -51,7 +52,7 @@ ROBOT = "bot1"
 PROMPT = "I need to send a letter. Can you give me a way to send it?"
 START = Pose2D(x=-1.93, y=1.95, yaw=0.0)  # the paper's Exp. 2 start for the mailbox
 CONFIG = RobotConfig(name=ROBOT)
-TOPICS = access.robot_keys(CONFIG)
+TOPICS = keys.robot_keys(CONFIG)
 ROUTES = {
     *(f"MP/{key}" for key in (*TOPICS.images, TOPICS.camera_info, TOPICS.tf, TOPICS.tf_static)),
     f"MP/{TOPICS.map}",

@@ -15,7 +15,7 @@ import pytest
 
 from shared.health import probe
 from shared.settings import ZenohSettings
-from shared.stack import free_port, wait_until
+from tooling.procs import free_port, wait_until
 
 
 def _probe_cli(router: str, *args: str) -> subprocess.CompletedProcess[str]:

@@ -15,8 +15,8 @@ import yaml
 import zenoh
 
 from navigator.config import NavigatorSettings
-from shared import access
 from shared.settings import RobotConfig, RobotTopics
+from tooling import access
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 

@@ -22,11 +22,13 @@ from typing import Any
 
 import pytest
 
-from shared import access, keys
+from shared import keys
 from shared.bus import query_model
 from shared.messages import Pose2D, SimSetPose, encode
-from shared.stack import Stack, StackConfig, free_port
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling import access
+from tooling.procs import free_port
+from tooling.stack import Stack, StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(420)]
 

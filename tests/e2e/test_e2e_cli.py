@@ -26,8 +26,9 @@ from typing import Any
 import httpx
 import pytest
 
-from shared import access
-from shared.stack import Stack, StackConfig, free_port
+from tooling import access
+from tooling.procs import free_port
+from tooling.stack import Stack, StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
 

@@ -18,7 +18,7 @@ import httpx
 import pytest
 from websockets.sync.client import ClientConnection, connect
 
-from shared import access, keys
+from shared import keys
 from shared.bus import query_model
 from shared.messages import (
     Intent,
@@ -30,8 +30,10 @@ from shared.messages import (
     SimSetPose,
     encode,
 )
-from shared.stack import Stack, StackConfig, free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling import access
+from tooling.procs import free_port, wait_until
+from tooling.stack import Stack, StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 

@@ -41,7 +41,7 @@ import httpx
 import pytest
 from websockets.sync.client import ClientConnection, connect
 
-from shared import access, keys
+from shared import keys
 from shared.bus import BusError, Sample, query_model
 from shared.messages import (
     CancelReply,
@@ -59,8 +59,10 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.stack import RestartPolicy, Stack, StackConfig, free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling import access
+from tooling.procs import free_port, wait_until
+from tooling.stack import RestartPolicy, Stack, StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(180)]
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from shared import access, keys
+from shared import keys
 from shared.bus import query_model
 from shared.messages import (
     ErrorCode,
@@ -29,8 +29,10 @@ from shared.messages import (
     RequestRecord,
     RequestStage,
 )
-from shared.stack import Stack, StackConfig, free_port
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling import access
+from tooling.procs import free_port
+from tooling.stack import Stack, StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(420)]
 

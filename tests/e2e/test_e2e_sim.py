@@ -28,12 +28,13 @@ import pytest
 import websockets
 
 from shared.messages import GroundingMethod, Pose2D, RequestEvent, RequestRecord, RequestStage
-from shared.stack import Stack, StackConfig, free_port
 from sim_robot.core.camera import camera_pose
 from sim_robot.core.ground_truth import VisibleObject
 from sim_robot.core.mapping import MapParams, footprints
 from sim_robot.core.render import Frame, Renderer
 from sim_robot.core.world import load_world
+from tooling.procs import free_port
+from tooling.stack import Stack, StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 

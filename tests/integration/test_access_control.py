@@ -1,6 +1,6 @@
 """The bus is least-privilege: each forged path of issue 14 is refused, the allowed ones work.
 
-Both routers run the configuration ``shared.access`` generates (user/password authentication
+Both routers run the configuration ``tooling.access`` generates (user/password authentication
 and access control): the real zenohd 1.10 that compose runs (``make zenohd`` builds it; skipped
 without it) and the Python router of ``make run`` (the same Rust engine inside eclipse-zenoh).
 Every attempt is made by a session that authenticated as the identity named, against a real
@@ -23,15 +23,16 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from shared import access, keys
+from shared import keys
 from shared.bus import Query, Sample, fetch_latched
 from shared.health import host_instance_prefix, probe
 from shared.settings import RobotConfig, ZenohSettings
-from shared.stack import free_port, port_open, wait_until
 from shared.zenoh_bus import ZenohBus, open_session, zenoh_config
+from tooling import access
+from tooling.procs import free_port, port_open, wait_until
 
 ROBOTS = [RobotConfig(name="bot1"), RobotConfig(name="bot2")]
-BOT1 = access.robot_keys(ROBOTS[0])
+BOT1 = keys.robot_keys(ROBOTS[0])
 REFUSED_WAIT_S = 0.6
 """How long a refused put is waited for once an allowed one on the same key has arrived."""
 QUERY_TIMEOUT_S = 1.5
@@ -95,7 +96,7 @@ def deployment(
         proc = _run_router([zenohd, "-c", str(config)], port, env)
     else:
         env |= {"LANGNAV_ROUTER_CONFIG": str(config), "LANGNAV_ROUTER_LISTEN": f'["{endpoint}"]'}
-        proc = _run_router([sys.executable, "-m", "shared.router"], port, env)
+        proc = _run_router([sys.executable, "-m", "tooling.router"], port, env)
     deployed = Deployment(endpoint, secrets)
     try:
         yield deployed
@@ -517,7 +518,11 @@ def test_the_python_router_refuses_a_bad_configuration_clearly(tmp_path: Path, c
     env["LANGNAV_ROUTER_CONFIG"] = str(tmp_path / config)
     env["LANGNAV_ROUTER_LISTEN"] = f'["tcp/127.0.0.1:{free_port()}"]'
     done = subprocess.run(
-        [sys.executable, "-m", "shared.router"], env=env, capture_output=True, text=True, timeout=30
+        [sys.executable, "-m", "tooling.router"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=30,
     )
     assert done.returncode == 1
     assert "cannot start the Zenoh router" in done.stderr and "Traceback" not in done.stderr
@@ -589,7 +594,7 @@ def mesh(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
                 "LANGNAV_ROUTER_CONFIG": str(path),
                 "LANGNAV_ROUTER_LISTEN": json.dumps([endpoint]),
             }
-            procs.append(_run_router([sys.executable, "-m", "shared.router"], port, routed))
+            procs.append(_run_router([sys.executable, "-m", "tooling.router"], port, routed))
         deployed = Deployment(edge, secrets, elsewhere=dict.fromkeys(BEHIND, robot))
         try:
             yield deployed

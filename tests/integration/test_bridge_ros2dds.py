@@ -40,12 +40,12 @@ from shared.messages import (
 )
 from shared.ros import TF_MESSAGE, RosCodec
 from shared.settings import ZenohSettings
-from shared.stack import wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.dds import LOOPBACK_CONFIG, RosNode
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.core.world import load_world
+from tooling.procs import wait_until
 
 BRIDGE_CONFIG = Path(__file__).resolve().parents[2] / "deploy" / "bridge" / "bridge.json5"
 NAMESPACE = "bot1"

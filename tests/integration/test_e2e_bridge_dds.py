@@ -1,7 +1,7 @@
 """A user request end to end over ROS 2 DDS and zenoh-bridge-ros2dds, on the simulator.
 
 Like test_bridge_ros2dds.py, needs our bridge build (LANGNAV_BRIDGE; ``make test`` builds it).
-The whole system runs as in tests/e2e (``shared.stack``: router, simulator, vlm, grounding,
+The whole system runs as in tests/e2e (``tooling.stack``: router, simulator, vlm, grounding,
 navigator, coordinator, gateway), except that the simulator is in ``dds`` mode: its robot is a
 ROS 2 node on a DDS domain of this test (loopback discovery only), and the bridge, run as on a
 robot (deploy/bridge/bridge.json5, ``--namespace /bot1``), is the only way between that node and
@@ -13,7 +13,7 @@ Then beyond one box (issue 15): the same request with two zenohd routers meshed 
 (docs/deploy.md, "A site with many robots"). The edge box's zenohd serves the gateway,
 coordinator, grounding and navigator; a second zenohd, standing in for the robot's own router,
 serves the bridge, the simulator and the vlm (beside its VLM server, as on a GPU host) and logs
-in to the edge's. Each runs the deny-by-default access control ``shared.access`` writes for its
+in to the edge's. Each runs the deny-by-default access control ``tooling.access`` writes for its
 side, so every frame, goal and locate of the request crosses the routers' link and both ACLs.
 """
 
@@ -28,12 +28,13 @@ from pathlib import Path
 import httpx
 import pytest
 
-from shared import access
 from shared.messages import RequestEvent, RequestRecord, RequestStage
-from shared.stack import MeshedRouterConfig, Stack, StackConfig, free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.dds import LOOPBACK_CONFIG
 from sim_robot.core.world import load_world
+from tooling import access
+from tooling.procs import free_port, wait_until
+from tooling.stack import MeshedRouterConfig, Stack, StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
 

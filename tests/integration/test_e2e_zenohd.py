@@ -4,12 +4,12 @@
 passes its path as LANGNAV_ZENOHD; a bare ``pytest`` without the binary skips these tests. First
 the bus primitives langnav relies on (an open zenohd on a loopback port), then the paper's letter
 request end to end through the public API, exactly as tests/e2e does with the Python router: zenohd
-runs the configuration ``shared.access`` writes for the stack (authentication and access control,
+runs the configuration ``tooling.access`` writes for the stack (authentication and access control,
 as compose's), so every service works through its own identity's grants; before it, issue 14's
 forged paths are tried on the running system and leave the robot where it is. The same again
 with two zenohd meshed (issue 15): the edge box's, and a robot's own router serving the simulator
 (standing in for the robot and its bridge: it publishes the bridge's keys) and the vlm beside its
-VLM server, as a GPU host would; each router runs the access control ``shared.access`` writes
+VLM server, as a GPU host would; each router runs the access control ``tooling.access`` writes
 for its side.
 """
 
@@ -27,7 +27,7 @@ from pathlib import Path
 import pytest
 import websockets
 
-from shared import access, keys
+from shared import keys
 from shared.bus import Query, Sample, query_model
 from shared.health import probe
 from shared.messages import (
@@ -42,16 +42,11 @@ from shared.messages import (
     encode,
 )
 from shared.settings import RobotConfig, ZenohSettings
-from shared.stack import (
-    MeshedRouterConfig,
-    Stack,
-    StackConfig,
-    free_port,
-    port_open,
-    wait_until,
-)
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.core.world import load_world
+from tooling import access
+from tooling.procs import free_port, port_open, wait_until
+from tooling.stack import MeshedRouterConfig, Stack, StackConfig
 
 WORLD = "exp2_person_mailbox"
 PROMPT = "I need to send a letter. Can you give me a way to send it?"
@@ -154,7 +149,7 @@ def _forged_paths_are_refused(stack: Stack) -> None:
             )
             # An allowed query would get at least an error reply: these get nothing at all.
             assert client.query(keys.navigate("bot1"), encode(drive), timeout=2) == []
-            send_goal = access.robot_keys(RobotConfig(name="bot1")).action.send_goal
+            send_goal = keys.robot_keys(RobotConfig(name="bot1")).action.send_goal
             assert client.query(send_goal, b"\x00\x01\x00\x00", timeout=2) == []
             result = NavResult(request_id="forged-1", outcome=NavOutcome.SUCCEEDED)
             client.publish(keys.nav_result("bot1", "forged-1"), encode(result), reliable=True)

@@ -1,4 +1,4 @@
-"""shared.access: the grants, the routers' configuration built from them, the README's table.
+"""tooling.access: the grants, the routers' configuration built from them, the README's table.
 
 The routers enforcing it are tested in tests/integration/test_access_control.py.
 """
@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from shared import access, keys
+from shared import keys
 from shared.settings import RobotConfig, default_robots
+from tooling import access
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 ROBOTS = [
@@ -41,7 +42,7 @@ def test_every_granted_key_is_a_canonical_key_expression() -> None:
 
 @pytest.mark.parametrize("robot", ROBOTS, ids=lambda r: r.name)
 def test_only_the_navigator_drives_and_only_the_robot_side_serves_it(robot: RobotConfig) -> None:
-    action = access.robot_keys(robot).action
+    action = keys.robot_keys(robot).action
     side = {access.bridge_identity(robot.name), access.SIMULATOR}
     for key in (action.send_goal, action.get_result):
         assert _who(access.Verb.QUERY, key) == {access.NAVIGATOR}, key
@@ -186,7 +187,7 @@ def test_a_peer_router_gets_exactly_the_grants_of_who_is_behind_it() -> None:
     assert granted({access.COORDINATOR}, here) == granted({access.COORDINATOR}, everyone)
     assert {g.identity for g in here} == {access.COORDINATOR, "router-r1"}
     # Not a navigator's grant: the robot's router cannot send a goal on the edge box.
-    assert (access.Verb.QUERY, access.robot_keys(ROBOTS[0]).action.send_goal) not in granted(
+    assert (access.Verb.QUERY, keys.robot_keys(ROBOTS[0]).action.send_goal) not in granted(
         {"router-r1"}, here
     )
 

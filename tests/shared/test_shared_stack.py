@@ -1,6 +1,6 @@
 """The local launcher: log tails, and supervision of real processes (the ``e2e`` ones).
 
-The supervision tests run the whole system (``Stack``, and ``python -m shared.stack`` as
+The supervision tests run the whole system (``Stack``, and ``python -m tooling.stack`` as
 ``make run`` does) on free loopback ports, kill its processes with SIGKILL and watch the
 launcher reap them, bring them back, or give up and stop everything.
 """
@@ -21,9 +21,10 @@ import httpx
 import pytest
 
 from shared import keys
-from shared.stack import RestartPolicy, Stack, StackConfig, free_port, wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.core.world import load_world
+from tooling.procs import free_port, wait_until
+from tooling.stack import RestartPolicy, Stack, StackConfig
 
 BACKOFF_S = 0.2
 
@@ -211,7 +212,7 @@ def test_make_run_restarts_a_crash_then_gives_up_and_stops_everything(tmp_path: 
     command = [
         sys.executable,
         "-m",
-        "shared.stack",
+        "tooling.stack",
         f"--router-port={free_port()}",
         f"--gateway-port={free_port()}",
         f"--vlm-server-port={free_port()}",
@@ -254,7 +255,7 @@ def test_ctrl_c_stops_make_run_cleanly_and_restarts_nothing(tmp_path: Path) -> N
     command = [
         sys.executable,
         "-m",
-        "shared.stack",
+        "tooling.stack",
         f"--router-port={free_port()}",
         f"--gateway-port={free_port()}",
         f"--vlm-server-port={free_port()}",
@@ -291,7 +292,7 @@ def test_a_child_of_a_launcher_killed_by_sigkill_stops_too() -> None:
     # As make run's services: nobody is left to stop them, so they must stop themselves.
     script = (
         "import sys, time\n"
-        "from shared.stack import popen_tied\n"
+        "from tooling.stack import popen_tied\n"
         "child = popen_tied([sys.executable, '-c', 'import time; time.sleep(60)'])\n"
         "print(child.pid, flush=True)\n"
         "time.sleep(60)\n"

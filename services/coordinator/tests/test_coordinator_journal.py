@@ -28,7 +28,7 @@ from shared.messages import (
     RequestStage,
     decode,
 )
-from shared.stack import wait_until
+from tooling.procs import wait_until
 
 S = RequestStage
 ROBOT = "bot1"

@@ -20,8 +20,8 @@ from shared import keys
 from shared.bus import Bus, query_model
 from shared.messages import ErrorCode, NavOutcome, RequestRecord, RequestStage, RobotStatus
 from shared.settings import ZenohSettings
-from shared.stack import wait_until
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling.procs import wait_until
 
 S = RequestStage
 ROBOT = "bot1"

@@ -22,7 +22,7 @@ from shared.messages import (
     SubmitReply,
 )
 from shared.ros import IMAGE, RosCodec, image_to_array
-from shared.stack import wait_until
+from tooling.procs import wait_until
 
 WAIT_S = 5.0
 

@@ -36,7 +36,7 @@ from shared.messages import (
     RequestStage,
     RobotStatus,
 )
-from shared.stack import wait_until
+from tooling.procs import wait_until
 
 S = RequestStage
 ROBOT = "bot1"

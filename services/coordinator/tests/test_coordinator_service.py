@@ -26,7 +26,7 @@ from shared.messages import (
     encode,
 )
 from shared.settings import RobotConfig
-from shared.stack import wait_until
+from tooling.procs import wait_until
 
 S = RequestStage
 ROBOT = "bot1"

@@ -21,7 +21,7 @@ from shared.ros import (
     RosCodec,
     goal_status_array,
 )
-from shared.stack import wait_until
+from tooling.procs import wait_until
 
 TEXT = "I need to send a letter"
 WAIT_S = 5.0

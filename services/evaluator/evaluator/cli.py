@@ -27,7 +27,7 @@ from shared.bus import Bus, BusError
 from shared.messages import Pose2D
 from shared.runtime import interrupt_on_signals
 from shared.settings import ZenohSettings, configure_logging
-from shared.stack import wait_until
+from tooling.procs import wait_until
 
 log = logging.getLogger("langnav.eval")
 

@@ -1,7 +1,7 @@
 """``make eval``: the paper's three experiments on the simulator, for both grounding methods.
 
 For every (experiment, method) pair this starts the whole system on that experiment's world
-(``shared.stack``, free loopback ports, simulated time at the given speed), runs the cases file
+(``tooling.stack``, free loopback ports, simulated time at the given speed), runs the cases file
 through the public API exactly as ``langnav eval`` does, writes the JSON/Markdown/PNG reports to
 ``--out``, and finally rewrites ``docs/results.md`` with our figures beside the paper's.
 """
@@ -19,12 +19,13 @@ from evaluator.cases import load_cases
 from evaluator.cli import run_cases
 from evaluator.core import CaseResult, summarise
 from evaluator.report import markdown, plot, report_json
-from shared import access
 from shared.runtime import interrupt_on_signals
 from shared.settings import configure_logging
-from shared.stack import Stack, StackConfig, free_port
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.core.world import load_world
+from tooling import access
+from tooling.procs import free_port
+from tooling.stack import Stack, StackConfig
 
 log = logging.getLogger("langnav.eval")
 

@@ -20,8 +20,8 @@ from PIL import Image
 from gateway.config import GatewaySettings
 from gateway.view import downscale, thin_path
 from shared import keys
-from shared.access import robot_keys
 from shared.bus import Closeable, InMemoryBus, Query, Sample, reply_model
+from shared.keys import robot_keys
 from shared.messages import MemoryQuery, MemorySnapshot, Point3, Pose2D, RememberedObject, decode
 from shared.ros import OCCUPANCY_GRID, RosCodec, path_message, rgb_image, seconds_to_stamp
 from shared.settings import RobotConfig

@@ -14,8 +14,8 @@ from gateway.config import GatewaySettings
 from shared import keys
 from shared.messages import RequestEvent
 from shared.settings import ZenohSettings
-from shared.stack import free_port, router_process
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling.procs import free_port, router_process
 
 from .conftest import CoordinatorDouble
 

@@ -31,8 +31,8 @@ from shared.messages import (
 )
 from shared.ros import OCCUPANCY_GRID, RosCodec, depth_image
 from shared.settings import ZenohSettings
-from shared.stack import wait_until
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling.procs import wait_until
 
 CODEC = RosCodec()
 OPTICAL = "camera_color_optical_frame"

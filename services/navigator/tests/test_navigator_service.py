@@ -39,7 +39,7 @@ from shared.ros import (
     RosCodec,
 )
 from shared.settings import RobotConfig, RosDistro
-from shared.stack import wait_until
+from tooling.procs import wait_until
 
 WAIT_S = 5.0
 ROBOT = "bot1"

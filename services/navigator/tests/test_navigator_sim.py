@@ -38,11 +38,11 @@ from shared.messages import (
 )
 from shared.ros import GoalStatus, read_goal_statuses
 from shared.settings import ZenohSettings
-from shared.stack import wait_until
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.core.world import load_world
+from tooling.procs import wait_until
 
 ROBOT = "bot1"
 WAIT_S = 10.0

@@ -25,8 +25,8 @@ from shared.messages import (
 )
 from shared.ros import GoalStatus
 from shared.settings import RobotConfig, ZenohSettings
-from shared.stack import wait_until
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling.procs import wait_until
 
 ROBOT = "bot1"
 WAIT_S = 5.0

@@ -1,6 +1,6 @@
 """The simulator on a real Zenoh router, seen by a client exactly as a robot behind the bridge.
 
-A ``python -m shared.router`` subprocess on a free loopback port; the simulator (with its VLM
+A ``python -m tooling.router`` subprocess on a free loopback port; the simulator (with its VLM
 server on a free port) on one session, a client speaking CDR on the bridge keys on another.
 """
 

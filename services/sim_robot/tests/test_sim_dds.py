@@ -47,7 +47,6 @@ from shared.ros import (
     transforms_from_tf,
 )
 from shared.settings import RobotConfig
-from shared.stack import wait_until
 from sim_robot.adapters.dds import (
     LOOPBACK_CONFIG,
     RequestId,
@@ -60,6 +59,7 @@ from sim_robot.adapters.ros_link import BadRequest
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.core.world import load_world
+from tooling.procs import wait_until
 
 VECTORS = (
     Path(__file__).resolve().parents[3] / "tests" / "shared" / "data" / "ros2-cdr-vectors.json"

@@ -18,8 +18,8 @@ from shared.bus import query_model
 from shared.messages import ErrorCode, LocateQuery, LocateResult, ServiceError, decode, encode
 from shared.ros import RosCodec, rgb_image
 from shared.settings import ZenohSettings
-from shared.stack import wait_until
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling.procs import wait_until
 
 if TYPE_CHECKING:
     from conftest import VlmServerState

@@ -32,8 +32,8 @@ from gateway.view import (
     map_view,
     thin_path,
 )
-from shared.access import robot_keys
 from shared.bus import Bus, Closeable, Sample, fetch_latched
+from shared.keys import robot_keys
 from shared.messages import ErrorCode
 from shared.ros import COMPRESSED_IMAGE, IMAGE, OCCUPANCY_GRID, PATH, RosCodec, read_path
 from shared.settings import RobotConfig

@@ -1,6 +1,6 @@
 """A Zenoh router in a Python process, for ``make run`` and tests (compose runs ``zenohd``).
 
-With ``LANGNAV_ROUTER_CONFIG`` (a file ``python -m shared.access generate`` writes) it
+With ``LANGNAV_ROUTER_CONFIG`` (a file ``python -m tooling.access generate`` writes) it
 authenticates every client against the file's user dictionary and enforces its access control:
 the same Rust engine and the same file as zenohd. Without it the router is open, as the unit and
 integration tests' router fixture wants; it says so at start.

@@ -3,7 +3,7 @@
 Every process authenticates to the router with a user name and password (Zenoh's
 ``transport/auth/usrpwd``); the router's ``access_control`` then allows each identity exactly
 the grants below and denies everything else (``default_permission: deny``). One table, built
-here from the robot list, feeds both routers: ``python -m shared.router`` (``make run``, the
+here from the robot list, feeds both routers: ``python -m tooling.router`` (``make run``, the
 end-to-end tests) and zenohd (compose), through :func:`router_config`.
 
 Zenoh checks a message twice, from the router's side: as it comes in from its sender
@@ -15,10 +15,10 @@ the coordinator may publish the key *and* the gateway may subscribe to it. Rule 
 wildcards never match verbatim chunks such as ``@adv`` (the bridge's latched caches), which are
 therefore granted by name.
 
-``python -m shared.access generate`` writes a deployment's folder: ``router.json5``,
+``python -m tooling.access generate`` writes a deployment's folder: ``router.json5``,
 ``users.txt`` (the router's ``user:password`` dictionary), one ``<identity>.password`` per
 identity (made once, kept on later runs) and, given the bridge's configuration, each robot's
-``bridge-<namespace>.json5`` with its credentials. ``python -m shared.access table`` prints the
+``bridge-<namespace>.json5`` with its credentials. ``python -m tooling.access table`` prints the
 README's permission table.
 
 A second router (a robot's own, a GPU host's) meshes with the edge box's (:class:`MeshedRouter`):
@@ -113,63 +113,6 @@ class Grant:
     keys: tuple[str, ...]
 
 
-@dataclass(frozen=True)
-class RobotKeys:
-    """The bridge keys of one robot, grouped by how langnav uses them."""
-
-    images: tuple[str, ...]
-    """Colour (raw, and the JPEG one when the robot is read compressed) and depth."""
-    color: str
-    """The colour topic langnav reads (one of ``images``)."""
-    camera_info: str
-    tf: str
-    tf_static: str
-    map: str
-    plan: str
-    action: keys.ActionKeys
-    spin: keys.ActionKeys
-    """Nav2's Spin behaviour."""
-
-    @property
-    def published(self) -> tuple[str, ...]:
-        """Every key the robot side publishes."""
-        a, s = self.action, self.spin
-        return (
-            *self.images,
-            self.camera_info,
-            self.tf,
-            self.tf_static,
-            self.map,
-            self.plan,
-            a.feedback,
-            a.status,
-            s.feedback,
-            s.status,
-        )
-
-    @property
-    def latched(self) -> tuple[str, ...]:
-        """The transient-local topics, also served to late joiners."""
-        return (self.camera_info, self.tf_static, self.map, self.action.status, self.spin.status)
-
-
-def robot_keys(robot: RobotConfig) -> RobotKeys:
-    """Return the bridge keys of ``robot``."""
-    ns, topics = robot.bridge_namespace, robot.topics
-    colors = dict.fromkeys([topics.color_image, robot.color_topic])
-    return RobotKeys(
-        images=tuple(keys.ros_key(ns, t) for t in (*colors, topics.depth_image)),
-        color=keys.ros_key(ns, robot.color_topic),
-        camera_info=keys.ros_key(ns, topics.camera_info),
-        tf=keys.ros_key(ns, topics.tf),
-        tf_static=keys.ros_key(ns, topics.tf_static),
-        map=keys.ros_key(ns, topics.map),
-        plan=keys.ros_key(ns, topics.plan),
-        action=keys.action_keys(ns, topics.navigate_to_pose),
-        spin=keys.action_keys(ns, topics.spin),
-    )
-
-
 def latched_read(key: str) -> tuple[str, str]:
     """Return the keys a reader of a latched topic queries: the key, and the bridge's cache."""
     return key, latched_cache_key(key)
@@ -204,7 +147,7 @@ def own_token(identity: str, service: str) -> Grant:
 
 def robot_side(identity: str, robot: RobotConfig) -> list[Grant]:
     """Return what a robot's bridge does: publish its topics, serve its latches and action."""
-    rk = robot_keys(robot)
+    rk = keys.robot_keys(robot)
     servers = [k for a in (rk.action, rk.spin) for k in (a.send_goal, a.cancel_goal, a.get_result)]
     latches = [k for key in rk.latched for k in latched_read(key)]
     return [
@@ -294,7 +237,7 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
         *public_api(CLIENT),
     ]
     for robot in robots:
-        rk = robot_keys(robot)
+        rk = keys.robot_keys(robot)
         a = rk.action
         status = latched_read(a.status)
         out += [
@@ -352,7 +295,7 @@ def grants(robots: Sequence[RobotConfig], *, simulator: bool) -> list[Grant]:
 
 
 def _status_of(robot: RobotConfig) -> tuple[str, str]:
-    return latched_read(robot_keys(robot).action.status)
+    return latched_read(keys.robot_keys(robot).action.status)
 
 
 def identities(robots: Sequence[RobotConfig], *, simulator: bool) -> list[str]:
@@ -707,7 +650,7 @@ _MESHED = TypeAdapter(list[MeshedRouter])
 
 def main(argv: Sequence[str] | None = None) -> None:
     """Write a deployment's credentials and router configuration, or print the table."""
-    parser = argparse.ArgumentParser(prog="python -m shared.access", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m tooling.access", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     gen = sub.add_parser("generate", help="write router.json5, users.txt and the passwords")
     gen.add_argument("--out", type=Path, required=True, help="the credentials folder")

@@ -14,32 +14,29 @@ exits non-zero. Tests take a process down for good with ``Stack.kill(name, resta
 from __future__ import annotations
 
 import argparse
-import ctypes
 import json
 import logging
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-import urllib.error
-import urllib.request
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import IO
 
-from shared import access, keys
+from shared import keys
 from shared.bus import Bus
 from shared.messages import RobotStatus, decode
 from shared.settings import RobotConfig, ZenohSettings, configure_logging
+from tooling import access
+from tooling.procs import http_ok, popen_tied, port_open, wait_until
 
 log = logging.getLogger("langnav.stack")
 
@@ -54,96 +51,7 @@ IDENTITIES = {
     "coordinator": access.COORDINATOR,
     "gateway": access.GATEWAY,
 }
-"""The Zenoh identity each process authenticates as (``shared.access``)."""
-
-
-def free_port() -> int:
-    """Return a TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_until(predicate: Callable[[], bool], *, timeout: float, what: str) -> None:
-    """Poll ``predicate`` every 50 ms until it holds; raise ``TimeoutError`` naming ``what``."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.05)
-    raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
-
-
-def port_open(port: int) -> bool:
-    """Whether something accepts TCP connections on 127.0.0.1:``port``."""
-    try:
-        with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-            return True
-    except OSError:
-        return False
-
-
-def http_ok(url: str) -> bool:
-    """Whether ``url`` answers 2xx."""
-    try:
-        with urllib.request.urlopen(url, timeout=1.0) as resp:  # noqa: S310 - loopback only
-            return 200 <= int(resp.status) < 300
-    except (urllib.error.URLError, OSError):
-        return False
-
-
-_PR_SET_PDEATHSIG = 1
-_LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform == "linux" else None
-
-
-def _die_with_parent() -> None:
-    # Runs in the child between fork and exec: only a C call, nothing that takes a lock.
-    if _LIBC is not None:
-        _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-
-
-def popen_tied(
-    command: Sequence[str],
-    *,
-    env: Mapping[str, str] | None = None,
-    stdout: int | IO[bytes] | None = None,
-    stderr: int | IO[bytes] | None = None,
-    stdin: int | IO[bytes] | None = None,
-) -> subprocess.Popen[bytes]:
-    """Start ``command`` so that it gets SIGTERM when the launcher dies, even by ``kill -9``.
-
-    Without it a killed ``make run`` (or a test run stopped by its timeout) leaves every service
-    running, the simulated robot driving on, with nobody to stop it. Linux only (``prctl``);
-    the signal follows the thread that started the child, so start children from a thread that
-    lives as long as they should.
-    """
-    return subprocess.Popen(  # noqa: PLW1509 - _die_with_parent takes no lock
-        command, env=env, stdout=stdout, stderr=stderr, stdin=stdin, preexec_fn=_die_with_parent
-    )
-
-
-@contextmanager
-def router_process(port: int, *, timeout: float = 15.0) -> Iterator[str]:
-    """Run a Python Zenoh router on 127.0.0.1:``port``; yield its endpoint once it listens."""
-    endpoint = f"tcp/127.0.0.1:{port}"
-    env = {**os.environ, "LANGNAV_ROUTER_LISTEN": json.dumps([endpoint])}
-    proc = popen_tied([sys.executable, "-m", "shared.router"], env=env)
-    try:
-
-        def listening() -> bool:
-            if proc.poll() is not None:
-                raise RuntimeError(f"the router exited with code {proc.returncode}")
-            return port_open(port)
-
-        wait_until(listening, timeout=timeout, what=f"the router on {endpoint}")
-        yield endpoint
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
+"""The Zenoh identity each process authenticates as (``tooling.access``)."""
 
 
 SUPERVISE_PERIOD_S = 0.1
@@ -199,7 +107,7 @@ class StackConfig:
     env: dict[str, str] = field(default_factory=dict)
     """Extra environment for every process (e.g. ``LANGNAV_SIM_WORLD``)."""
     router_command: Sequence[str] | None = None
-    """Run this router instead of ``python -m shared.router`` (e.g. ``zenohd -l <endpoint>``);
+    """Run this router instead of ``python -m tooling.router`` (e.g. ``zenohd -l <endpoint>``);
     it must listen on :attr:`router_endpoint`."""
     extra_processes: Mapping[str, Sequence[str]] = field(default_factory=dict)
     """More processes (name → command, e.g. a zenoh-bridge-ros2dds), started after the router
@@ -359,7 +267,7 @@ class Stack:
             if self.config.router_command is not None:
                 self._spawn_command("router", list(self.config.router_command))
             else:
-                self._spawn("router", "shared.router")
+                self._spawn("router", "tooling.router")
 
             def listening(port: int) -> bool:
                 self._check_alive()  # a router that exits at once fails here, not at the timeout

@@ -1,0 +1,1 @@
+"""langnav's tooling: the local launcher, the Python router, the access-control generator."""

@@ -1,0 +1,112 @@
+"""Processes and ports on this machine: what the launcher, the tests and the benchmarks share.
+
+:func:`popen_tied` starts a child that dies with its parent; :func:`router_process` runs a
+Python Zenoh router (``python -m tooling.router``) for a test module; :func:`free_port`,
+:func:`port_open`, :func:`http_ok` and :func:`wait_until` are the loopback checks and the
+bounded poll everything waits with.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from typing import IO
+
+
+def free_port() -> int:
+    """Return a TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_until(predicate: Callable[[], bool], *, timeout: float, what: str) -> None:
+    """Poll ``predicate`` every 50 ms until it holds; raise ``TimeoutError`` naming ``what``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+def port_open(port: int) -> bool:
+    """Whether something accepts TCP connections on 127.0.0.1:``port``."""
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+def http_ok(url: str) -> bool:
+    """Whether ``url`` answers 2xx."""
+    try:
+        with urllib.request.urlopen(url, timeout=1.0) as resp:  # noqa: S310 - loopback only
+            return 200 <= int(resp.status) < 300
+    except (urllib.error.URLError, OSError):
+        return False
+
+
+_PR_SET_PDEATHSIG = 1
+_LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform == "linux" else None
+
+
+def _die_with_parent() -> None:
+    # Runs in the child between fork and exec: only a C call, nothing that takes a lock.
+    if _LIBC is not None:
+        _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def popen_tied(
+    command: Sequence[str],
+    *,
+    env: Mapping[str, str] | None = None,
+    stdout: int | IO[bytes] | None = None,
+    stderr: int | IO[bytes] | None = None,
+    stdin: int | IO[bytes] | None = None,
+) -> subprocess.Popen[bytes]:
+    """Start ``command`` so that it gets SIGTERM when the launcher dies, even by ``kill -9``.
+
+    Without it a killed ``make run`` (or a test run stopped by its timeout) leaves every service
+    running, the simulated robot driving on, with nobody to stop it. Linux only (``prctl``);
+    the signal follows the thread that started the child, so start children from a thread that
+    lives as long as they should.
+    """
+    return subprocess.Popen(  # noqa: PLW1509 - _die_with_parent takes no lock
+        command, env=env, stdout=stdout, stderr=stderr, stdin=stdin, preexec_fn=_die_with_parent
+    )
+
+
+@contextmanager
+def router_process(port: int, *, timeout: float = 15.0) -> Iterator[str]:
+    """Run a Python Zenoh router on 127.0.0.1:``port``; yield its endpoint once it listens."""
+    endpoint = f"tcp/127.0.0.1:{port}"
+    env = {**os.environ, "LANGNAV_ROUTER_LISTEN": json.dumps([endpoint])}
+    proc = popen_tied([sys.executable, "-m", "tooling.router"], env=env)
+    try:
+
+        def listening() -> bool:
+            if proc.poll() is not None:
+                raise RuntimeError(f"the router exited with code {proc.returncode}")
+            return port_open(port)
+
+        wait_until(listening, timeout=timeout, what=f"the router on {endpoint}")
+        yield endpoint
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
