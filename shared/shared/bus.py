@@ -12,7 +12,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Protocol, TypeVar
 
@@ -337,13 +337,24 @@ class _MemoryQuery:
         self.replies.append(Reply(key=self.key, payload=payload, ok=False))
 
 
+@dataclass(frozen=True)
+class _Queryable:
+    key: str
+    handler: Callable[[Query], None]
+    inline: bool
+
+
 class InMemoryBus:
-    """A process-local bus with Zenoh's matching rules; callbacks run synchronously."""
+    """A process-local bus with Zenoh's matching rules.
+
+    Threads as on a Zenoh session delivering to itself: a subscriber callback and an ``inline``
+    handler run on the publisher's or querier's thread, any other handler on a worker.
+    """
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._subs: list[tuple[str, Callable[[Sample], None]]] = []
-        self._queryables: list[tuple[str, Callable[[Query], None]]] = []
+        self._queryables: list[_Queryable] = []
         self._tokens: list[str] = []
         self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []
         self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix="membus")
@@ -373,8 +384,7 @@ class InMemoryBus:
     def serve(
         self, key: str, handler: Callable[[Query], None], *, inline: bool = False
     ) -> Closeable:
-        # Every handler runs on the pool here: a query's timeout bounds it either way.
-        entry = (key, handler)
+        entry = _Queryable(key, handler, inline)
         with self._lock:
             self._queryables.append(entry)
         return _Handle(lambda: self._remove(self._queryables, entry))
@@ -390,9 +400,9 @@ class InMemoryBus:
         cancel: Cancellation | None = None,
     ) -> list[Reply]:
         with self._lock:
-            matched = [(p, h) for p, h in self._queryables if key_matches(p, key)]
+            matched = [q for q in self._queryables if key_matches(q.key, key)]
         # Like Zenoh's best-matching target: a queryable on exactly this key answers alone.
-        complete = [(p, h) for p, h in matched if p == key]
+        complete = [q for q in matched if q.key == key]
         if complete:
             matched = complete[:1]
         # Like ZenohBus: a queryable on a concrete key answers on that key.
@@ -401,32 +411,36 @@ class InMemoryBus:
                 key=key,
                 payload=payload or b"",
                 attachment=attachment,
-                reply_key=key if "*" in p or "$" in p else p,
+                reply_key=key if "*" in q.key or "$" in q.key else q.key,
             )
-            for p, _ in matched
+            for q in matched
         ]
-        futures: list[Future[None]] = [
-            self._pool.submit(h, q) for (_, h), q in zip(matched, queries, strict=True)
+        futures: list[Future[None] | None] = [
+            None if q.inline else self._pool.submit(q.handler, query)
+            for q, query in zip(matched, queries, strict=True)
         ]
-        stopped = threading.Event()
+        for q, query in zip(matched, queries, strict=True):
+            if q.inline:
+                try:
+                    q.handler(query)
+                except Exception:
+                    log.exception("in-memory queryable failed on %s", key)
+                    query.reply_err(internal_error_reply())
+        stopped: Future[None] = Future()
         if cancel is not None:
-            cancel.on_cancel(stopped.set)
+            cancel.on_cancel(lambda: stopped.set_result(None))
         deadline = time.monotonic() + timeout
         replies: list[Reply] = []
-        for fut, q in zip(futures, queries, strict=True):
-            try:
-                while not fut.done():
-                    left = deadline - time.monotonic()
-                    if left <= 0 or stopped.is_set():
-                        raise TimeoutError
-                    stopped.wait(min(left, 0.01))
-                fut.result()
-            except TimeoutError:
-                continue
-            except Exception:
-                log.exception("in-memory queryable failed on %s", key)
-                q.replies.append(Reply(key=key, payload=internal_error_reply(), ok=False))
-            replies.extend(q.replies)
+        for fut, query in zip(futures, queries, strict=True):
+            if fut is not None:
+                left = max(0.0, deadline - time.monotonic())
+                wait([fut, stopped], timeout=left, return_when=FIRST_COMPLETED)
+                if not fut.done():
+                    continue  # out of time, or cancelled: what others answered still counts
+                if (error := fut.exception()) is not None:
+                    log.error("in-memory queryable failed on %s", key, exc_info=error)
+                    query.reply_err(internal_error_reply())
+            replies.extend(query.replies)
         return replies
 
     def declare_token(self, key: str) -> Closeable:

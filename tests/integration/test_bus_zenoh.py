@@ -148,6 +148,24 @@ def test_an_inline_handler_answers_on_the_receiving_thread(buses: tuple[Bus, Bus
     assert err.value.error.code is ErrorCode.INTERNAL
     if isinstance(a, ZenohBus):
         assert not any(name.startswith("bus") for name in threads), threads  # not the pool
+    else:  # a session answering itself: on the asker's thread
+        assert threads == [threading.current_thread().name] * 2, threads
+    served.close()
+
+
+def test_a_handler_not_inline_answers_on_a_worker(buses: tuple[Bus, Bus]) -> None:
+    a, b = buses
+    threads: list[str] = []
+
+    def handler(query: Query) -> None:
+        threads.append(threading.current_thread().name)
+        query.reply(b"ok")
+
+    served = a.serve(keys.requests("bot1"), handler)
+    _settle(a)
+    [reply] = b.query(keys.requests("bot1"), timeout=5)
+    assert reply.payload == b"ok"
+    assert threads != [threading.current_thread().name], threads
     served.close()
 
 
