@@ -35,8 +35,10 @@ class CoordinatorSettings(BaseSettings):
     depth_margin_px: int = Field(default=8, ge=0)
     """Depth pixels sent to grounding beyond the box on each side: at least grounding's window
     radius (2 unless configured), which it checks."""
-    navigate_timeout_s: float = Field(default=15.0, gt=0)
-    """Bound on the navigator's accept/reject answer (above its own send-goal timeout)."""
+    navigate_timeout_s: float = Field(default=20.0, gt=0)
+    """Bound on the navigator's accept/reject answer: above its send-goal, cancel and twice its
+    status bounds (10 + 5 + 2 × 2 s), for a goal Nav2 did not answer is canceled and the robot
+    asked before the navigator answers."""
     navigation_timeout_s: float = Field(default=1800.0, gt=0)
     """Longest wait for a navigation's result once the goal is accepted."""
     nav_cancel_timeout_s: float = Field(default=8.0, gt=0)

@@ -283,6 +283,10 @@ class FakeNavigator:
         self.bus = bus
         self.robot = robot
         self.accept = True
+        self.refusal = ErrorInfo(
+            code=ErrorCode.NAVIGATION_REJECTED, message="Nav2 rejected the goal"
+        )
+        """What the navigator answers when it does not ``accept``."""
         self.silent = False
         self.confirm_cancel = True
         self.commands: list[NavigateCommand] = []
@@ -308,11 +312,7 @@ class FakeNavigator:
             answer = NavigateAccepted(request_id=command.request_id, accepted=True, goal_id=goal_id)
         else:
             answer = NavigateAccepted(
-                request_id=command.request_id,
-                accepted=False,
-                error=ErrorInfo(
-                    code=ErrorCode.NAVIGATION_REJECTED, message="Nav2 rejected the goal"
-                ),
+                request_id=command.request_id, accepted=False, error=self.refusal
             )
         reply_model(query, answer)
 

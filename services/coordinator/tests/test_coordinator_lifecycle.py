@@ -272,6 +272,23 @@ def test_navigator_not_answering_fails_and_cancels(world) -> None:
     world.navigator.wait_cancel("r1")
 
 
+def test_a_goal_the_navigator_could_not_confirm_ends_saying_the_robot_may_move(world) -> None:
+    # The navigator's word when Nav2's answer to the goal was lost and nothing confirmed the
+    # robot stopped: the user is told so, not that the robot stood still.
+    world.start()
+    world.navigator.accept = False
+    world.navigator.refusal = ErrorInfo(
+        code=ErrorCode.STOP_UNCONFIRMED,
+        message="Nav2 did not answer the goal within 10 s; yet the robot lists the goal "
+        "EXECUTING (…) and has not confirmed it stopped: the robot may still be moving",
+    )
+    world.ready()
+    assert world.submit(TEXT, "r1").accepted
+    events = failed(world)
+    assert events[-1].error == world.navigator.refusal
+    assert events[-1].message == world.navigator.refusal.message
+
+
 def test_no_navigator_at_all_means_no_goal(world) -> None:
     world.start()
     world.navigator.close()

@@ -22,6 +22,8 @@ from typing import Any
 from shared.action import RUNNING_STATUSES, ZERO_STAMP, goal_id_bytes, status_of, uuid_values
 from shared.messages import (
     CancelReply,
+    ErrorCode,
+    ErrorInfo,
     NavigateCommand,
     NavOutcome,
     NavProgress,
@@ -302,13 +304,79 @@ def cancel_reply_from_response(
     return CancelReply(request_id=request_id, accepted=False, message=message)
 
 
+def unanswered_goal_error(
+    said: str,
+    what: str,
+    *,
+    cancel: CancelReply,
+    cancel_code: int | None,
+    status: GoalStatus | None,
+    status_read: bool,
+    unreachable: bool,
+) -> ErrorInfo:
+    """Say what a goal whose send got no usable answer (``said``: why) means for the robot.
+
+    Nav2 may have taken the goal all the same (its answer lost on the way back), so the goal
+    was canceled and the robot asked. It was not given the goal, or is not pursuing it, only
+    when the robot says so: the goal's status shows an end, Nav2's cancel answer does not know
+    it (``cancel_code`` ERROR_UNKNOWN_GOAL_ID), the robot's action status (``status_read``)
+    lists it nowhere, or nothing on the robot's side answered the send nor the cancel
+    (``unreachable``: no Nav2 there at all). Anything else is ``stop_unconfirmed``: the robot
+    may be moving. ``status``: the goal's last status heard from the robot (None: not listed).
+    """
+    unavailable, unconfirmed = ErrorCode.NAVIGATION_UNAVAILABLE, ErrorCode.STOP_UNCONFIRMED
+    if status is not None and status.terminal:
+        return ErrorInfo(
+            code=unavailable,
+            message=f"{said}; Nav2 had taken the {what} all the same, and it has ended "
+            f"({status.name}): the robot is not pursuing it",
+        )
+    if status is not None:
+        cancel_said = "Nav2 accepted its cancel" if cancel.accepted else cancel.message
+        return ErrorInfo(
+            code=unconfirmed,
+            message=f"{said}; yet the robot lists the {what} {status.name} ({cancel_said}) "
+            "and has not confirmed it stopped: the robot may still be moving",
+        )
+    if cancel_code == CancelReturn.ERROR_UNKNOWN_GOAL_ID:
+        return ErrorInfo(
+            code=unavailable,
+            message=f"{said}; Nav2 has no such {what} (its cancel found none): the robot was "
+            f"not given the {what}",
+        )
+    if cancel_code is not None:  # Nav2 knows the goal: it took it
+        return ErrorInfo(
+            code=unconfirmed,
+            message=f"{said}; Nav2 had taken the {what} all the same ({cancel.message}), and "
+            "nothing confirmed the robot stopped: the robot may still be moving",
+        )
+    if status_read:
+        return ErrorInfo(
+            code=unavailable,
+            message=f"{said}; the robot's action status does not list the {what}: the robot "
+            f"was not given the {what}",
+        )
+    if unreachable:
+        return ErrorInfo(
+            code=unavailable,
+            message=f"{said}; nothing answered its cancel either (no Nav2 reachable): the "
+            f"robot was not given the {what}",
+        )
+    return ErrorInfo(
+        code=unconfirmed,
+        message=f"{said}; its cancel was not answered ({cancel.message}) and the robot's "
+        f"action status is unknown: the robot may have the {what}, and may still be moving",
+    )
+
+
 class NavigationRun:
     """One goal followed on a robot: its ids, last known pose and status, one result only.
 
     Feedback and the result travel separately through the bridge, so the last feedback can
     arrive after the result; :meth:`emit_progress` and :meth:`emit_result` publish under one
     lock and nothing is published once the result is out. ``adopted``: the goal was already on
-    the robot (sent by a navigator since gone), not sent by this one.
+    the robot (sent by a navigator since gone), not sent by this one. A sent goal is *taken*
+    once Nav2 accepted it (an adopted one is from the start): only then is its end reported.
     """
 
     def __init__(
@@ -320,6 +388,7 @@ class NavigationRun:
         self.adopted = adopted
         self.preempted_by: str | None = None
         self.final_pose: Pose2D | None = None
+        self._taken = adopted
         self._status: GoalStatus | None = None
         self._finished = False
         self._lock = threading.Lock()
@@ -329,6 +398,18 @@ class NavigationRun:
         """Whether the result has been published."""
         with self._lock:
             return self._finished
+
+    @property
+    def taken(self) -> bool:
+        """Whether Nav2 accepted the goal (or it was adopted from the robot)."""
+        with self._lock:
+            return self._taken
+
+    def take(self) -> bool:
+        """Record that Nav2 accepted the goal; return whether the robot already said it ended."""
+        with self._lock:
+            self._taken = True
+            return self._status is not None and self._status.terminal
 
     @property
     def robot_status(self) -> GoalStatus | None:
@@ -345,7 +426,7 @@ class NavigationRun:
             if self._status is not None and self._status.terminal:
                 return False
             self._status = status
-            return status.terminal and not self._finished
+            return status.terminal and self._taken and not self._finished
 
     def emit_progress(self, progress: NavProgress, publish: Callable[[NavProgress], None]) -> bool:
         """Publish ``progress`` unless the result is already out; return whether it was."""

@@ -64,6 +64,7 @@ class FakeNav2:
         hold_results: threading.Event | None = None,
         linger_canceling: bool = False,
         serve_status: bool = True,
+        lose_goal_answers: bool = False,
     ) -> None:
         self.bus = bus
         self.codec = RosCodec(robot.ros_distro)
@@ -75,6 +76,8 @@ class FakeNav2:
         self.hold_cancels = hold_cancels
         self.hold_results = hold_results
         self.linger_canceling = linger_canceling
+        self.lose_goal_answers = lose_goal_answers
+        self._closed = threading.Event()
         self.goals: dict[bytes, _Goal] = {}
         self.cancels: list[bytes] = []
         self.result_queries = 0
@@ -91,6 +94,7 @@ class FakeNav2:
             self._handles.append(bus.serve(self.keys.status, self._on_status_query))
 
     def close(self) -> None:
+        self._closed.set()
         for handle in [*self._handles, self._result_handle]:
             handle.close()
         with self._cond:
@@ -143,9 +147,13 @@ class FakeNav2:
             if self.accept:
                 self.goals[bytes(bytearray(request.goal_id.uuid))] = _Goal(request, stamp)
             self._cond.notify_all()
-        self._reply(query, NTP_SEND_GOAL_RESPONSE, {"accepted": self.accept, "stamp": stamp})
+        if not self.lose_goal_answers:
+            self._reply(query, NTP_SEND_GOAL_RESPONSE, {"accepted": self.accept, "stamp": stamp})
         if self.accept:
             self._publish_status()
+        if self.lose_goal_answers:
+            # The answer lost on its way back (a link dropping): the asker hears nothing.
+            self._closed.wait(3 * WAIT_S)
 
     def _on_get_result(self, query: Query) -> None:
         goal_id = bytes(

@@ -23,11 +23,13 @@ from navigator.core import (
     send_goal_values,
     status_in,
     timeout_result,
+    unanswered_goal_error,
     unknown_goal_result,
 )
 from shared.action import cancel_goal_values, goal_id_text, new_goal_id
 from shared.messages import (
     CancelReply,
+    ErrorCode,
     NavGoal,
     NavigateCommand,
     NavOutcome,
@@ -350,6 +352,63 @@ def test_a_run_keeps_the_first_end_the_status_told() -> None:
     done = NavigationRun("bot1", "r2", GOAL_ID)
     done.emit_result(timeout_result("r2", 1.0), lambda result: None)
     assert not done.note_status(GoalStatus.SUCCEEDED)  # its result is out already
+
+
+def test_a_sent_goal_has_its_end_reported_only_once_nav2_took_it() -> None:
+    run = NavigationRun("bot1", "r1", GOAL_ID)
+    assert not run.taken
+    assert not run.note_status(GoalStatus.CANCELED)  # its send unanswered: not the caller's
+    assert run.take()  # taken after all: the end the robot told is now one to report
+    assert run.taken and NavigationRun("bot1", "r2", GOAL_ID, adopted=True).taken
+
+
+REFUSED = CancelReply(request_id="r1", accepted=False, message="no answer")
+CANCELING = CancelReply(request_id="r1", accepted=True, message="CANCELING")
+
+
+@pytest.mark.parametrize(
+    ("cancel", "code", "status", "read", "unreachable", "expected", "says"),
+    [
+        # The robot's word that the goal ended, or that it has none: not given, not moving.
+        (CANCELING, 0, GoalStatus.CANCELED, True, False, "navigation_unavailable", "CANCELED"),
+        (REFUSED, None, GoalStatus.SUCCEEDED, False, False, "navigation_unavailable", "ended"),
+        (REFUSED, 2, None, False, False, "navigation_unavailable", "no such goal"),
+        (REFUSED, None, None, True, False, "navigation_unavailable", "does not list"),
+        (REFUSED, None, None, False, True, "navigation_unavailable", "no Nav2 reachable"),
+        # Anything less: the robot may have the goal.
+        (CANCELING, 0, GoalStatus.CANCELING, True, False, "stop_unconfirmed", "CANCELING"),
+        (REFUSED, None, GoalStatus.EXECUTING, True, True, "stop_unconfirmed", "EXECUTING"),
+        (CANCELING, 0, None, False, False, "stop_unconfirmed", "had taken the goal"),
+        (REFUSED, 3, None, True, False, "stop_unconfirmed", "had taken the goal"),
+        (REFUSED, 1, None, True, True, "stop_unconfirmed", "had taken the goal"),
+        (REFUSED, None, None, False, False, "stop_unconfirmed", "status is unknown"),
+    ],
+)
+def test_a_goal_whose_send_got_no_answer_is_not_given_only_on_the_robots_word(
+    cancel: CancelReply,
+    code: int | None,
+    status: GoalStatus | None,
+    read: bool,
+    unreachable: bool,
+    expected: str,
+    says: str,
+) -> None:
+    error = unanswered_goal_error(
+        "Nav2 did not answer the goal within 3 s",
+        "goal",
+        cancel=cancel,
+        cancel_code=code,
+        status=status,
+        status_read=read,
+        unreachable=unreachable,
+    )
+    assert error.code is ErrorCode(expected)
+    assert error.message.startswith("Nav2 did not answer the goal within 3 s; ")
+    assert says in error.message
+    if error.code is ErrorCode.STOP_UNCONFIRMED:
+        assert error.message.endswith("may still be moving")
+    else:
+        assert "may" not in error.message
 
 
 def test_status_ends_are_due_after_their_grace_unless_the_result_came() -> None:

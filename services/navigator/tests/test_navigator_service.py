@@ -280,8 +280,92 @@ def test_send_goal_without_nav2_is_unavailable(
         assert not accepted.accepted and accepted.goal_id is None
         assert accepted.error is not None
         assert accepted.error.code is ErrorCode.NAVIGATION_UNAVAILABLE
-        assert "did not answer" in accepted.error.message
+        # Nothing serves the goal nor its cancel: that, and only that, says no Nav2 took it.
+        assert accepted.error.message.startswith("nothing answered the goal (after ")
+        assert "the robot was not given the goal" in accepted.error.message
     assert outputs.items == []
+
+
+def lost_answer(bus: InMemoryBus, **overrides: float) -> tuple[NavigateAccepted, NavigatorService]:
+    """Navigate once with a short send bound (Nav2's answer is lost); return its answer."""
+    service = start(bus, settings(send_goal_timeout_s=0.3, **overrides))
+    return navigate(bus, "r1"), service
+
+
+def test_a_goal_whose_answer_is_lost_is_canceled_and_the_robots_end_told(
+    bus: InMemoryBus, outputs: Outputs, fake_nav2
+) -> None:
+    # Nav2 took the goal (the robot drives) but its answer never came back: canceled at once,
+    # and only once the robot says the goal ended is the caller told it was not taken.
+    nav2 = fake_nav2(bus, RobotConfig(name=ROBOT), lose_goal_answers=True)
+    accepted, service = lost_answer(bus)
+    try:
+        goal_id = nav2.wait_goal()
+        assert nav2.cancels == [goal_id]
+        assert nav2.status_of(goal_id) == GoalStatus.CANCELED
+        assert not accepted.accepted and accepted.error is not None
+        assert accepted.error.code is ErrorCode.NAVIGATION_UNAVAILABLE
+        message = accepted.error.message
+        assert message.startswith("Nav2 did not answer the goal within 0.3 s; ")
+        assert "had taken the goal all the same, and it has ended (CANCELED)" in message
+    finally:
+        service.close()
+    assert outputs.results("r1") == []  # a goal not taken has no result
+
+
+def test_a_goal_whose_answer_is_lost_and_whose_stop_nothing_confirms_may_be_moving(
+    bus: InMemoryBus, outputs: Outputs, fake_nav2
+) -> None:
+    nav2 = fake_nav2(bus, RobotConfig(name=ROBOT), lose_goal_answers=True, linger_canceling=True)
+    accepted, service = lost_answer(bus, cancel_timeout_s=0.5)
+    try:
+        assert nav2.status_of(nav2.wait_goal()) == GoalStatus.CANCELING
+        assert not accepted.accepted and accepted.error is not None
+        assert accepted.error.code is ErrorCode.STOP_UNCONFIRMED
+        assert "lists the goal CANCELING" in accepted.error.message
+        assert accepted.error.message.endswith("the robot may still be moving")
+    finally:
+        service.close()
+
+
+def test_a_goal_lost_before_nav2_is_not_given_on_nav2s_word(
+    bus: InMemoryBus, outputs: Outputs, fake_nav2
+) -> None:
+    nav2 = fake_nav2(bus, RobotConfig(name=ROBOT), accept=False, lose_goal_answers=True)
+    accepted, service = lost_answer(bus)
+    try:
+        assert not accepted.accepted and accepted.error is not None
+        assert accepted.error.code is ErrorCode.NAVIGATION_UNAVAILABLE
+        assert "Nav2 has no such goal (its cancel found none)" in accepted.error.message
+        assert len(nav2.cancels) == 1 and nav2.goals == {}
+    finally:
+        service.close()
+
+
+def test_a_goal_whose_answer_and_cancel_are_lost_may_be_moving(
+    bus: InMemoryBus, outputs: Outputs, fake_nav2
+) -> None:
+    # Nothing answers the cancel and the latched status is not served: the status the robot
+    # published when it took the goal, heard on the subscription, says it may be driving.
+    held = threading.Event()
+    fake_nav2(
+        bus,
+        RobotConfig(name=ROBOT),
+        lose_goal_answers=True,
+        hold_cancels=held,
+        serve_status=False,
+    )
+    try:
+        accepted, service = lost_answer(bus, cancel_timeout_s=0.3)
+        try:
+            assert not accepted.accepted and accepted.error is not None
+            assert accepted.error.code is ErrorCode.STOP_UNCONFIRMED
+            message = accepted.error.message
+            assert "lists the goal EXECUTING (Nav2 did not answer the cancel of the goal" in message
+        finally:
+            service.close()
+    finally:
+        held.set()
 
 
 def test_rejected_goal(

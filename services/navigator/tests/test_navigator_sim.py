@@ -1,8 +1,10 @@
-"""A navigator killed with SIGKILL mid-drive, on the simulator: the next one adopts its goal.
+"""The navigator on the simulator: killed mid-drive and adopted, and goals whose answer is lost.
 
 The simulator (its Nav2-like action server and latched action status on the bridge keys) runs
-in this process on a real router; each navigator is a ``python -m navigator`` process. The
-robot's own pose (the simulator's state) is checked against what the navigator reported.
+in this process on a real router; a navigator killed with SIGKILL is a ``python -m navigator``
+process, and the next one adopts its goal. A link that loses the goal's answer on its way back
+(:class:`LossyLink`) must never make the navigator say a robot that drives was not given the
+goal. The robot's own pose (the simulator's state) is checked against what the navigator said.
 """
 
 from __future__ import annotations
@@ -15,15 +17,19 @@ import subprocess
 import sys
 import threading
 from collections.abc import Iterator
+from functools import partial
 from pathlib import Path
 
 import pytest
 
+from navigator.adapters.service import NavigatorService
+from navigator.config import NavigatorSettings
 from shared import keys
-from shared.action import goal_id_bytes
-from shared.bus import fetch_latched, query_model
+from shared.action import goal_id_bytes, goal_id_text
+from shared.bus import Query, Sample, fetch_latched, query_model
 from shared.messages import (
     CancelReply,
+    ErrorCode,
     NavGoal,
     NavigateAccepted,
     NavigateCommand,
@@ -33,11 +39,18 @@ from shared.messages import (
     Point3,
     Pose2D,
     SimRobotState,
+    SpinCommand,
     decode,
     encode,
 )
-from shared.ros import GoalStatus, read_goal_statuses
-from shared.settings import ZenohSettings
+from shared.ros import (
+    NTP_SEND_GOAL_REQUEST,
+    SPIN_SEND_GOAL_REQUEST,
+    GoalStatus,
+    RosCodec,
+    read_goal_statuses,
+)
+from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
@@ -107,8 +120,8 @@ class Robot:
             if item.request_id == request_id and isinstance(item, model):
                 return item
 
-    def status(self, goal_id: str) -> GoalStatus | None:
-        (reply,) = fetch_latched(self.bus, ACTION.status, timeout=WAIT_S)
+    def status(self, goal_id: str, action: keys.ActionKeys = ACTION) -> GoalStatus | None:
+        (reply,) = fetch_latched(self.bus, action.status, timeout=WAIT_S)
         for listed, _sec, _nanosec, status in read_goal_statuses(reply.payload):
             if listed == goal_id_bytes(goal_id):
                 return GoalStatus(status)
@@ -233,3 +246,117 @@ def test_a_killed_navigators_goal_is_adopted_and_followed(
         for each in navigators:
             if each.proc.poll() is None:
                 each.kill()
+
+
+LOSSY = "lossy"
+"""The namespace under which :class:`LossyLink` shows the simulator's action keys."""
+HOLD_S = 3.0
+"""How long a lost answer's query is held (longer than the navigator waits for it)."""
+
+
+class LossyLink:
+    """The simulator's action keys under namespace ``lossy``, as over a link that drops.
+
+    Queries are forwarded to the simulator's own keys and its feedback and status published
+    back; the goals' answers never come back, the robot having got the goal all the same. With
+    ``drop_cancels`` the cancels are lost on the way there.
+    """
+
+    def __init__(self, bus: ZenohBus) -> None:
+        self.bus = bus
+        self.drop_cancels = False
+        self.goals: list[str] = []
+        self._released = threading.Event()
+        self._handles = [bus.serve(f"{LOSSY}/**", self._forward)]
+        for action in ("navigate_to_pose", "spin"):
+            for topic in ("feedback", "status"):
+                source = f"{ROBOT}/{action}/_action/{topic}"
+                target = f"{LOSSY}/{action}/_action/{topic}"
+                self._handles.append(bus.subscribe(source, partial(self._republish, target)))
+
+    def _republish(self, target: str, sample: Sample) -> None:
+        self.bus.publish(target, sample.payload)
+
+    def _forward(self, query: Query) -> None:
+        key = ROBOT + query.key.removeprefix(LOSSY)
+        if self.drop_cancels and key.endswith("/cancel_goal"):
+            self._released.wait(HOLD_S)
+            return
+        replies = self.bus.query(key, query.payload, timeout=WAIT_S)
+        if key.endswith("/send_goal"):
+            typename = SPIN_SEND_GOAL_REQUEST if "/spin/" in key else NTP_SEND_GOAL_REQUEST
+            request = RosCodec().decode(query.payload, typename)
+            self.goals.append(goal_id_text(bytes(bytearray(request.goal_id.uuid))))
+        if key.endswith("/send_goal"):
+            self._released.wait(HOLD_S)  # the answer lost: the asker hears nothing in time
+            return
+        for reply in replies:
+            if reply.ok:
+                query.reply(reply.payload)
+            else:
+                query.reply_err(reply.payload)
+
+    def close(self) -> None:
+        self._released.set()
+        for handle in self._handles:
+            handle.close()
+
+
+def test_a_goal_whose_answer_is_lost_is_never_called_not_given_while_the_robot_drives(
+    router: str, robot: Robot
+) -> None:
+    zenoh = ZenohSettings(connect=[router])
+    settings = NavigatorSettings(
+        robots=[RobotConfig(name=ROBOT, namespace=LOSSY)],
+        send_goal_timeout_s=1.0,
+        cancel_timeout_s=2.0,
+        status_timeout_s=1.0,
+        instance="lossy",
+        zenoh=zenoh,
+    )
+    with open_session(zenoh) as link_session, open_session(zenoh) as nav_session:
+        link = LossyLink(ZenohBus(link_session))
+        navigator = NavigatorService(ZenohBus(nav_session), settings)
+        navigator.start()
+        try:
+            # The goal reached the robot, its answer did not come back: the navigator cancels
+            # it, and says it was not taken only once the robot says the goal ended.
+            accepted = robot.command("r1", 3.0, 0.0)
+            assert not accepted.accepted and accepted.error is not None
+            assert accepted.error.code is ErrorCode.NAVIGATION_UNAVAILABLE, accepted.error
+            assert "within 1 s" in accepted.error.message
+            assert "it has ended (CANCELED)" in accepted.error.message
+            assert robot.status(link.goals[-1]) is GoalStatus.CANCELED
+            stopped = robot.pose_after(1)
+            later = robot.pose_after(5)
+            assert distance(later, stopped.x, stopped.y) < 0.01  # and it stays stopped
+
+            # A spin, alike.
+            spin = query_model(
+                robot.bus,
+                keys.spin(ROBOT),
+                NavigateAccepted,
+                encode(SpinCommand(request_id="s1", angle=6.0)),
+                timeout=WAIT_S,
+                service="navigator",
+            )
+            assert not spin.accepted and spin.error is not None
+            assert spin.error.code is ErrorCode.NAVIGATION_UNAVAILABLE, spin.error
+            assert (
+                "had taken the spin all the same, and it has ended (CANCELED)" in spin.error.message
+            )
+            spin_action = keys.action_keys(ROBOT, "/spin")
+            assert robot.status(link.goals[-1], spin_action) is GoalStatus.CANCELED
+
+            # The cancel lost too: the robot drives on, and the navigator says it may.
+            link.drop_cancels = True
+            before = robot.pose_after(1)
+            accepted = robot.command("r2", 0.0, 3.0)
+            assert not accepted.accepted and accepted.error is not None
+            assert accepted.error.code is ErrorCode.STOP_UNCONFIRMED, accepted.error
+            assert accepted.error.message.endswith("the robot may still be moving")
+            assert robot.status(link.goals[-1]) is GoalStatus.EXECUTING
+            assert distance(robot.pose_after(2), before.x, before.y) > 0.05  # it is moving
+        finally:
+            navigator.close()
+            link.close()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import ValidationError
 
-from shared.bus import Reply
+from shared.bus import ZENOH_TIMEOUT_REPLY, Reply
 from shared.errors import first_error
 
 EARLY_END_S = 0.5
@@ -33,7 +33,7 @@ def why_no_answer(
             f"nothing answered the {what} (after {elapsed_s:.1f} s): the robot's side is "
             "unreachable (the bridge restarting, or the robot gone)"
         )
-    if not replies:
+    text = replies[0].payload.decode(errors="replace")[:200] if replies else ""
+    if not replies or text == ZENOH_TIMEOUT_REPLY:  # Zenoh's own error once the time is up
         return f"Nav2 did not answer the {what} within {timeout_s:g} s"
-    text = replies[0].payload.decode(errors="replace")[:200]
     return f"the bridge failed the {what}: {text}"

@@ -15,10 +15,10 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
-from navigator.adapters.answers import first_ok, reason, why_no_answer
+from navigator.adapters.action import NAVIGATE_TO_POSE, ActionClient
+from navigator.adapters.answers import reason
 from navigator.adapters.spin import SpinClient
 from navigator.config import NavigatorSettings
 from navigator.core import (
@@ -26,10 +26,8 @@ from navigator.core import (
     NavigationRun,
     StatusEnds,
     adopted_goal_id,
-    cancel_reply_from_response,
     failed_result,
     feedback_goal_id,
-    get_result_values,
     progress_from_feedback,
     result_from_response,
     result_from_status,
@@ -41,14 +39,13 @@ from navigator.core import (
     unknown_goal_result,
 )
 from shared import keys
-from shared.action import cancel_goal_values, goal_id_text, new_goal_id, status_of
+from shared.action import goal_id_text, new_goal_id, status_of
 from shared.bus import (
     Bus,
     Cancellation,
     Closeable,
     Query,
     Sample,
-    fetch_latched,
     publish_model,
     reply_error,
     reply_model,
@@ -63,37 +60,13 @@ from shared.messages import (
     NavResult,
     decode,
 )
-from shared.ros import (
-    CANCEL_GOAL_REQUEST,
-    CANCEL_GOAL_RESPONSE,
-    NTP_FEEDBACK_MESSAGE,
-    NTP_GET_RESULT_REQUEST,
-    NTP_GET_RESULT_RESPONSE,
-    NTP_SEND_GOAL_REQUEST,
-    NTP_SEND_GOAL_RESPONSE,
-    GoalStatus,
-    GoalStatusRecord,
-    RosCodec,
-    read_goal_statuses,
-)
-from shared.settings import RobotConfig
+from shared.ros import GoalStatus, read_goal_statuses
 
 log = logging.getLogger(__name__)
 
 SERVICE = "navigator"
 WATCH_PERIOD_S = 1.0
 """Longest the status-ends thread sleeps without a due goal (it also wakes on each new end)."""
-
-
-@dataclass(frozen=True)
-class _Robot:
-    config: RobotConfig
-    codec: RosCodec
-    action: keys.ActionKeys
-
-    @property
-    def name(self) -> str:
-        return self.config.name
 
 
 class NavigatorService:
@@ -103,11 +76,7 @@ class NavigatorService:
         self._bus = bus
         self._settings = settings
         self._robots = [
-            _Robot(
-                config=robot,
-                codec=RosCodec(robot.ros_distro),
-                action=keys.action_keys(robot.bridge_namespace, robot.topics.navigate_to_pose),
-            )
+            ActionClient(bus, robot, robot.topics.navigate_to_pose, NAVIGATE_TO_POSE, settings)
             for robot in settings.robots
         ]
         self._by_name = {robot.name: robot for robot in self._robots}
@@ -126,10 +95,10 @@ class NavigatorService:
         """Declare the queryables and subscriptions, then the liveliness token."""
         for robot in self._robots:
             self._handles.append(
-                self._bus.subscribe(robot.action.feedback, self._bind(self._on_feedback, robot))
+                self._bus.subscribe(robot.keys.feedback, self._bind(self._on_feedback, robot))
             )
             self._handles.append(
-                self._bus.subscribe(robot.action.status, self._bind(self._on_status, robot))
+                self._bus.subscribe(robot.keys.status, self._bind(self._on_status, robot))
             )
             self._handles.append(
                 self._bus.serve(keys.navigate(robot.name), self._bind(self._on_navigate, robot))
@@ -158,7 +127,7 @@ class NavigatorService:
             known = run.robot_status
             if known is not None and known.terminal:
                 continue  # ended on the robot; its result is on its way
-            reply = self._cancel_goal(self._by_name[run.robot], run)
+            reply = self._by_name[run.robot].cancel(run)
             log.info("shutting down: cancel of %s: %s", run.request_id, reply.message)
         self._spins.close()
         deadline = time.monotonic() + join_timeout_s
@@ -173,10 +142,12 @@ class NavigatorService:
     # ------------------------------------------------------------ handlers
 
     @staticmethod
-    def _bind(method: Callable[[_Robot, Any], None], robot: _Robot) -> Callable[[Any], None]:
+    def _bind(
+        method: Callable[[ActionClient, Any], None], robot: ActionClient
+    ) -> Callable[[Any], None]:
         return lambda arg: method(robot, arg)
 
-    def _on_navigate(self, robot: _Robot, query: Query) -> None:
+    def _on_navigate(self, robot: ActionClient, query: Query) -> None:
         try:
             command = decode(NavigateCommand, query.payload)
             adopt = adopted_goal_id(command)
@@ -184,9 +155,7 @@ class NavigatorService:
             request = (
                 None
                 if adopt is not None
-                else robot.codec.encode(
-                    robot.codec.build(NTP_SEND_GOAL_REQUEST, send_goal_values(goal_id, command))
-                )
+                else robot.goal_request(send_goal_values(goal_id, command))
             )
         except ValueError as exc:
             reply_error(query, ErrorCode.INVALID_REQUEST, f"invalid NavigateCommand: {reason(exc)}")
@@ -208,15 +177,16 @@ class NavigatorService:
         if conflict is not None:
             self._reply_conflict(robot, query, run, conflict)
             return
-        error = self._send_goal(robot, run, request)
+        error = robot.send(run, request)
         if error is not None:
             self._tracker.remove(run)
-            log.warning("goal of %s not taken: %s", run.request_id, error.message)
             reply_model(
                 query, NavigateAccepted(request_id=run.request_id, accepted=False, error=error)
             )
             return
         previous = self._tracker.activate(run)
+        if run.take():  # the robot's status told the end before Nav2's answer came
+            self._status_ended(run)
         log.info(
             "%s: goal %s of request %s accepted (%.2f, %.2f in %s)",
             robot.name,
@@ -234,7 +204,7 @@ class NavigatorService:
         )
         self._spawn(f"follow-{run.request_id}", self._follow, robot, run, previous)
 
-    def _adopt(self, robot: _Robot, query: Query, run: NavigationRun) -> None:
+    def _adopt(self, robot: ActionClient, query: Query, run: NavigationRun) -> None:
         """Follow a goal already on the robot, as the robot's own status describes it."""
         text = goal_id_text(run.goal_id)
         conflict = self._tracker.conflict(run)
@@ -251,7 +221,7 @@ class NavigatorService:
                 query, NavigateAccepted(request_id=run.request_id, accepted=False, error=error)
             )
 
-        arrays, problem = self._read_status(robot)
+        arrays, problem = robot.read_status()
         if arrays is None:
             refuse(
                 ErrorCode.NAVIGATION_UNAVAILABLE,
@@ -286,7 +256,7 @@ class NavigatorService:
         self._spawn(f"follow-{run.request_id}", self._follow, robot, run, None)
 
     def _reply_conflict(
-        self, robot: _Robot, query: Query, run: NavigationRun, conflict: NavigationRun
+        self, robot: ActionClient, query: Query, run: NavigationRun, conflict: NavigationRun
     ) -> None:
         if run.adopted and (conflict.request_id, conflict.goal_id) == (run.request_id, run.goal_id):
             # The same adoption again (a retried command): the one in progress answers for it.
@@ -315,7 +285,7 @@ class NavigatorService:
             )
         reply_error(query, ErrorCode.INVALID_REQUEST, message)
 
-    def _on_cancel(self, robot: _Robot, query: Query) -> None:
+    def _on_cancel(self, robot: ActionClient, query: Query) -> None:
         prefix, suffix = f"{keys.navigate(robot.name)}/", "/cancel"
         request_id = query.key.removeprefix(prefix).removesuffix(suffix)
         if "*" in request_id or "$" in request_id or "/" in request_id:
@@ -332,13 +302,13 @@ class NavigatorService:
                 ),
             )
             return
-        reply = self._cancel_goal(robot, run)
+        reply = robot.cancel(run)
         log.info("%s: cancel of %s: %s", robot.name, request_id, reply.message)
         reply_model(query, reply)
 
-    def _on_feedback(self, robot: _Robot, sample: Sample) -> None:
+    def _on_feedback(self, robot: ActionClient, sample: Sample) -> None:
         try:
-            message = robot.codec.decode(sample.payload, NTP_FEEDBACK_MESSAGE)
+            message = robot.read_feedback(sample.payload)
             run = self._tracker.by_goal(feedback_goal_id(message))
             # Goals of other action clients share the feedback key; they are not ours to relay.
             if run is None or run.robot != robot.name:
@@ -354,7 +324,7 @@ class NavigatorService:
             self._publisher(keys.nav_progress(robot.name, run.request_id), reliable=False),
         )
 
-    def _on_status(self, robot: _Robot, sample: Sample) -> None:
+    def _on_status(self, robot: ActionClient, sample: Sample) -> None:
         try:
             statuses = read_goal_statuses(sample.payload)
         except ValueError as exc:
@@ -373,26 +343,9 @@ class NavigatorService:
 
     # ------------------------------------------------------------ the robot's status
 
-    def _read_status(self, robot: _Robot) -> tuple[list[list[GoalStatusRecord]] | None, str]:
-        """Return the robot's latched GoalStatusArray(s), or None and why they are unknown."""
-        timeout = self._settings.status_timeout_s
-        replies = fetch_latched(self._bus, robot.action.status, timeout=timeout)
-        if not replies:
-            return None, (
-                f"no GoalStatusArray on {robot.action.status} (none published yet, or no answer "
-                f"within {timeout:g} s)"
-            )
-        arrays, problems = [], []
-        for reply in replies:
-            try:
-                arrays.append(read_goal_statuses(reply.payload))
-            except ValueError as exc:
-                problems.append(str(exc))
-        if not arrays:
-            return None, f"unreadable status on {robot.action.status}: {problems[0]}"
-        return arrays, ""
-
-    def _status_now(self, robot: _Robot, run: NavigationRun) -> tuple[bool, GoalStatus | None]:
+    def _status_now(
+        self, robot: ActionClient, run: NavigationRun
+    ) -> tuple[bool, GoalStatus | None]:
         """Return whether the robot's status could be read, and the goal's status in it.
 
         An end already heard on the status subscription is final and needs no new read; an
@@ -401,7 +354,7 @@ class NavigatorService:
         known = run.robot_status
         if known is not None and known.terminal:
             return True, known
-        arrays, problem = self._read_status(robot)
+        arrays, problem = robot.read_status()
         if arrays is None:
             log.debug("%s: status of %s unknown: %s", robot.name, run.request_id, problem)
             return False, known
@@ -419,7 +372,7 @@ class NavigatorService:
         for robot in self._robots:
             if self._stop.is_set():
                 return
-            arrays, problem = self._read_status(robot)
+            arrays, problem = robot.read_status()
             if arrays is None:
                 # A robot whose action server had no goal since it started has published none.
                 log.info(
@@ -453,7 +406,7 @@ class NavigatorService:
             for run in self._ends.pop_due(time.monotonic()):
                 self._end_from_status(self._by_name[run.robot], run)
 
-    def _end_from_status(self, robot: _Robot, run: NavigationRun) -> None:
+    def _end_from_status(self, robot: ActionClient, run: NavigationRun) -> None:
         status = run.robot_status
         if status is None or not status.terminal:
             return
@@ -482,33 +435,13 @@ class NavigatorService:
 
     # ------------------------------------------------------------ Nav2 calls
 
-    def _send_goal(self, robot: _Robot, run: NavigationRun, request: bytes) -> ErrorInfo | None:
-        timeout = self._settings.send_goal_timeout_s
-        replies = self._bus.query(robot.action.send_goal, request, timeout=timeout)
-        reply = first_ok(replies)
-        if reply is None:
-            if not replies:
-                # Nav2 may still accept the goal after we gave up: make sure it does not drive.
-                self._spawn(f"cancel-late-{run.request_id}", self._cancel_late_goal, robot, run)
-            return ErrorInfo(
-                code=ErrorCode.NAVIGATION_UNAVAILABLE,
-                message=why_no_answer(replies, "goal", timeout),
-            )
-        try:
-            response = robot.codec.decode(reply.payload, NTP_SEND_GOAL_RESPONSE)
-        except ValueError as exc:
-            return ErrorInfo(
-                code=ErrorCode.NAVIGATION_UNAVAILABLE, message=f"unreadable goal answer: {exc}"
-            )
-        if not response.accepted:
-            return ErrorInfo(code=ErrorCode.NAVIGATION_REJECTED, message="Nav2 rejected the goal")
-        return None
-
-    def _follow(self, robot: _Robot, run: NavigationRun, previous: NavigationRun | None) -> None:
+    def _follow(
+        self, robot: ActionClient, run: NavigationRun, previous: NavigationRun | None
+    ) -> None:
         try:
             if previous is not None:
                 # Nav2 preempts on its side too; the explicit cancel makes the old goal end.
-                reply = self._cancel_goal(robot, previous)
+                reply = robot.cancel(previous)
                 log.info(
                     "%s: %s preempts %s: %s",
                     robot.name,
@@ -534,7 +467,7 @@ class NavigatorService:
             )
         self._tracker.remove(run)
 
-    def _await_result(self, robot: _Robot, run: NavigationRun) -> NavResult:
+    def _await_result(self, robot: ActionClient, run: NavigationRun) -> NavResult:
         stop_waiting = Cancellation()
         with self._result_waits_lock:
             self._result_waits[run] = stop_waiting
@@ -545,17 +478,14 @@ class NavigatorService:
                 del self._result_waits[run]
 
     def _poll_result(
-        self, robot: _Robot, run: NavigationRun, stop_waiting: Cancellation
+        self, robot: ActionClient, run: NavigationRun, stop_waiting: Cancellation
     ) -> NavResult:
         settings = self._settings
-        request = robot.codec.encode(
-            robot.codec.build(NTP_GET_RESULT_REQUEST, get_result_values(run.goal_id))
-        )
         deadline = time.monotonic() + settings.result_timeout_s
         while not self._stop.is_set() and not run.finished:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                canceled = self._cancel_goal(robot, run)
+                canceled = robot.cancel(run)
                 log.warning(
                     "%s: %s timed out; cancel: %s", robot.name, run.request_id, canceled.message
                 )
@@ -565,20 +495,15 @@ class NavigatorService:
                     cancel=canceled,
                     final_pose=run.final_pose,
                 )
-            asked = time.monotonic()
-            replies = self._bus.query(
-                robot.action.get_result, request, timeout=remaining, cancel=stop_waiting
-            )
-            reply = first_ok(replies)
-            if reply is not None:
-                try:
-                    response = robot.codec.decode(reply.payload, NTP_GET_RESULT_RESPONSE)
-                except ValueError as exc:
-                    return failed_result(
-                        run.request_id,
-                        f"unreadable result from Nav2: {exc}",
-                        final_pose=run.final_pose,
-                    )
+            try:
+                response, why = robot.ask_result(
+                    run.goal_id, timeout=remaining, cancel=stop_waiting
+                )
+            except ValueError as exc:
+                return failed_result(
+                    run.request_id, f"unreadable result from Nav2: {exc}", final_pose=run.final_pose
+                )
+            if response is not None:
                 if int(response.status) == GoalStatus.UNKNOWN:
                     # rclcpp answers a goal id it does not know (any more) at once with UNKNOWN:
                     # the robot's status may still say how the goal ended.
@@ -602,7 +527,6 @@ class NavigatorService:
                 else:
                     why = f"Nav2 says the goal is still running (status {int(response.status)})"
             else:
-                why = why_no_answer(replies, "result request", remaining, time.monotonic() - asked)
                 # The bridge may be restarting, and the subscription may have missed the end:
                 # read the status. An end there gets its grace (then the status answers).
                 self._status_now(robot, run)
@@ -620,7 +544,7 @@ class NavigatorService:
         )
 
     def _from_status(
-        self, robot: _Robot, run: NavigationRun, status: GoalStatus, why: str
+        self, robot: ActionClient, run: NavigationRun, status: GoalStatus, why: str
     ) -> NavResult:
         log.warning(
             "%s: result of %s from the robot's status (%s): %s",
@@ -632,33 +556,6 @@ class NavigatorService:
         return result_from_status(
             run.request_id, status, final_pose=run.final_pose, preempted_by=run.preempted_by
         )
-
-    def _cancel_goal(self, robot: _Robot, run: NavigationRun) -> CancelReply:
-        timeout = self._settings.cancel_timeout_s
-        request = robot.codec.encode(
-            robot.codec.build(CANCEL_GOAL_REQUEST, cancel_goal_values(run.goal_id))
-        )
-        replies = self._bus.query(robot.action.cancel_goal, request, timeout=timeout)
-        reply = first_ok(replies)
-        if reply is None:
-            return CancelReply(
-                request_id=run.request_id,
-                accepted=False,
-                message=why_no_answer(replies, "cancel request", timeout),
-            )
-        try:
-            response = robot.codec.decode(reply.payload, CANCEL_GOAL_RESPONSE)
-        except ValueError as exc:
-            return CancelReply(
-                request_id=run.request_id, accepted=False, message=f"unreadable answer: {exc}"
-            )
-        return cancel_reply_from_response(
-            run.request_id, run.goal_id, response, known=run.robot_status
-        )
-
-    def _cancel_late_goal(self, robot: _Robot, run: NavigationRun) -> None:
-        reply = self._cancel_goal(robot, run)
-        log.info("%s: cancel of unanswered goal %s: %s", robot.name, run.request_id, reply.message)
 
     # ------------------------------------------------------------ plumbing
 

@@ -16,21 +16,20 @@ import time
 from collections.abc import Callable
 from functools import partial
 
-from navigator.adapters.answers import first_ok, reason, why_no_answer
+from navigator.adapters.action import SPIN, ActionClient
+from navigator.adapters.answers import reason
 from navigator.config import NavigatorSettings
 from navigator.core import (
     GoalTracker,
     NavigationRun,
-    cancel_reply_from_response,
     failed_result,
     feedback_goal_id,
-    get_result_values,
     result_pending,
     timeout_result,
 )
 from navigator.spin import spin_deadline_s, spin_goal_values, spin_progress, spin_result
 from shared import keys
-from shared.action import cancel_goal_values, goal_id_text, new_goal_id
+from shared.action import goal_id_text, new_goal_id
 from shared.bus import Bus, Closeable, Query, Sample, publish_model, reply_error, reply_model
 from shared.messages import (
     CancelReply,
@@ -41,17 +40,6 @@ from shared.messages import (
     SpinCommand,
     decode,
 )
-from shared.ros import (
-    CANCEL_GOAL_REQUEST,
-    CANCEL_GOAL_RESPONSE,
-    SPIN_FEEDBACK_MESSAGE,
-    SPIN_GET_RESULT_REQUEST,
-    SPIN_GET_RESULT_RESPONSE,
-    SPIN_SEND_GOAL_REQUEST,
-    SPIN_SEND_GOAL_RESPONSE,
-    RosCodec,
-)
-from shared.settings import RobotConfig
 
 log = logging.getLogger(__name__)
 
@@ -66,10 +54,8 @@ class SpinClient:
         self._bus = bus
         self._settings = settings
         self._spawn = spawn
-        self._robots = {r.name: r for r in settings.robots}
-        self._codecs = {r.name: RosCodec(r.ros_distro) for r in settings.robots}
-        self._actions = {
-            r.name: keys.action_keys(r.bridge_namespace, r.topics.spin) for r in settings.robots
+        self._robots = {
+            r.name: ActionClient(bus, r, r.topics.spin, SPIN, settings) for r in settings.robots
         }
         self._tracker = GoalTracker()
         self._stop = threading.Event()
@@ -80,9 +66,7 @@ class SpinClient:
         for robot in self._robots.values():
             name = robot.name
             self._handles += [
-                self._bus.subscribe(
-                    self._actions[name].feedback, partial(self._on_feedback, robot)
-                ),
+                self._bus.subscribe(robot.keys.feedback, partial(self._on_feedback, robot)),
                 self._bus.serve(keys.spin(name), partial(self._on_spin, robot)),
                 self._bus.serve(keys.spin_cancel(name, keys.ANY), partial(self._on_cancel, robot)),
             ]
@@ -91,7 +75,7 @@ class SpinClient:
         """Cancel the spins in flight (their results follow as Nav2 confirms), then undeclare."""
         self._stop.set()
         for run in self._tracker.runs():
-            reply = self._cancel(self._robots[run.robot], run)
+            reply = self._robots[run.robot].cancel(run)
             log.info("shutting down: cancel of spin %s: %s", run.request_id, reply.message)
         for handle in reversed(self._handles):
             handle.close()
@@ -99,14 +83,11 @@ class SpinClient:
 
     # ------------------------------------------------------------ handlers
 
-    def _on_spin(self, robot: RobotConfig, query: Query) -> None:
-        codec = self._codecs[robot.name]
+    def _on_spin(self, robot: ActionClient, query: Query) -> None:
         goal_id = new_goal_id()
         try:
             command = decode(SpinCommand, query.payload)
-            request = codec.encode(
-                codec.build(SPIN_SEND_GOAL_REQUEST, spin_goal_values(goal_id, command))
-            )
+            request = robot.goal_request(spin_goal_values(goal_id, command))
         except ValueError as exc:
             reply_error(query, ErrorCode.INVALID_REQUEST, f"invalid SpinCommand: {reason(exc)}")
             return
@@ -131,10 +112,9 @@ class SpinClient:
                 ),
             )
             return
-        error = self._send(robot, run, request)
+        error = robot.send(run, request)
         if error is not None:
             self._tracker.remove(run)
-            log.warning("spin of %s not taken: %s", run.request_id, error.message)
             reply_model(
                 query, NavigateAccepted(request_id=run.request_id, accepted=False, error=error)
             )
@@ -156,9 +136,9 @@ class SpinClient:
         wait_s = spin_deadline_s(command, self._settings.result_timeout_s)
         self._spawn(f"spin-{run.request_id}", self._follow, robot, run, previous, wait_s)
 
-    def _on_feedback(self, robot: RobotConfig, sample: Sample) -> None:
+    def _on_feedback(self, robot: ActionClient, sample: Sample) -> None:
         try:
-            message = self._codecs[robot.name].decode(sample.payload, SPIN_FEEDBACK_MESSAGE)
+            message = robot.read_feedback(sample.payload)
         except ValueError as exc:
             log.warning("%s: unreadable spin feedback: %s", robot.name, exc)
             return
@@ -169,7 +149,7 @@ class SpinClient:
         progress = spin_progress(run.request_id, message)
         run.unless_ended(lambda: publish_model(self._bus, key, progress, reliable=False))
 
-    def _on_cancel(self, robot: RobotConfig, query: Query) -> None:
+    def _on_cancel(self, robot: ActionClient, query: Query) -> None:
         request_id = query.key.rsplit("/", 2)[-2]
         run = self._tracker.by_request(robot.name, request_id)
         if run is None:
@@ -178,41 +158,20 @@ class SpinClient:
                 CancelReply(request_id=request_id, accepted=False, message="no spin in progress"),
             )
             return
-        reply_model(query, self._cancel(robot, run))
+        reply_model(query, robot.cancel(run))
 
     # ------------------------------------------------------------ Nav2 calls
 
-    def _send(self, robot: RobotConfig, run: NavigationRun, request: bytes) -> ErrorInfo | None:
-        timeout = self._settings.send_goal_timeout_s
-        replies = self._bus.query(self._actions[robot.name].send_goal, request, timeout=timeout)
-        reply = first_ok(replies)
-        if reply is None:
-            if not replies:  # Nav2 may take it late: make sure the robot does not turn
-                self._spawn(f"cancel-late-spin-{run.request_id}", self._cancel, robot, run)
-            return ErrorInfo(
-                code=ErrorCode.NAVIGATION_UNAVAILABLE,
-                message=why_no_answer(replies, "spin goal", timeout),
-            )
-        try:
-            response = self._codecs[robot.name].decode(reply.payload, SPIN_SEND_GOAL_RESPONSE)
-        except ValueError as exc:
-            return ErrorInfo(
-                code=ErrorCode.NAVIGATION_UNAVAILABLE, message=f"unreadable spin answer: {exc}"
-            )
-        if not response.accepted:
-            return ErrorInfo(code=ErrorCode.NAVIGATION_REJECTED, message="Nav2 rejected the spin")
-        return None
-
     def _follow(
         self,
-        robot: RobotConfig,
+        robot: ActionClient,
         run: NavigationRun,
         previous: NavigationRun | None,
         wait_s: float,
     ) -> None:
         try:
             if previous is not None:
-                self._cancel(robot, previous)
+                robot.cancel(previous)
             result = self._await_result(robot, run, wait_s)
         except Exception:
             log.exception(
@@ -232,44 +191,20 @@ class SpinClient:
             )
         self._tracker.remove(run)
 
-    def _await_result(self, robot: RobotConfig, run: NavigationRun, wait_s: float) -> NavResult:
-        codec = self._codecs[robot.name]
-        request = codec.encode(codec.build(SPIN_GET_RESULT_REQUEST, get_result_values(run.goal_id)))
+    def _await_result(self, robot: ActionClient, run: NavigationRun, wait_s: float) -> NavResult:
         deadline = time.monotonic() + wait_s
         while not self._stop.is_set():
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                return timeout_result(run.request_id, wait_s, cancel=self._cancel(robot, run))
-            replies = self._bus.query(
-                self._actions[robot.name].get_result, request, timeout=remaining
-            )
-            reply = first_ok(replies)
-            if reply is not None:
-                try:
-                    response = codec.decode(reply.payload, SPIN_GET_RESULT_RESPONSE)
-                except ValueError as exc:
-                    return failed_result(run.request_id, f"unreadable spin result: {exc}")
-                if not result_pending(response):
-                    return spin_result(run.request_id, response, preempted_by=run.preempted_by)
+                return timeout_result(run.request_id, wait_s, cancel=robot.cancel(run))
+            try:
+                response, _why = robot.ask_result(run.goal_id, timeout=remaining)
+            except ValueError as exc:
+                return failed_result(run.request_id, f"unreadable spin result: {exc}")
+            if response is not None and not result_pending(response):
+                return spin_result(run.request_id, response, preempted_by=run.preempted_by)
             # No answer yet (the bridge's own query timeout, a restart): ask again, bounded.
             self._stop.wait(
                 min(self._settings.result_retry_s, max(0.0, deadline - time.monotonic()))
             )
         return failed_result(run.request_id, "the navigator stopped before Nav2 ended the spin")
-
-    def _cancel(self, robot: RobotConfig, run: NavigationRun) -> CancelReply:
-        codec = self._codecs[robot.name]
-        timeout = self._settings.cancel_timeout_s
-        request = codec.encode(codec.build(CANCEL_GOAL_REQUEST, cancel_goal_values(run.goal_id)))
-        replies = self._bus.query(self._actions[robot.name].cancel_goal, request, timeout=timeout)
-        reply = first_ok(replies)
-        if reply is None:
-            message = why_no_answer(replies, "spin cancel", timeout)
-            return CancelReply(request_id=run.request_id, accepted=False, message=message)
-        try:
-            response = codec.decode(reply.payload, CANCEL_GOAL_RESPONSE)
-        except ValueError as exc:
-            return CancelReply(
-                request_id=run.request_id, accepted=False, message=f"unreadable answer: {exc}"
-            )
-        return cancel_reply_from_response(run.request_id, run.goal_id, response)
