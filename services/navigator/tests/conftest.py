@@ -81,6 +81,7 @@ class FakeNav2:
         self.goals: dict[bytes, _Goal] = {}
         self.cancels: list[bytes] = []
         self.result_queries = 0
+        self.status_queries = 0
         self._cond = threading.Condition()
         self._latest_status: bytes | None = None
         self._generation = 0
@@ -134,6 +135,9 @@ class FakeNav2:
     def _on_status_query(self, query: Query) -> None:
         with self._status_lock:
             latest = self._latest_status
+        with self._cond:
+            self.status_queries += 1
+            self._cond.notify_all()
         if latest is not None:  # nothing published yet: no reply, like an empty cache
             query.reply(latest)
 
@@ -232,6 +236,10 @@ class FakeNav2:
     def wait_result_queries(self, count: int) -> None:
         with self._cond:
             assert self._cond.wait_for(lambda: self.result_queries >= count, timeout=WAIT_S)
+
+    def wait_status_queries(self, count: int) -> None:
+        with self._cond:
+            assert self._cond.wait_for(lambda: self.status_queries >= count, timeout=WAIT_S)
 
     def wait_cancel(self, goal_id: bytes) -> None:
         with self._cond:

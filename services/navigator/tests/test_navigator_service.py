@@ -328,6 +328,36 @@ def test_a_goal_whose_answer_is_lost_and_whose_stop_nothing_confirms_may_be_movi
         service.close()
 
 
+def test_a_goal_whose_answer_is_lost_and_canceling_already_is_waited_for_to_end(
+    bus: InMemoryBus, outputs: Outputs, fake_nav2
+) -> None:
+    # Nav2 refuses the cancel as the goal is canceling already (ERROR_GOAL_TERMINATED, as
+    # rcl_action answers): the goal's end is waited for, as after a cancel Nav2 accepted.
+    held = threading.Event()
+    nav2 = fake_nav2(bus, RobotConfig(name=ROBOT), lose_goal_answers=True, hold_cancels=held)
+    service = start(bus, settings(send_goal_timeout_s=0.3))
+    answers: list[NavigateAccepted] = []
+    asker = threading.Thread(target=lambda: answers.append(navigate(bus, "r1")))
+    asker.start()
+    try:
+        goal_id = nav2.wait_goal()
+        nav2.wait_cancel(goal_id)
+        nav2.finish(goal_id, GoalStatus.CANCELING)  # another client's cancel came first
+        read = nav2.status_queries
+        held.set()
+        nav2.wait_status_queries(read + 1)  # the navigator looked: the goal is CANCELING
+        nav2.finish(goal_id, GoalStatus.CANCELED)
+        asker.join(WAIT_S)
+        (accepted,) = answers
+        assert not accepted.accepted and accepted.error is not None
+        assert accepted.error.code is ErrorCode.NAVIGATION_UNAVAILABLE, accepted.error
+        assert "it has ended (CANCELED)" in accepted.error.message
+    finally:
+        held.set()
+        asker.join(WAIT_S)
+        service.close()
+
+
 def test_a_goal_lost_before_nav2_is_not_given_on_nav2s_word(
     bus: InMemoryBus, outputs: Outputs, fake_nav2
 ) -> None:

@@ -287,7 +287,6 @@ class LossyLink:
             typename = SPIN_SEND_GOAL_REQUEST if "/spin/" in key else NTP_SEND_GOAL_REQUEST
             request = RosCodec().decode(query.payload, typename)
             self.goals.append(goal_id_text(bytes(bytearray(request.goal_id.uuid))))
-        if key.endswith("/send_goal"):
             self._released.wait(HOLD_S)  # the answer lost: the asker hears nothing in time
             return
         for reply in replies:

@@ -233,9 +233,10 @@ class ActionClient:
         canceled = self._cancel(run)
         status, status_read = run.robot_status, False
         if canceled.code != CancelReturn.ERROR_UNKNOWN_GOAL_ID:
-            # A cancel Nav2 accepted ends the goal shortly: wait (bounded) for the robot to say
-            # so; otherwise one look at the robot's status.
-            until = deadline if canceled.reply.accepted else None
+            # A cancel Nav2 accepted (or one it refused as the goal is canceling or ended) ends
+            # the goal shortly: wait (bounded) for the robot to say so; else one look at it.
+            ending = canceled.reply.accepted or canceled.code == CancelReturn.ERROR_GOAL_TERMINATED
+            until = deadline if ending else None
             status, status_read = self._goal_status(run, until)
         error = unanswered_goal_error(
             said,
