@@ -250,6 +250,8 @@ def test_a_killed_navigators_goal_is_adopted_and_followed(
 
 LOSSY = "lossy"
 """The namespace under which :class:`LossyLink` shows the simulator's action keys."""
+LINK_TOKEN = f"{LOSSY}/link"
+"""The liveliness token :class:`LossyLink` declares once its keys are served."""
 HOLD_S = 3.0
 """How long a lost answer's query is held (longer than the navigator waits for it)."""
 
@@ -273,6 +275,8 @@ class LossyLink:
                 source = f"{ROBOT}/{action}/_action/{topic}"
                 target = f"{LOSSY}/{action}/_action/{topic}"
                 self._handles.append(bus.subscribe(source, partial(self._republish, target)))
+        # Declared last: once the router shows it, it routes to the keys declared before it.
+        self._handles.append(bus.declare_token(LINK_TOKEN))
 
     def _republish(self, target: str, sample: Sample) -> None:
         self.bus.publish(target, sample.payload)
@@ -297,7 +301,7 @@ class LossyLink:
 
     def close(self) -> None:
         self._released.set()
-        for handle in self._handles:
+        for handle in reversed(self._handles):
             handle.close()
 
 
@@ -316,8 +320,21 @@ def test_a_goal_whose_answer_is_lost_is_never_called_not_given_while_the_robot_d
     with open_session(zenoh) as link_session, open_session(zenoh) as nav_session:
         link = LossyLink(ZenohBus(link_session))
         navigator = NavigatorService(ZenohBus(nav_session), settings)
-        navigator.start()
         try:
+            # Both reachable through the router before the first goal (a loaded machine is slow
+            # to route a new declaration).
+            wait_until(
+                lambda: robot.bus.alive(LINK_TOKEN, timeout=1.0) == [LINK_TOKEN],
+                timeout=WAIT_S,
+                what="the lossy link's keys",
+            )
+            navigator.start()
+            token = keys.alive("navigator", "lossy")
+            wait_until(
+                lambda: robot.bus.alive(token, timeout=1.0) == [token],
+                timeout=WAIT_S,
+                what="the navigator's liveliness token",
+            )
             # The goal reached the robot, its answer did not come back: the navigator cancels
             # it, and says it was not taken only once the robot says the goal ended.
             accepted = robot.command("r1", 3.0, 0.0)
