@@ -137,7 +137,9 @@ def robot(router: str) -> Iterator[Robot]:
     zenoh = ZenohSettings(connect=[router])
     with open_session(zenoh) as sim_session, open_session(zenoh) as client_session:
         sim_bus, client_bus = ZenohBus(sim_session), ZenohBus(client_session)
-        settings = SimSettings(speed=2.0, frame_rate=1.0, vlm_enabled=False, zenoh=zenoh)
+        # Real time: a goal must outlast a navigator process's start on a loaded machine (at
+        # twice the speed, one started in 6 s found the robot already arrived).
+        settings = SimSettings(speed=1.0, frame_rate=1.0, vlm_enabled=False, zenoh=zenoh)
         sim = Simulator(sim_bus, load_world(settings.world), settings)
         sim.start()
         client = Robot(client_bus)
