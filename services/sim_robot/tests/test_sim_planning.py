@@ -32,12 +32,11 @@ from shared.ros import (
 )
 from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
-from sim_robot.adapters.robot_node import RobotNode
+from sim_robot.adapters.robot_node import RobotNode, RobotNodeConfig
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.core.clock import SimClock
 from sim_robot.core.goals import NavParams
-from sim_robot.core.ground_truth import FrameHistory
 from sim_robot.core.mapping import MapParams, OccupancyMap, build_map
 from sim_robot.core.planner import Circle, CostParams, Path, Planner
 from sim_robot.core.world import Pose, load_world
@@ -145,19 +144,17 @@ def gated() -> Iterator[tuple[InMemoryBus, RobotNode, GatedPlanner]]:
     )
     planner = GatedPlanner(grid, nav.cost_params())
     bus = InMemoryBus()
-    node = RobotNode(
-        bus,
-        RobotConfig(name="bot1"),
-        world,
-        start,
-        FrameHistory(),
+    config = RobotNodeConfig(
+        robot=RobotConfig(name="bot1"),
+        world=world,
+        start=start,
         grid=grid,
         clock=SimClock(10.0),
         nav=nav,
         frame_rate=1.0,
         tf_rate=TF_RATE,
-        planner=planner,
     )
+    node = RobotNode(bus, config, planner=planner)
     node.start()
     try:
         yield bus, node, planner

@@ -3,8 +3,8 @@
 ROS side (CDR, by ROS name; on the bridge's Zenoh keys or as a ROS 2 node on DDS, see
 ``ros_link``): colour + aligned depth images (same stamp) at ``frame_rate``; /tf (map → odom,
 odom → base_link) at ``tf_rate``; /tf_static, camera_info and the map, latched, every second;
-NavigateToPose's and Spin's send_goal / get_result / cancel_goal services, their feedback
-(10 Hz) and their status (latched); the global path on /plan (``nav_msgs/Path``, from the robot
+NavigateToPose's and Spin's action servers (:class:`ActionServers`, ``adapters/actions.py``),
+their feedback at 10 Hz; the global path on /plan (``nav_msgs/Path``, from the robot
 on) at each new plan and every second while a goal executes, as Nav2's planner server does.
 Rates are in wall-clock time, every stamp is simulated time (:class:`SimClock`). On the bus,
 whatever the link: publishes its pose as :class:`SimRobotState` and treats every other robot's
@@ -21,6 +21,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -28,46 +29,30 @@ import simplejpeg
 from pydantic import ValidationError
 
 from shared import keys
-from shared.bus import Bus, Closeable, Query, Sample, publish_model, reply_error, reply_model
+from shared.bus import Bus, Closeable, Query, publish_model, reply_error, reply_model
 from shared.messages import ErrorCode, Pose2D, SimHideObjects, SimRobotState, SimSetPose, decode
 from shared.ros import (
     CAMERA_INFO,
-    CANCEL_GOAL_REQUEST,
-    CANCEL_GOAL_RESPONSE,
     COMPRESSED_IMAGE,
-    GOAL_STATUS_ARRAY,
     IMAGE,
-    NTP,
-    NTP_FEEDBACK_MESSAGE,
-    NTP_GET_RESULT_REQUEST,
-    NTP_GET_RESULT_RESPONSE,
-    NTP_SEND_GOAL_REQUEST,
-    NTP_SEND_GOAL_RESPONSE,
     OCCUPANCY_GRID,
     PATH,
-    SPIN,
-    SPIN_FEEDBACK_MESSAGE,
-    SPIN_GET_RESULT_REQUEST,
-    SPIN_GET_RESULT_RESPONSE,
-    SPIN_SEND_GOAL_REQUEST,
-    SPIN_SEND_GOAL_RESPONSE,
     TF_MESSAGE,
     GoalStatus,
     RosCodec,
     compressed_image,
     depth_image,
-    goal_status_array,
     path_message,
-    pose_stamped,
     rgb_image,
     seconds_to_stamp,
-    stamp_to_seconds,
     tf_message,
 )
 from shared.settings import RobotConfig
+from sim_robot.adapters.actions import ActionServers
 from sim_robot.adapters.plan_worker import PlanWorker
 from sim_robot.adapters.priority import lower_this_thread
-from sim_robot.adapters.ros_link import BadRequest, RosLink, ZenohRosLink
+from sim_robot.adapters.ros_link import RosLink, ZenohRosLink
+from sim_robot.adapters.roster import Roster
 from sim_robot.core.camera import (
     OPTICAL_FRAME,
     camera_info_values,
@@ -77,15 +62,7 @@ from sim_robot.core.camera import (
     robot_transform,
 )
 from sim_robot.core.clock import SimClock
-from sim_robot.core.goals import (
-    Action,
-    Goal,
-    GoalRequest,
-    NavParams,
-    PlanOutcome,
-    PlanRequest,
-    SpinRequest,
-)
+from sim_robot.core.goals import NavParams, PlanOutcome, PlanRequest
 from sim_robot.core.ground_truth import FrameHistory
 from sim_robot.core.mapping import OccupancyMap, occupancy_grid_values
 from sim_robot.core.nav import NavCore
@@ -99,119 +76,87 @@ LATCHED_PERIOD_S = 1.0
 FEEDBACK_PERIOD_S = 0.1
 PLAN_PERIOD_S = 1.0
 """Nav2's default behaviour tree re-plans (and its planner publishes ``plan``) at 1 Hz."""
-OTHERS_TTL_S = 2.0
-"""A robot whose state has not been heard of for this long (wall s) is gone."""
-
-
-class Roster:
-    """The simulated robots heard of on ``keys.sim_robot_state()``, for every node of a process.
-
-    One subscription per process: with one per node, ten robots' states at 20 Hz were each
-    received and decoded ten times (2000 a second).
-    """
-
-    def __init__(self) -> None:
-        self._states: dict[str, tuple[SimRobotState, float]] = {}
-        self._lock = threading.Lock()
-
-    def listen(self, bus: Bus) -> Closeable:
-        """Subscribe to every robot's state on ``bus``; close the handle to stop."""
-        return bus.subscribe(keys.sim_robot_state(), self._on_state)
-
-    def others(self, robot: str) -> list[SimRobotState]:
-        """Return the robots but ``robot`` heard of recently."""
-        now = time.monotonic()
-        with self._lock:
-            for name in [n for n, (_, seen) in self._states.items() if now - seen > OTHERS_TTL_S]:
-                del self._states[name]
-            return [state for name, (state, _) in self._states.items() if name != robot]
-
-    def _on_state(self, sample: Sample) -> None:
-        try:
-            state = decode(SimRobotState, sample.payload)
-        except ValidationError as exc:
-            log.warning("bad robot state on %s: %s", sample.key, exc)
-            return
-        with self._lock:
-            self._states[state.robot] = (state, time.monotonic())
-
-
 JPEG_QUALITY = 90
 """image_transport's default ``jpeg_quality`` is 95; 90 is what the vlm proxy sends itself."""
 COMPRESSED_FORMAT = "rgb8; jpeg compressed bgr8"
 """The ``format`` image_transport's compressed plugin writes for an rgb8 source."""
 
 
-def _uuid(goal_id: bytes) -> dict[str, Any]:
-    return {"uuid": np.frombuffer(goal_id, dtype=np.uint8)}
+@dataclass(frozen=True)
+class RobotNodeConfig:
+    """What one simulated robot is: its names and topics, world and start, map, clock, rates."""
+
+    robot: RobotConfig
+    world: World
+    start: Pose2D
+    grid: OccupancyMap
+    """The world's occupancy grid (one per process, shared by its robots)."""
+    clock: SimClock
+    frame_rate: float
+    tf_rate: float
+    nav: NavParams = field(default_factory=NavParams)
+    depth_encoding: str = "16UC1"
+    result_timeout_s: float = 3600.0
+    noise_seed: int | None = None
+    """The depth noise's seed (None: the world camera's own)."""
+    camera_phase: float = 0.0
+    """Where in the frame period (0–1) the camera's frames fall after the first."""
+    background_nice: int = 0
+    """How much lower (nice) its motion, camera and planner threads run than the process
+    (``adapters/priority.py``)."""
 
 
 class RobotNode:
     """A simulated robot: renders, publishes sensors, TF and map, and serves NavigateToPose.
 
     ``link`` carries its ROS side (default: the bridge's keys on ``bus``); the node owns it.
-    ``planner``: the global planner on ``grid`` (default: one with ``nav``'s costs).
-    ``camera_phase``: where in the frame period (0–1) the camera's frames fall after the first.
+    ``planner``: the global planner on the config's grid (default: one with ``nav``'s costs).
     ``roster``: the other robots, listened to by its owner (default: the node's own).
-    ``background_nice``: how much lower (nice) its motion, camera and planner threads run than
-    the process (``adapters/priority.py``).
     """
 
     def __init__(
         self,
         bus: Bus,
-        robot: RobotConfig,
-        world: World,
-        start: Pose2D,
-        history: FrameHistory,
+        config: RobotNodeConfig,
         *,
         link: RosLink | None = None,
-        grid: OccupancyMap,
-        clock: SimClock,
-        nav: NavParams | None = None,
-        frame_rate: float,
-        tf_rate: float,
-        depth_encoding: str = "16UC1",
-        result_timeout_s: float = 3600.0,
-        noise_seed: int | None = None,
         planner: Planner | None = None,
-        camera_phase: float = 0.0,
         roster: Roster | None = None,
-        background_nice: int = 0,
     ) -> None:
+        robot, clock = config.robot, config.clock
         self.robot = robot
-        self.history = history
+        self.history = FrameHistory()
         self.clock = clock
         self._bus = bus
         self.link: RosLink = link if link is not None else ZenohRosLink(bus, robot.bridge_namespace)
-        self._world = world
-        self._grid = grid
+        self._world = config.world
         self._codec = RosCodec(robot.ros_distro)
-        self._renderer = Renderer(world, seed=noise_seed)
-        self._frame_period = 1.0 / frame_rate
-        self._camera_skew = (camera_phase % 1.0) * self._frame_period
-        self._tf_period = 1.0 / tf_rate
-        self._depth_encoding = depth_encoding
-        self._result_timeout = result_timeout_s
+        self._renderer = Renderer(config.world, seed=config.noise_seed)
+        self._frame_period = 1.0 / config.frame_rate
+        self._camera_skew = (config.camera_phase % 1.0) * self._frame_period
+        self._tf_period = 1.0 / config.tf_rate
+        self._depth_encoding = config.depth_encoding
         self.nav = NavCore(
-            start, grid, nav, map_frame=robot.map_frame, defer_plans=True, planner=planner
+            config.start,
+            config.grid,
+            config.nav,
+            map_frame=robot.map_frame,
+            defer_plans=True,
+            planner=planner,
         )
         # Guards `nav`; notified whenever a goal may have ended.
         self._cond = threading.Condition()
-        self._background_nice = background_nice
+        self._background_nice = config.background_nice
         self._planner = PlanWorker(
             self.nav.planner,
             self._on_plan,
             name=f"sim-{robot.name}-planner",
-            nice=background_nice,
+            nice=config.background_nice,
         )
         # The pose and stamp of the last /tf, replaced whole (no lock): the camera renders from
         # it without waiting for a motion tick.
         self._view: tuple[Pose2D, float] = (self.nav.pose, clock.now())
-        self._status_lock = threading.Lock()
-        self._published_status = -1
         self._stop = threading.Event()
-        self._closing = False
         self._threads: list[threading.Thread] = []
         self._handles: list[Closeable] = []
         self._started_stamp = seconds_to_stamp(clock.now())
@@ -233,17 +178,9 @@ class RobotNode:
         self._map_payload = self._codec.encode(
             self._codec.build(
                 OCCUPANCY_GRID,
-                occupancy_grid_values(grid, robot.map_frame, self._started_stamp),
+                occupancy_grid_values(config.grid, robot.map_frame, self._started_stamp),
             )
         )
-        # Humble's results carry no error code (and NavigateToPose's nothing at all).
-        self._result_fields = {
-            kind: {name for name, _ in self._codec.store.fielddefs[f"{ros}_Result"][1]}
-            for kind, ros in ((Action.NAVIGATE, NTP), (Action.SPIN, SPIN))
-        }
-        action = f"{topics.navigate_to_pose}/_action"
-        self._action_name = action
-        self._spin_name = f"{topics.spin}/_action"
         publisher = self.link.publisher
         self._publish_color = publisher(topics.color_image, IMAGE)
         # As a camera driver with image_transport's compressed plugin, when langnav reads it.
@@ -256,78 +193,23 @@ class RobotNode:
         self._publish_tf_static = publisher(topics.tf_static, TF_MESSAGE, latched=True)
         self._publish_map = publisher(topics.map, OCCUPANCY_GRID, latched=True)
         self._publish_plan = publisher(topics.plan, PATH)
-        self._publish_feedback = publisher(f"{action}/feedback", NTP_FEEDBACK_MESSAGE)
-        # Transient local in ROS 2 (rcl_action's status QoS).
-        self._publish_spin_feedback = publisher(
-            f"{self._spin_name}/feedback", SPIN_FEEDBACK_MESSAGE
+        self._actions = ActionServers(
+            self.link, self._codec, robot, self.nav, self._cond, clock, config.result_timeout_s
         )
-        self._status_publishers = {
-            kind: publisher(f"{name}/status", GOAL_STATUS_ARRAY, latched=True)
-            for kind, name in ((Action.NAVIGATE, action), (Action.SPIN, self._spin_name))
-        }
 
     # ------------------------------------------------------------ lifecycle
 
     def start(self) -> None:
         """Declare the services and subscriptions, then start the motion and camera threads."""
         self._publish_latched()
-        # A goal or cancel is answered at once (inline: no hand-over to a worker); a result
-        # waits for the goal's end, on a worker. The two inline ones take only locks held for
-        # a motion step or a status put, which never waits (a congested link drops it).
-        nav, spin = self._action_name, self._spin_name
-        services: list[tuple[str, str, str, Callable[[bytes], bytes], bool]] = [
-            (
-                f"{nav}/send_goal",
-                NTP_SEND_GOAL_REQUEST,
-                NTP_SEND_GOAL_RESPONSE,
-                self._send_goal,
-                True,
-            ),
-            (
-                f"{nav}/get_result",
-                NTP_GET_RESULT_REQUEST,
-                NTP_GET_RESULT_RESPONSE,
-                lambda payload: self._get_result(Action.NAVIGATE, payload),
-                False,
-            ),
-            (
-                f"{nav}/cancel_goal",
-                CANCEL_GOAL_REQUEST,
-                CANCEL_GOAL_RESPONSE,
-                lambda payload: self._cancel_goal(Action.NAVIGATE, payload),
-                True,
-            ),
-            (
-                f"{spin}/send_goal",
-                SPIN_SEND_GOAL_REQUEST,
-                SPIN_SEND_GOAL_RESPONSE,
-                self._send_spin,
-                True,
-            ),
-            (
-                f"{spin}/get_result",
-                SPIN_GET_RESULT_REQUEST,
-                SPIN_GET_RESULT_RESPONSE,
-                lambda payload: self._get_result(Action.SPIN, payload),
-                False,
-            ),
-            (
-                f"{spin}/cancel_goal",
-                CANCEL_GOAL_REQUEST,
-                CANCEL_GOAL_RESPONSE,
-                lambda payload: self._cancel_goal(Action.SPIN, payload),
-                True,
-            ),
-        ]
-        for name, request_type, reply_type, handler, inline in services:
-            self.link.serve(name, request_type, reply_type, handler, inline=inline)
+        self._actions.serve()
         self._handles = [
             self._bus.serve(self.place_key, self._on_place),
             self._bus.serve(keys.sim_hide(self.robot.name), self._on_hide),
         ]
         if self._own_roster:
             self._handles.append(self._roster.listen(self._bus))
-        self._publish_status()
+        self._actions.publish_status()
         self._planner.start()
         for name, target in (("motion", self._motion_loop), ("camera", self._camera_loop)):
             thread = threading.Thread(
@@ -345,10 +227,7 @@ class RobotNode:
 
     def close(self, timeout: float = 5.0) -> None:
         """Abort unfinished goals (answering waiting get_result queries) and stop the threads."""
-        with self._cond:
-            self._closing = True
-            self.nav.abort_all("the simulator is shutting down")
-            self._cond.notify_all()
+        self._actions.shutdown("the simulator is shutting down")
         self._stop.set()
         deadline = time.monotonic() + timeout
         self._planner.close(timeout)
@@ -356,7 +235,7 @@ class RobotNode:
             thread.join(max(0.0, deadline - time.monotonic()))
             if thread.is_alive():
                 log.warning("thread %s did not stop within %.1f s", thread.name, timeout)
-        self._publish_status()
+        self._actions.publish_status()
         for handle in self._handles:
             handle.close()
         self._handles = []
@@ -452,34 +331,14 @@ class RobotNode:
                 reliable=False,  # sent every tick: the next one supersedes it
             )
             if feedback is not None:
-                message = self._codec.build(
-                    NTP_FEEDBACK_MESSAGE,
-                    {
-                        "goal_id": _uuid(feedback.goal_id),
-                        "feedback": {
-                            "current_pose": pose_stamped(feedback.current_pose, stamp),
-                            "navigation_time": seconds_to_stamp(feedback.navigation_time),
-                            "estimated_time_remaining": seconds_to_stamp(
-                                feedback.estimated_time_remaining
-                            ),
-                            "number_of_recoveries": feedback.number_of_recoveries,
-                            "distance_remaining": feedback.distance_remaining,
-                        },
-                    },
-                )
-                self._publish_feedback(self._codec.encode(message))
+                self._actions.publish_feedback(feedback, stamp)
             if plan is not None:
                 points = [(pose.x, pose.y), *((float(x), float(y)) for x, y in plan)]
                 path = path_message(self._codec, points, stamp, self.robot.map_frame)
                 self._publish_plan(self._codec.encode(path))
             if spin_feedback is not None:
-                goal_id, turned = spin_feedback
-                message = self._codec.build(
-                    SPIN_FEEDBACK_MESSAGE,
-                    {"goal_id": _uuid(goal_id), "feedback": {"angular_distance_traveled": turned}},
-                )
-                self._publish_spin_feedback(self._codec.encode(message))
-            self._publish_status()
+                self._actions.publish_spin_feedback(*spin_feedback)
+            self._actions.publish_status()
             if wall >= next_latched:
                 next_latched = wall + LATCHED_PERIOD_S
                 self._publish_latched()
@@ -582,151 +441,4 @@ class RobotNode:
             return
         log.info("robot %s placed at (%.2f, %.2f, %.2f)", self.robot.name, pose.x, pose.y, pose.yaw)
         reply_model(query, pose)
-        self._publish_status()
-
-    # ------------------------------------------------------------ action server
-
-    def _publish_status(self) -> None:
-        with self._status_lock:
-            with self._cond:
-                version = self.nav.status_version
-                if version == self._published_status:
-                    return
-                lists = {kind: self.nav.statuses(kind) for kind in self._status_publishers}
-            for kind, goals in lists.items():
-                stamps = [seconds_to_stamp(g.stamp) for g in goals]
-                self._status_publishers[kind](
-                    goal_status_array(
-                        (g.goal_id, t["sec"], t["nanosec"], int(g.status))
-                        for g, t in zip(goals, stamps, strict=True)
-                    )
-                )
-            self._published_status = version
-
-    # Each handler maps request CDR to reply CDR; a BadRequest (undecodable request) is answered
-    # by the link: an invalid_request error on Zenoh, no reply on DDS (as a ROS 2 service).
-
-    def _request(self, payload: bytes, request_type: str) -> Any:
-        try:
-            return self._codec.decode(payload, request_type)
-        except ValueError as exc:
-            raise BadRequest(str(exc)) from exc
-
-    def _send_goal(self, payload: bytes) -> bytes:
-        request = self._request(payload, NTP_SEND_GOAL_REQUEST)
-        goal_id = bytes(request.goal_id.uuid)
-        pose = request.goal.pose
-        goal = GoalRequest(
-            frame_id=str(pose.header.frame_id),
-            x=float(pose.pose.position.x),
-            y=float(pose.pose.position.y),
-            qx=float(pose.pose.orientation.x),
-            qy=float(pose.pose.orientation.y),
-            qz=float(pose.pose.orientation.z),
-            qw=float(pose.pose.orientation.w),
-            behavior_tree=str(request.goal.behavior_tree),
-        )
-        return self._accept(goal_id, goal, NTP_SEND_GOAL_RESPONSE)
-
-    def _send_spin(self, payload: bytes) -> bytes:
-        request = self._request(payload, SPIN_SEND_GOAL_REQUEST)
-        spin = SpinRequest(
-            target_yaw=float(request.goal.target_yaw),
-            time_allowance=stamp_to_seconds(request.goal.time_allowance),
-        )
-        return self._accept(bytes(request.goal_id.uuid), spin, SPIN_SEND_GOAL_RESPONSE)
-
-    def _accept(self, goal_id: bytes, goal: GoalRequest | SpinRequest, response_type: str) -> bytes:
-        """Hand a goal of either action to the core; return the send_goal response's CDR."""
-        with self._cond:
-            stamp_s = self.clock.now()
-            accepted = not self._closing and self.nav.send_goal(goal_id, goal, stamp_s)
-            ended = self.nav.goal(goal_id) if accepted else None
-            self._cond.notify_all()
-        if accepted:
-            # Debug: the navigator logs each goal it sends; this line per goal and the cancel's
-            # are the stand-in's own CPU on the machine being measured.
-            log.debug("robot %s: goal %s accepted: %s", self.robot.name, goal_id.hex(), goal)
-            if ended is not None and ended.status.terminal:
-                log.warning(
-                    "robot %s: goal %s aborted: %s", self.robot.name, goal_id.hex(), ended.error_msg
-                )
-        else:
-            log.warning(
-                "robot %s: goal %s rejected (duplicate id or shutting down)",
-                self.robot.name,
-                goal_id.hex(),
-            )
-        self._publish_status()
-        response = self._codec.build(
-            response_type, {"accepted": accepted, "stamp": seconds_to_stamp(stamp_s)}
-        )
-        return self._codec.encode(response)
-
-    def _get_result(self, action: Action, payload: bytes) -> bytes:
-        spin = action is Action.SPIN
-        request = self._request(
-            payload, SPIN_GET_RESULT_REQUEST if spin else NTP_GET_RESULT_REQUEST
-        )
-        goal_id = bytes(request.goal_id.uuid)
-        with self._cond:
-            goal = self.nav.goal(goal_id)
-            if goal is not None and goal.action is not action:
-                goal = None  # another action server's goal: unknown to this one
-            if goal is not None:
-                self._cond.wait_for(lambda: goal.status.terminal, timeout=self._result_timeout)
-            status, result = self._result_of(action, goal)
-        if goal is not None and not goal.status.terminal:
-            log.warning("robot %s: get_result for %s timed out", self.robot.name, goal_id.hex())
-        elif goal is not None and goal.status == GoalStatus.ABORTED:
-            log.info(
-                "robot %s: goal %s aborted (%d): %s",
-                self.robot.name,
-                goal_id.hex(),
-                goal.error_code,
-                goal.error_msg,
-            )
-        response = self._codec.build(
-            SPIN_GET_RESULT_RESPONSE if spin else NTP_GET_RESULT_RESPONSE,
-            {"status": status, "result": result},
-        )
-        return self._codec.encode(response)
-
-    def _result_of(self, action: Action, goal: Goal | None) -> tuple[int, dict[str, Any]]:
-        if goal is None:
-            # rclcpp answers an unknown goal id at once with STATUS_UNKNOWN and an empty result.
-            return int(GoalStatus.UNKNOWN), {}
-        ended = goal.ended_at if goal.ended_at is not None else goal.started_at
-        values = {
-            "error_code": int(goal.error_code),
-            "error_msg": goal.error_msg,
-            "total_elapsed_time": seconds_to_stamp(max(ended - goal.started_at, 0.0)),
-        }
-        fields = self._result_fields[action]
-        return int(goal.status), {k: v for k, v in values.items() if k in fields}
-
-    def _cancel_goal(self, action: Action, payload: bytes) -> bytes:
-        request = self._request(payload, CANCEL_GOAL_REQUEST)
-        goal_id = bytes(request.goal_info.goal_id.uuid)
-        with self._cond:
-            outcome = self.nav.cancel(goal_id, stamp_to_seconds(request.goal_info.stamp), action)
-            self._cond.notify_all()
-        log.debug(
-            "robot %s: cancel %s -> %s (%d goals)",
-            self.robot.name,
-            goal_id.hex(),
-            outcome.return_code.name,
-            len(outcome.goals_canceling),
-        )
-        response = self._codec.build(
-            CANCEL_GOAL_RESPONSE,
-            {
-                "return_code": int(outcome.return_code),
-                "goals_canceling": [
-                    {"goal_id": _uuid(gid), "stamp": seconds_to_stamp(stamp)}
-                    for gid, stamp in outcome.goals_canceling
-                ],
-            },
-        )
-        self._publish_status()
-        return self._codec.encode(response)
+        self._actions.publish_status()

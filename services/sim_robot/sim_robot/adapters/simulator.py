@@ -13,12 +13,12 @@ from shared.messages import Pose2D
 from shared.settings import RobotConfig
 from sim_robot.adapters.dds import RosNode
 from sim_robot.adapters.http_server import UvicornThread
-from sim_robot.adapters.robot_node import RobotNode, Roster
+from sim_robot.adapters.robot_node import RobotNode, RobotNodeConfig
 from sim_robot.adapters.ros_link import RosLink, ZenohRosLink
+from sim_robot.adapters.roster import Roster
 from sim_robot.config import SimSettings
 from sim_robot.core.clock import SimClock
 from sim_robot.core.embedder import get_embedder
-from sim_robot.core.ground_truth import FrameHistory
 from sim_robot.core.mapping import build_map
 from sim_robot.core.world import Pose, World
 from sim_robot.vlm_server import TargetChooser, VlmServerSettings, create_app
@@ -121,13 +121,10 @@ class Simulator:
             pose = Pose2D(frame_id=robot.map_frame, x=start.x, y=start.y, yaw=start.yaw)
             link = ros_link_for(bus, settings, index)
             try:
-                node = RobotNode(
-                    bus,
-                    robot,
-                    world,
-                    pose,
-                    FrameHistory(),
-                    link=link,
+                config = RobotNodeConfig(
+                    robot=robot,
+                    world=world,
+                    start=pose,
                     grid=self.grid,
                     clock=self.clock,
                     nav=settings.nav,
@@ -138,9 +135,9 @@ class Simulator:
                     noise_seed=_noise_seed(world, index),
                     # Cameras are not in step: spread the robots' frames over the period.
                     camera_phase=index / len(settings.robots),
-                    roster=self._roster,
                     background_nice=settings.background_nice,
                 )
+                node = RobotNode(bus, config, link=link, roster=self._roster)
             except BaseException:
                 link.close()  # no node owns it yet
                 raise
