@@ -2,7 +2,8 @@
 
 Their parameters (:class:`NavParams`), the goals of both actions as asked (:class:`GoalRequest`,
 :class:`SpinRequest`) and as tracked (:class:`Goal`), feedback and cancel answers, and the plan
-requests a deferred planner takes (:class:`PlanRequest`, answered with a :data:`PlanOutcome`).
+requests a deferred planner takes (:class:`PlanRequest`, answered with a :data:`PlanOutcome`),
+and the recoveries tried when a goal fails (:data:`RECOVERABLE`, :func:`recovery`).
 """
 
 from __future__ import annotations
@@ -120,6 +121,33 @@ class Behaviour:
     kind: Recovery
     remaining: float
     """Radians, seconds or metres still to go."""
+
+
+# Nav2's WouldAPlannerRecoveryHelp / WouldAControllerRecoveryHelp: the failures a recovery
+# behaviour may cure. Anything else (a goal inside an obstacle, …) ends the goal at once.
+RECOVERABLE = frozenset(
+    {
+        Nav2Error.PLANNER_UNKNOWN,
+        Nav2Error.NO_VALID_PATH,
+        Nav2Error.PLANNER_TIMEOUT,
+        Nav2Error.CONTROLLER_UNKNOWN,
+        Nav2Error.PATIENCE_EXCEEDED,
+        Nav2Error.FAILED_TO_MAKE_PROGRESS,
+        Nav2Error.NO_VALID_CONTROL,
+    }
+)
+
+
+def recovery(count: int, params: NavParams) -> Behaviour:
+    """Return the recovery to run after ``count`` of them: the round robin's next, in full."""
+    kind = list(Recovery)[count % len(Recovery)]
+    amount = {
+        Recovery.CLEAR: 0.0,
+        Recovery.SPIN: params.spin_angle,
+        Recovery.WAIT: params.wait_time,
+        Recovery.BACKUP: params.backup_distance,
+    }[kind]
+    return Behaviour(kind, amount)
 
 
 @dataclass(frozen=True)

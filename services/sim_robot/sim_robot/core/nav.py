@@ -7,9 +7,10 @@ like Nav2 Jazzy's default behaviour tree with the grid planner of :mod:`sim_robo
   goal off the map, inside an obstacle or within the robot radius of one, or a start inside an
   obstacle ends the goal ABORTED at once with ComputePathToPose's code (204, 206, 205 …): no
   recovery helps those (Nav2's ``WouldAPlannerRecoveryHelp``).
-- **Follow** the path with regulated pure pursuit (TurtleBot3 Waffle limits): rotate in place
-  while the lookahead point is more than ``rotate_to_heading_min_angle`` off the heading, else
-  drive an arc to it, slowing so the turn rate stays within ``max_angular``. The goal is
+- **Follow** the path with regulated pure pursuit (TurtleBot3 Waffle limits; the steps are
+  :mod:`sim_robot.core.motion`'s): rotate in place while the lookahead point is more than
+  ``rotate_to_heading_min_angle`` off the heading, else drive an arc to it, slowing so the
+  turn rate stays within ``max_angular``. The goal is
   reached within ``xy_tolerance``; a goal with an orientation (a quaternion other than identity
   or all-zero) then turns in place to it. A move that would bring the robot into contact is
   not made (it turns but does not advance). When another robot blocks the rest of the path the
@@ -51,11 +52,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from shared.messages import Pose2D
 from shared.ros import CancelReturn, GoalStatus, Nav2Error, SpinError
 from sim_robot.core.goals import (
+    RECOVERABLE,
     UUID_LENGTH,
     ZERO_UUID,
     Action,
@@ -70,27 +70,11 @@ from sim_robot.core.goals import (
     Recovery,
     SpinRequest,
     goal_yaw,
+    recovery,
 )
 from sim_robot.core.mapping import OccupancyMap
-from sim_robot.core.planner import Circle, Path, PlanError, Planner
-
-# Nav2's WouldAPlannerRecoveryHelp / WouldAControllerRecoveryHelp: the failures a recovery
-# behaviour may cure. Anything else (a goal inside an obstacle, …) ends the goal at once.
-RECOVERABLE = frozenset(
-    {
-        Nav2Error.PLANNER_UNKNOWN,
-        Nav2Error.NO_VALID_PATH,
-        Nav2Error.PLANNER_TIMEOUT,
-        Nav2Error.CONTROLLER_UNKNOWN,
-        Nav2Error.PATIENCE_EXCEEDED,
-        Nav2Error.FAILED_TO_MAKE_PROGRESS,
-        Nav2Error.NO_VALID_CONTROL,
-    }
-)
-
-
-def _wrap(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
+from sim_robot.core.motion import Arc, closest_index, pursue, spin_turn, turn_step, wrap
+from sim_robot.core.planner import Circle, PlanError, Planner
 
 
 class NavCore:
@@ -233,7 +217,7 @@ class NavCore:
                 Nav2Error.NONE,
                 f"the robot was placed at ({pose.x:.2f}, {pose.y:.2f})",
             )
-        self.x, self.y, self.yaw = pose.x, pose.y, _wrap(pose.yaw)
+        self.x, self.y, self.yaw = pose.x, pose.y, wrap(pose.yaw)
         return None
 
     def finish_plan(self, request: PlanRequest, outcome: PlanOutcome) -> bool:
@@ -363,11 +347,8 @@ class NavCore:
                 "Exceeded time allowance before reaching the Spin goal - Exiting Spin",
             )
             return
-        remaining = abs(r.target_yaw) - goal.turned
-        speed = math.sqrt(2.0 * p.spin_acceleration * remaining)
-        speed = min(max(speed, p.spin_min_speed), p.spin_max_speed)
-        turn = min(speed * h, remaining)
-        self.yaw = _wrap(self.yaw + math.copysign(turn, r.target_yaw))
+        turn = spin_turn(abs(r.target_yaw) - goal.turned, p, h)
+        self.yaw = wrap(self.yaw + math.copysign(turn, r.target_yaw))
         goal.turned += turn
         if abs(r.target_yaw) - goal.turned < 1e-6:
             self._end(goal, GoalStatus.SUCCEEDED, SpinError.NONE, "")
@@ -411,23 +392,15 @@ class NavCore:
         if not recoverable or goal.recoveries >= self.params.max_recoveries:
             self._end(goal, GoalStatus.ABORTED, code, message)
             return
-        p = self.params
-        kind = list(Recovery)[goal.recoveries % len(Recovery)]
-        amount = {
-            Recovery.CLEAR: 0.0,
-            Recovery.SPIN: p.spin_angle,
-            Recovery.WAIT: p.wait_time,
-            Recovery.BACKUP: p.backup_distance,
-        }[kind]
+        goal.behaviour = recovery(goal.recoveries, self.params)
         goal.recoveries += 1
-        goal.behaviour = Behaviour(kind, amount)
         goal.needs_plan = True
 
     def _behave(self, goal: Goal, b: Behaviour, h: float) -> None:
         p = self.params
         if b.kind is Recovery.SPIN:
             turn = min(p.max_angular * h, b.remaining)
-            self.yaw = _wrap(self.yaw + turn)
+            self.yaw = wrap(self.yaw + turn)
             b.remaining -= turn
         elif b.kind is Recovery.WAIT:
             b.remaining -= h
@@ -447,40 +420,21 @@ class NavCore:
 
     def _follow(self, goal: Goal, h: float) -> None:
         """One regulated pure pursuit step along the goal's path."""
-        assert goal.path is not None
-        p = self.params
-        points = goal.path.points
-        goal.path_index = self._closest(goal.path, goal.path_index)
-        rest = points[goal.path_index :]
-        ahead = np.hypot(rest[:, 0] - self.x, rest[:, 1] - self.y) >= p.lookahead
-        carrot = rest[int(np.argmax(ahead))] if bool(ahead.any()) else points[-1]
-        dx, dy = float(carrot[0]) - self.x, float(carrot[1]) - self.y
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        lx, ly = c * dx + s * dy, -s * dx + c * dy
-        if abs(math.atan2(ly, lx)) > p.rotate_to_heading_min_angle:
-            self._turn_towards(math.atan2(dy, dx), h)
-            return
-        square = lx * lx + ly * ly
-        curvature = 2.0 * ly / square if square > 1e-12 else 0.0
-        v = p.linear_speed
-        if abs(v * curvature) > p.max_angular:
-            v = p.max_angular / abs(curvature)
-        w = v * curvature
+        path = goal.path
+        assert path is not None
+        goal.path_index = closest_index(
+            path, goal.path_index, self.x, self.y, self.params.lookahead
+        )
         to_goal = math.hypot(goal.target[0] - self.x, goal.target[1] - self.y)
-        v = min(v, to_goal / h)
-        heading = self.yaw + w * h / 2.0
-        x, y = self.x + v * h * math.cos(heading), self.y + v * h * math.sin(heading)
-        if self._can_move_to(x, y):
-            self.x, self.y = x, y
-        self.yaw = _wrap(self.yaw + w * h)
-
-    def _closest(self, path: Path, start: int) -> int:
-        """Index of the path point nearest the robot, searched a little ahead of ``start``."""
-        spacing = path.length / max(len(path.points) - 1, 1)
-        window = int(3.0 * self.params.lookahead / max(spacing, 1e-6)) + 2
-        part = path.points[start : start + window]
-        d = np.hypot(part[:, 0] - self.x, part[:, 1] - self.y)
-        return start + int(np.argmin(d))
+        arc = pursue(
+            self.x, self.y, self.yaw, path.points[goal.path_index :], to_goal, self.params, h
+        )
+        if not isinstance(arc, Arc):
+            self._turn_towards(arc, h)  # the lookahead point is too far off the heading
+            return
+        if self._can_move_to(arc.x, arc.y):
+            self.x, self.y = arc.x, arc.y
+        self.yaw = arc.yaw
 
     def _can_move_to(self, x: float, y: float) -> bool:
         """Whether the robot may move to (x, y): no contact, or less deep in it than now."""
@@ -506,13 +460,8 @@ class NavCore:
 
     def _turn_towards(self, heading: float, h: float) -> bool:
         """Turn in place towards ``heading`` for ``h`` s; return True once facing it."""
-        error = _wrap(heading - self.yaw)
-        if abs(error) <= self.params.heading_tolerance:
-            self.yaw = _wrap(heading)
-            return True
-        turn = max(-self.params.max_angular * h, min(self.params.max_angular * h, error))
-        self.yaw = _wrap(self.yaw + turn)
-        return False
+        self.yaw, facing = turn_step(self.yaw, heading, self.params, h)
+        return facing
 
     def _end(self, goal: Goal, status: GoalStatus, code: int, message: str) -> None:
         goal.status, goal.error_code, goal.error_msg = status, code, message
