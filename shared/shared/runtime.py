@@ -84,12 +84,18 @@ class Handles:
             self._handles.pop().close()
 
 
-def run_service(zenoh: ZenohSettings, build: Callable[[Bus], Service]) -> None:
-    """Join Zenoh, start the service built on that bus, serve until SIGINT/SIGTERM, then close."""
+def run_service(
+    zenoh: ZenohSettings, build: Callable[[Bus], Service], *, workers: int | None = None
+) -> None:
+    """Join Zenoh, start the service built on that bus, serve until SIGINT/SIGTERM, then close.
+
+    ``workers``: the size of the bus's pool for queryable handlers, each of which holds a
+    worker until it replies (None: :class:`ZenohBus`'s default).
+    """
     from shared.zenoh_bus import ZenohBus, open_session
 
     with open_session(zenoh) as session:
-        bus = ZenohBus(session)
+        bus = ZenohBus(session) if workers is None else ZenohBus(session, workers=workers)
         try:
             service = build(bus)
             try:

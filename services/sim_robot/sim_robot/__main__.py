@@ -12,9 +12,8 @@ import os
 # of 2-3 s, and the first request outlived the vlm proxy's 30 s.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from shared.runtime import wait_for_stop
+from shared.runtime import run_service
 from shared.settings import configure_logging
-from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.core.world import load_world
@@ -30,24 +29,7 @@ def main() -> None:
     settings = SimSettings()
     configure_logging(settings.log_level)
     world = load_world(settings.world)
-    with open_session(settings.zenoh) as session:
-        bus = ZenohBus(session, workers=BUS_WORKERS)
-        sim = Simulator(bus, world, settings)
-        try:
-            sim.start()
-            log.info(
-                "simulating world %s (map %d x %d cells at %g m) with robots %s at speed %g",
-                world.name,
-                sim.grid.cols,
-                sim.grid.rows,
-                sim.grid.resolution,
-                [r.name for r in settings.robots],
-                settings.speed,
-            )
-            wait_for_stop()
-        finally:
-            sim.close()
-            bus.close()
+    run_service(settings.zenoh, lambda bus: Simulator(bus, world, settings), workers=BUS_WORKERS)
     log.info("simulator stopped")
 
 

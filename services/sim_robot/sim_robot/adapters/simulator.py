@@ -163,6 +163,15 @@ class Simulator:
         for node in self.nodes:
             node.start()
             self._tokens.append(self._bus.declare_token(keys.alive("sim_robot", node.robot.name)))
+        log.info(
+            "simulating world %s (map %d x %d cells at %g m) with robots %s at speed %g",
+            self._world.name,
+            self.grid.cols,
+            self.grid.rows,
+            self.grid.resolution,
+            [node.robot.name for node in self.nodes],
+            self.settings.speed,
+        )
 
     def close(self) -> None:
         """Stop the robots (ending their goals) and the VLM server, each bounded."""
