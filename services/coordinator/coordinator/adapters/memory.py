@@ -27,7 +27,7 @@ from coordinator.config import CoordinatorSettings
 from coordinator.core.frames import Capture, CaptureError, capture
 from coordinator.core.memory import ObjectMemory, same_label
 from shared import keys
-from shared.bus import Bus, BusError, Closeable, Query, query_model, reply_error, reply_model
+from shared.bus import Bus, BusError, Query, query_model, reply_error, reply_model
 from shared.errors import first_error
 from shared.geometry import box_region
 from shared.messages import (
@@ -45,6 +45,7 @@ from shared.messages import (
     encode,
 )
 from shared.ros import COMPRESSED_IMAGE, IMAGE, RosCodec, crop_image, image_to_array
+from shared.runtime import Handles
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +98,7 @@ class MemoryKeeper:
         )
         self._codecs = {r.name: RosCodec(r.ros_distro) for r in settings.robots}
         self._journal: RequestJournal | None = None
-        self._handles: list[Closeable] = []
+        self._handles = Handles()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -106,7 +107,7 @@ class MemoryKeeper:
         self._journal = journal
         if journal is not None:
             self.memory.load(journal.objects())
-        self._handles.append(self._bus.serve(keys.memory(), self._on_memory))
+        self._handles.add(self._bus.serve(keys.memory(), self._on_memory))
         if self._settings.memory_observe_period_s > 0:
             self._thread = threading.Thread(
                 target=self._observe_idle, args=(links,), name="coordinator-memory", daemon=True
@@ -118,9 +119,7 @@ class MemoryKeeper:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
-        for handle in self._handles:
-            handle.close()
-        self._handles.clear()
+        self._handles.close()
 
     # ------------------------------------------------------------ sightings
 

@@ -32,7 +32,7 @@ from coordinator.core.frames import (
 from coordinator.core.tf import TfBuffer, TfError
 from shared import keys
 from shared.action import cancel_goal_values, status_of
-from shared.bus import Bus, Closeable, Sample, fetch_latched
+from shared.bus import Bus, Sample, fetch_latched
 from shared.messages import NavProgress, NavResult, Pose2D, Quaternion, RobotStatus, decode
 from shared.ros import (
     CAMERA_INFO,
@@ -46,6 +46,7 @@ from shared.ros import (
     read_goal_statuses,
     read_tf,
 )
+from shared.runtime import Handles
 from shared.settings import RobotConfig
 
 log = logging.getLogger(__name__)
@@ -191,7 +192,7 @@ class RobotLink:
         self.nav = NavMailbox(config.name)
         self.action = keys.action_keys(config.bridge_namespace, config.topics.navigate_to_pose)
         """The robot's NavigateToPose action keys: the coordinator cancels and reads status."""
-        self._handles: list[Closeable] = []
+        self._handles = Handles()
         self._failing: set[str] = set()
 
     def key(self, ros_name: str) -> str:
@@ -209,12 +210,12 @@ class RobotLink:
             (topics.tf_static, self._on_tf_static),
         ]
         for name, callback in inputs:
-            self._handles.append(self._bus.subscribe(self.key(name), callback))
-        self._handles += [
+            self._handles.add(self._bus.subscribe(self.key(name), callback))
+        self._handles.add(
             self._bus.subscribe(keys.nav_progress(self.name, keys.ANY), self.nav.on_progress),
             self._bus.subscribe(keys.nav_result(self.name, keys.ANY), self.nav.on_result),
             self._bus.subscribe(self.action.status, self.nav.on_status),
-        ]
+        )
         for key, callback in (
             (self.key(topics.tf_static), self._on_tf_static),
             (self.key(topics.camera_info), self._on_camera_info),
@@ -254,9 +255,7 @@ class RobotLink:
 
     def close(self) -> None:
         """Undeclare the subscriptions."""
-        for handle in self._handles:
-            handle.close()
-        self._handles.clear()
+        self._handles.close()
 
     def status(self) -> RobotStatus:
         """Return what is known of the robot now."""

@@ -30,7 +30,7 @@ from coordinator.core.book import DuplicateRequest, RobotBusy, after_restart
 from coordinator.core.intent import read as read_intent
 from coordinator.core.lifecycle import CancelOutcome, RequestRun, new_request_id
 from shared import keys
-from shared.bus import Bus, Closeable, Query, reply_error, reply_model
+from shared.bus import Bus, Query, reply_error, reply_model
 from shared.errors import first_error
 from shared.messages import (
     CancelReply,
@@ -46,6 +46,7 @@ from shared.messages import (
     SubmitRequest,
     decode,
 )
+from shared.runtime import Handles
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +76,7 @@ class CoordinatorService:
         self._intents = IntentAnswers(Vision(bus, settings), settings, self.memory.memory)
         self._events = EventPublisher(bus)
         self._journal: RequestJournal | None = None
-        self._handles: list[Closeable] = []
+        self._handles = Handles()
         # Bounded: a flood of requests waits for a worker (and a preempted one that waited
         # ends at once) instead of a thread each.
         self._workers = ThreadPoolExecutor(
@@ -106,7 +107,7 @@ class CoordinatorService:
             link.start()
             unfinished += [(link, run) for run in self._restore(link, self._journal)]
             name = link.name
-            self._handles += [
+            self._handles.add(
                 self._bus.serve(keys.requests(name), self._bind(self._on_submit, link)),
                 self._bus.serve(keys.request(name, keys.ANY), self._bind(self._on_record, link)),
                 self._bus.serve(
@@ -114,9 +115,9 @@ class CoordinatorService:
                 ),
                 self._bus.serve(keys.robot_status(name), self._bind(self._on_status, link)),
                 self._bus.serve(keys.request_history(name), self._bind(self._on_history, link)),
-            ]
+            )
         # A navigation whose navigator vanishes follows the robot's own status instead.
-        self._handles.append(self._bus.watch_tokens(keys.alive("navigator"), self._on_navigator))
+        self._handles.add(self._bus.watch_tokens(keys.alive("navigator"), self._on_navigator))
         for link, run in unfinished:
             error = after_restart(run)
             if error is None:
@@ -129,7 +130,7 @@ class CoordinatorService:
                 self._spawn(f"resume-{run.request_id}", self._pipeline.resume, link, run)
             else:
                 run.fail(error)
-        self._handles.append(self._bus.declare_token(keys.alive(SERVICE, self._settings.instance)))
+        self._handles.add(self._bus.declare_token(keys.alive(SERVICE, self._settings.instance)))
         log.info("coordinator serving robots %s", list(self.links))
 
     def close(self, join_timeout_s: float = 5.0) -> None:
@@ -164,9 +165,7 @@ class CoordinatorService:
         self.memory.close(max(0.5, deadline - time.monotonic()))
         if self._journal is not None:
             self._journal.close()
-        for handle in reversed(self._handles):
-            handle.close()
-        self._handles.clear()
+        self._handles.close()
         for link in self.links.values():
             link.close()
 
