@@ -63,7 +63,8 @@ from shared.runtime import interrupt_on_signals
 from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from tooling.procs import free_port as free_port  # the scripts take it from here
-from tooling.stack import Stack, StackConfig
+from tooling.stack import Stack
+from tooling.wiring import StackConfig
 
 WORLD = "exp2_person_mailbox"
 TEXT = "I need to send a letter"

@@ -78,7 +78,8 @@ from shared.messages import (
 from shared.zenoh_bus import ZenohBus, open_session
 from tooling import access
 from tooling.procs import wait_until
-from tooling.stack import RestartPolicy, Stack, StackConfig
+from tooling.stack import Stack
+from tooling.wiring import RestartPolicy, StackConfig
 
 ROBOT = "bot1"
 START = Pose2D(x=-1.93, y=1.95, yaw=0.0)

@@ -33,7 +33,7 @@ from shared.messages import RequestRecord
 from shared.settings import ZenohSettings
 from tooling import access
 from tooling.procs import free_port, wait_until
-from tooling.stack import IDENTITIES
+from tooling.wiring import IDENTITIES
 
 REPO = Path(__file__).resolve().parents[2]
 BASES = REPO / "deploy" / "images" / "bases.sh"

@@ -32,7 +32,7 @@ from pydantic_settings import BaseSettings
 from navigator.config import NavigatorSettings
 from shared.health import build_parser
 from tooling.access import ROUTER_CONFIG
-from tooling.stack import IDENTITIES
+from tooling.wiring import IDENTITIES
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE_FILE = REPO / "compose.yaml"
@@ -429,7 +429,7 @@ def test_robots_and_bridge_agree(defaults: dict[str, Any], monkeypatch: pytest.M
 
 
 def test_each_container_joins_the_bus_as_its_own_identity(example: dict[str, Any]) -> None:
-    # Stack.IDENTITIES is how `make run` gives each process its identity: compose the same.
+    # tooling.wiring.IDENTITIES is how `make run` gives each process its identity: compose the same.
     folder = REPO / "deploy" / "zenoh" / "secrets"
     secrets = example["secrets"]
     for name, package, service in python_services(example):

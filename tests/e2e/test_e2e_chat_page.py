@@ -28,7 +28,8 @@ from shared.messages import Pose2D, SimSetPose, encode
 from shared.zenoh_bus import ZenohBus, open_session
 from tooling import access
 from tooling.procs import free_port
-from tooling.stack import Stack, StackConfig
+from tooling.stack import Stack
+from tooling.wiring import StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(420)]
 

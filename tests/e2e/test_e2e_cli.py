@@ -28,7 +28,8 @@ import pytest
 
 from tooling import access
 from tooling.procs import free_port
-from tooling.stack import Stack, StackConfig
+from tooling.stack import Stack
+from tooling.wiring import StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
 

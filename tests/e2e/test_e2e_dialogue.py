@@ -33,7 +33,8 @@ from shared.messages import (
 from shared.zenoh_bus import ZenohBus, open_session
 from tooling import access
 from tooling.procs import free_port, wait_until
-from tooling.stack import Stack, StackConfig
+from tooling.stack import Stack
+from tooling.wiring import StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 

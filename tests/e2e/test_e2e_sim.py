@@ -34,7 +34,8 @@ from sim_robot.core.mapping import MapParams, footprints
 from sim_robot.core.render import Frame, Renderer
 from sim_robot.core.world import load_world
 from tooling.procs import free_port
-from tooling.stack import Stack, StackConfig
+from tooling.stack import Stack
+from tooling.wiring import StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 

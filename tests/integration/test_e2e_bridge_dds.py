@@ -34,7 +34,8 @@ from sim_robot.adapters.dds import LOOPBACK_CONFIG
 from sim_robot.core.world import load_world
 from tooling import access
 from tooling.procs import free_port, wait_until
-from tooling.stack import MeshedRouterConfig, Stack, StackConfig
+from tooling.stack import Stack
+from tooling.wiring import MeshedRouterConfig, StackConfig
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
 

@@ -46,7 +46,8 @@ from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.core.world import load_world
 from tooling import access
 from tooling.procs import free_port, port_open, wait_until
-from tooling.stack import MeshedRouterConfig, Stack, StackConfig
+from tooling.stack import Stack
+from tooling.wiring import MeshedRouterConfig, StackConfig
 
 WORLD = "exp2_person_mailbox"
 PROMPT = "I need to send a letter. Can you give me a way to send it?"

@@ -24,7 +24,8 @@ from shared import keys
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.core.world import load_world
 from tooling.procs import free_port, wait_until
-from tooling.stack import RestartPolicy, Stack, StackConfig
+from tooling.stack import Stack
+from tooling.wiring import RestartPolicy, StackConfig
 
 BACKOFF_S = 0.2
 
@@ -292,7 +293,7 @@ def test_a_child_of_a_launcher_killed_by_sigkill_stops_too() -> None:
     # As make run's services: nobody is left to stop them, so they must stop themselves.
     script = (
         "import sys, time\n"
-        "from tooling.stack import popen_tied\n"
+        "from tooling.procs import popen_tied\n"
         "child = popen_tied([sys.executable, '-c', 'import time; time.sleep(60)'])\n"
         "print(child.pid, flush=True)\n"
         "time.sleep(60)\n"

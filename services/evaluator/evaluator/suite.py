@@ -25,7 +25,8 @@ from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.core.world import load_world
 from tooling import access
 from tooling.procs import free_port
-from tooling.stack import Stack, StackConfig
+from tooling.stack import Stack
+from tooling.wiring import StackConfig
 
 log = logging.getLogger("langnav.eval")
 
