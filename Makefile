@@ -48,6 +48,7 @@ run: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/lint-imports --no-cache
 
 typecheck: setup
 	$(VENV)/bin/mypy -p shared $(foreach s,$(wildcard services/*),-p $(notdir $(s)))
