@@ -1,12 +1,15 @@
-"""Process plumbing: wait for a stop signal, run a bus service, unwind a tool on a signal."""
+"""Process plumbing: wait for a stop signal, run a bus service, unwind a tool on a signal,
+a service's background jobs."""
 
 from __future__ import annotations
 
+import logging
 import signal
 import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from types import FrameType
-from typing import Protocol
+from typing import Any, Protocol
 
 from shared.bus import Bus, Closeable
 from shared.settings import ZenohSettings
@@ -82,6 +85,70 @@ class Handles:
         """Close every handle, the last added first."""
         while self._handles:
             self._handles.pop().close()
+
+
+class Workers:
+    """A service's background jobs, each named: its failure logged, waited for at close.
+
+    A thread each (daemon: a job stuck on the robot's side does not keep the process alive),
+    or with ``max_workers`` a bounded pool, where a flood of jobs waits for a worker instead
+    of a thread each.
+    """
+
+    def __init__(
+        self, log: logging.Logger, *, max_workers: int | None = None, prefix: str = "worker"
+    ) -> None:
+        self._log = log
+        self._pool = (
+            None
+            if max_workers is None
+            else ThreadPoolExecutor(max_workers=max_workers, thread_name_prefix=prefix)
+        )
+        self._pending = 0
+        self._idle = threading.Condition()
+
+    def spawn(self, name: str, target: Callable[..., None], *args: Any) -> None:
+        """Run ``target(*args)`` in the background; what it raises is logged as ``name``'s."""
+
+        def job() -> None:
+            try:
+                target(*args)
+            except Exception:
+                self._log.exception("%s failed", name)
+
+        def own_thread() -> None:
+            try:
+                job()
+            finally:
+                self._ended()
+
+        with self._idle:
+            self._pending += 1
+        try:
+            if self._pool is None:
+                threading.Thread(target=own_thread, name=name, daemon=True).start()
+            else:  # done when it ran, or when close dropped it from the queue
+                self._pool.submit(job).add_done_callback(lambda _: self._ended())
+        except BaseException:  # not started: nothing to wait for
+            self._ended()
+            raise
+
+    def close(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for every job to end; return whether all did.
+
+        A pool then takes no more: the jobs still queued are dropped, a running one is left to
+        end by itself.
+        """
+        with self._idle:
+            ended = self._idle.wait_for(lambda: self._pending <= 0, timeout=max(0.0, timeout_s))
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        return ended
+
+    def _ended(self) -> None:
+        with self._idle:
+            self._pending -= 1
+            self._idle.notify_all()
 
 
 def run_service(

@@ -1,15 +1,20 @@
-"""interrupt_on_signals: a tool unwinds (every ``finally`` runs) on SIGINT and SIGTERM; and
-wait_for_stop sees a signal whichever thread it reached."""
+"""interrupt_on_signals: a tool unwinds (every ``finally`` runs) on SIGINT and SIGTERM;
+wait_for_stop sees a signal whichever thread it reached; Workers log a failed job and are
+waited for, bounded."""
 
 from __future__ import annotations
 
+import logging
 import signal
 import subprocess
 import sys
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
+
+from shared.runtime import Workers
 
 # Waits in asyncio.run, as the evaluator does on a websocket; says "ready" once it waits,
 # "unwinding" when its finally starts (a cleanup that takes a while) and "unwound" at its end.
@@ -121,3 +126,66 @@ def test_logged_user_text_cannot_forge_lines_or_control_the_terminal() -> None:
     assert lines[0] == "WARNING request: a\\nERROR fake\\r\\x1b]0;pwned\\x07"
     assert lines[1] == "ERROR failed"
     assert lines[2].startswith("Traceback")  # the traceback keeps its lines
+
+
+WAIT_S = 5.0
+
+
+@pytest.mark.parametrize("max_workers", [None, 2])
+def test_workers_log_a_failed_job_and_close_once_every_job_ended(
+    max_workers: int | None, caplog: pytest.LogCaptureFixture
+) -> None:
+    workers = Workers(logging.getLogger("test.workers"), max_workers=max_workers)
+    release, ran = threading.Event(), threading.Event()
+
+    def fail() -> None:
+        raise RuntimeError("boom")
+
+    def held() -> None:
+        assert release.wait(WAIT_S)
+        ran.set()
+
+    workers.spawn("failing-job", fail)
+    workers.spawn("held-job", held)
+    assert not workers.close(0.05)  # the held job outlives the bound: said so, not waited for
+    release.set()
+    assert workers.close(WAIT_S) and ran.is_set()
+    (record,) = [r for r in caplog.records if r.name == "test.workers"]
+    assert record.getMessage() == "failing-job failed" and record.exc_info is not None
+
+
+def occupy(workers: Workers) -> threading.Event:
+    """Hold a worker of ``workers`` with a job, once it runs, until the event returned is set."""
+    release, started = threading.Event(), threading.Event()
+
+    def held() -> None:
+        started.set()
+        assert release.wait(WAIT_S)
+
+    workers.spawn("held", held)
+    assert started.wait(WAIT_S)
+    return release
+
+
+def test_a_pool_of_workers_runs_as_many_jobs_at_once_as_it_has_workers() -> None:
+    workers = Workers(logging.getLogger("test.workers"), max_workers=1, prefix="pooled")
+    release = occupy(workers)
+    names: list[str] = []
+    workers.spawn("second", lambda: names.append(threading.current_thread().name))
+    assert names == []  # waits for the one worker
+    release.set()
+    assert workers.close(WAIT_S)
+    assert len(names) == 1 and names[0].startswith("pooled")
+
+
+def test_a_closed_pool_drops_the_jobs_still_queued() -> None:
+    workers = Workers(logging.getLogger("test.workers"), max_workers=1)
+    release = occupy(workers)
+    ran: list[str] = []
+    workers.spawn("queued", lambda: ran.append("queued"))
+    assert not workers.close(0.05)
+    release.set()
+    assert workers.close(WAIT_S)  # the running job ended; the queued one was dropped
+    with pytest.raises(RuntimeError):  # a closed pool takes no more
+        workers.spawn("late", lambda: ran.append("late"))
+    assert ran == []
