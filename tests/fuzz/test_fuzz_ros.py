@@ -33,7 +33,9 @@ from coordinator.core.frames import (
 )
 from coordinator.core.tf import TfBuffer, TfError
 from grounding.adapters.maps import read_grid
-from navigator import core as nav
+from navigator.core.goals import progress_from_feedback
+from navigator.core.results import result_from_response
+from navigator.core.status import cancel_reply_from_response
 from shared import action, ros
 from shared.geometry import box_region
 from shared.messages import BBox, CameraIntrinsics, Point3, Quaternion, Transform, decode, encode
@@ -767,12 +769,12 @@ def test_nav2_answers_become_messages_that_survive_the_wire(
     if not ok:
         return
     if kind == ros.NTP_FEEDBACK_MESSAGE:
-        message: BaseModel = nav.progress_from_feedback("r1", response)
+        message: BaseModel = progress_from_feedback("r1", response)
     elif kind == ros.NTP_GET_RESULT_RESPONSE:
-        message = nav.result_from_response("r1", response)
+        message = result_from_response("r1", response)
     else:
         known = data.draw(st.none() | st.sampled_from(list(ros.GoalStatus)))
-        message = nav.cancel_reply_from_response("r1", bytes(16), response, known=known)
+        message = cancel_reply_from_response("r1", bytes(16), response, known=known)
     # Nav2's floats may be NaN (a float32 on the wire): shared.messages writes those as null,
     # which no reader takes back -- reported, not this reader's to decide.
     if _finite_floats(message.model_dump()):

@@ -6,25 +6,27 @@ import math
 
 import pytest
 
-from navigator.core import (
-    GoalTracker,
-    NavigationRun,
-    StatusEnds,
+from navigator.core.goals import (
     adopted_goal_id,
-    cancel_reply_from_response,
-    failed_result,
     feedback_goal_id,
     get_result_values,
     progress_from_feedback,
+    send_goal_values,
+)
+from navigator.core.results import (
+    failed_result,
     result_from_response,
     result_from_status,
     result_pending,
-    running_goals,
-    send_goal_values,
-    status_in,
     timeout_result,
-    unanswered_goal_error,
     unknown_goal_result,
+)
+from navigator.core.runs import GoalTracker, NavigationRun, StatusEnds
+from navigator.core.status import (
+    cancel_reply_from_response,
+    running_goals,
+    status_in,
+    unanswered_goal_error,
 )
 from shared.action import cancel_goal_values, goal_id_text, new_goal_id
 from shared.messages import (

@@ -14,7 +14,7 @@ import pytest
 
 from navigator.adapters.service import NavigatorService
 from navigator.config import NavigatorSettings
-from navigator.core import send_goal_values
+from navigator.core.goals import send_goal_values
 from shared import keys
 from shared.action import goal_id_text, new_goal_id
 from shared.bus import BusError, InMemoryBus, Sample, query_model

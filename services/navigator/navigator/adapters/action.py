@@ -4,7 +4,7 @@
 navigator's settings) and the same latched ``GoalStatusArray``, with their own message types.
 A goal whose send gets no usable answer may still have reached Nav2 (the answer lost on the
 way back): it is canceled at once, and the robot's own word decides what the caller is told
-(:func:`navigator.core.unanswered_goal_error`).
+(:func:`navigator.core.status.unanswered_goal_error`).
 """
 
 from __future__ import annotations
@@ -16,13 +16,9 @@ from typing import Any
 
 from navigator.adapters.answers import EARLY_END_S, first_ok, why_no_answer
 from navigator.config import NavigatorSettings
-from navigator.core import (
-    NavigationRun,
-    cancel_reply_from_response,
-    get_result_values,
-    status_in,
-    unanswered_goal_error,
-)
+from navigator.core.goals import get_result_values
+from navigator.core.runs import NavigationRun
+from navigator.core.status import cancel_reply_from_response, status_in, unanswered_goal_error
 from shared import keys
 from shared.action import cancel_goal_values
 from shared.bus import Bus, Cancellation, Reply, fetch_latched

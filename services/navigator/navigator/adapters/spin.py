@@ -13,63 +13,60 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
 from functools import partial
 
 from navigator.adapters.action import SPIN, ActionClient
 from navigator.adapters.answers import reason
+from navigator.adapters.commands import SHUTTING_DOWN, accept, refuse, send_goal
 from navigator.config import NavigatorSettings
-from navigator.core import (
-    GoalTracker,
-    NavigationRun,
+from navigator.core.goals import feedback_goal_id, spin_goal_values, spin_progress
+from navigator.core.results import (
     failed_result,
-    feedback_goal_id,
     result_pending,
+    spin_deadline_s,
+    spin_result,
     timeout_result,
 )
-from navigator.spin import spin_deadline_s, spin_goal_values, spin_progress, spin_result
+from navigator.core.runs import GoalTracker, NavigationRun
 from shared import keys
 from shared.action import goal_id_text, new_goal_id
-from shared.bus import Bus, Closeable, Query, Sample, publish_model, reply_error, reply_model
+from shared.bus import Bus, Query, Sample, publish_model, reply_error, reply_model
 from shared.messages import (
     CancelReply,
     ErrorCode,
     ErrorInfo,
-    NavigateAccepted,
     NavResult,
     SpinCommand,
     decode,
 )
+from shared.runtime import Handles, Workers
 
 log = logging.getLogger(__name__)
-
-Spawn = Callable[..., None]
-"""The navigator's thread starter: ``spawn(name, target, *args)``."""
 
 
 class SpinClient:
     """Nav2 ``Spin`` client for every configured robot (one spin at a time per robot)."""
 
-    def __init__(self, bus: Bus, settings: NavigatorSettings, spawn: Spawn) -> None:
+    def __init__(self, bus: Bus, settings: NavigatorSettings, workers: Workers) -> None:
         self._bus = bus
         self._settings = settings
-        self._spawn = spawn
+        self._workers = workers
         self._robots = {
             r.name: ActionClient(bus, r, r.topics.spin, SPIN, settings) for r in settings.robots
         }
         self._tracker = GoalTracker()
         self._stop = threading.Event()
-        self._handles: list[Closeable] = []
+        self._handles = Handles()
 
     def start(self) -> None:
         """Declare the queryables and the feedback subscriptions."""
         for robot in self._robots.values():
             name = robot.name
-            self._handles += [
+            self._handles.add(
                 self._bus.subscribe(robot.keys.feedback, partial(self._on_feedback, robot)),
                 self._bus.serve(keys.spin(name), partial(self._on_spin, robot)),
                 self._bus.serve(keys.spin_cancel(name, keys.ANY), partial(self._on_cancel, robot)),
-            ]
+            )
 
     def close(self) -> None:
         """Cancel the spins in flight (their results follow as Nav2 confirms), then undeclare."""
@@ -77,9 +74,7 @@ class SpinClient:
         for run in self._tracker.runs():
             reply = self._robots[run.robot].cancel(run)
             log.info("shutting down: cancel of spin %s: %s", run.request_id, reply.message)
-        for handle in reversed(self._handles):
-            handle.close()
-        self._handles.clear()
+        self._handles.close()
 
     # ------------------------------------------------------------ handlers
 
@@ -92,34 +87,20 @@ class SpinClient:
             reply_error(query, ErrorCode.INVALID_REQUEST, f"invalid SpinCommand: {reason(exc)}")
             return
         run = NavigationRun(robot.name, command.request_id, goal_id)
-        if self._stop.is_set() or self._tracker.register(run) is not None:
-            why = (
-                "the navigator is shutting down"
-                if self._stop.is_set()
-                else f"request {command.request_id} is already spinning"
-            )
-            code = (
-                ErrorCode.NAVIGATION_UNAVAILABLE
-                if self._stop.is_set()
-                else ErrorCode.INVALID_REQUEST
-            )
-            reply_model(
+        if self._stop.is_set():
+            refuse(query, command.request_id, SHUTTING_DOWN)
+            return
+        if self._tracker.register(run) is not None:
+            message = f"request {command.request_id} is already spinning"
+            refuse(
                 query,
-                NavigateAccepted(
-                    request_id=command.request_id,
-                    accepted=False,
-                    error=ErrorInfo(code=code, message=why),
-                ),
+                command.request_id,
+                ErrorInfo(code=ErrorCode.INVALID_REQUEST, message=message),
             )
             return
-        error = robot.send(run, request)
-        if error is not None:
-            self._tracker.remove(run)
-            reply_model(
-                query, NavigateAccepted(request_id=run.request_id, accepted=False, error=error)
-            )
+        taken = send_goal(robot, self._tracker, query, run, request)
+        if taken is None:
             return
-        previous = self._tracker.activate(run)
         log.info(
             "%s: spin %s of request %s accepted (%.2f rad)",
             robot.name,
@@ -127,14 +108,11 @@ class SpinClient:
             run.request_id,
             command.angle,
         )
-        reply_model(
-            query,
-            NavigateAccepted(
-                request_id=run.request_id, accepted=True, goal_id=goal_id_text(goal_id)
-            ),
-        )
+        accept(query, run)
         wait_s = spin_deadline_s(command, self._settings.result_timeout_s)
-        self._spawn(f"spin-{run.request_id}", self._follow, robot, run, previous, wait_s)
+        self._workers.spawn(
+            f"spin-{run.request_id}", self._follow, robot, run, taken.previous, wait_s
+        )
 
     def _on_feedback(self, robot: ActionClient, sample: Sample) -> None:
         try:
