@@ -26,7 +26,6 @@ from shared.messages import (
     encode,
 )
 from shared.settings import RobotConfig
-from tooling.procs import wait_until
 
 S = RequestStage
 ROBOT = "bot1"
@@ -271,7 +270,7 @@ def test_shutdown_ends_requests_whose_cancel_is_never_confirmed(world) -> None:
     assert events[-1].error.code is ErrorCode.STOP_UNCONFIRMED
     assert "shut down" in events[-1].message and "may still be moving" in events[-1].message
     # The end wakes the pipeline: it does not sit out the 60 s cancel wait.
-    wait_until(lambda: not service._running, timeout=5.0, what="the request's worker to end")
+    assert service._workers.close(5.0), "the request's worker did not end within 5 s"
 
 
 def test_submissions_during_shutdown_are_refused(world) -> None:

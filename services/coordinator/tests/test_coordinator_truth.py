@@ -179,7 +179,7 @@ def test_a_goal_that_ended_while_the_coordinator_was_down_ends_as_the_robot_says
 
     world.start(result_grace_s=0.1)
     events = world.events.wait_terminal("r1")
-    first._workers.shutdown(wait=False, cancel_futures=True)
+    first._workers.close(0.0)  # the first service's pool: drop what it queues, wait for nothing
     first.links["bot1"].close()
     assert events[-1].stage is S.SUCCEEDED
     assert events[-1].message == "Arrived at the mailbox"

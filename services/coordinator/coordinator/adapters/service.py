@@ -13,8 +13,6 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor, wait
-from typing import Any
 
 from pydantic import ValidationError
 
@@ -46,7 +44,7 @@ from shared.messages import (
     SubmitRequest,
     decode,
 )
-from shared.runtime import Handles
+from shared.runtime import Handles, Workers
 
 log = logging.getLogger(__name__)
 
@@ -79,11 +77,7 @@ class CoordinatorService:
         self._handles = Handles()
         # Bounded: a flood of requests waits for a worker (and a preempted one that waited
         # ends at once) instead of a thread each.
-        self._workers = ThreadPoolExecutor(
-            max_workers=settings.workers, thread_name_prefix="coordinator-request"
-        )
-        self._running: set[Future[None]] = set()
-        self._running_lock = threading.Lock()
+        self._workers = Workers(log, max_workers=settings.workers, prefix="coordinator-request")
         self._closing = threading.Event()
         self._open_lock = threading.Lock()
 
@@ -127,7 +121,7 @@ class CoordinatorService:
                     run.request_id,
                     run.goal_id,
                 )
-                self._spawn(f"resume-{run.request_id}", self._pipeline.resume, link, run)
+                self._workers.spawn(f"resume-{run.request_id}", self._pipeline.resume, link, run)
             else:
                 run.fail(error)
         self._handles.add(self._bus.declare_token(keys.alive(SERVICE, self._settings.instance)))
@@ -144,10 +138,7 @@ class CoordinatorService:
         for run in open_runs:
             run.request_cancel(reason)
         deadline = time.monotonic() + join_timeout_s
-        with self._running_lock:
-            running = list(self._running)
-        wait(running, timeout=max(0.0, deadline - time.monotonic()))
-        self._workers.shutdown(wait=False, cancel_futures=True)
+        self._workers.close(deadline - time.monotonic())
         for run in open_runs:
             # Nobody will wait any longer: end what is still open, and say so truthfully of a
             # navigation whose stop the robot has not confirmed.
@@ -297,9 +288,9 @@ class CoordinatorService:
             if displaced is not None:
                 displaced.request_cancel(f"superseded by request {request_id}")
             if work is None:
-                self._spawn(f"request-{request_id}", self._pipeline.run, link, run)
+                self._workers.spawn(f"request-{request_id}", self._pipeline.run, link, run)
             else:
-                self._spawn(f"request-{request_id}", work, run)
+                self._workers.spawn(f"request-{request_id}", work, run)
         reply_model(
             query, SubmitReply(request_id=request_id, accepted=True, intent=intent, reply=reply)
         )
@@ -402,19 +393,3 @@ class CoordinatorService:
     def _publisher(self, robot: str, request_id: str) -> Callable[[RequestEvent], None]:
         key = keys.request_events(robot, request_id)
         return lambda event: self._events.publish(key, event)
-
-    def _spawn(self, name: str, target: Callable[..., None], *args: Any) -> None:
-        def run() -> None:
-            try:
-                target(*args)
-            except Exception:
-                log.exception("%s failed", name)
-
-        future = self._workers.submit(run)
-        with self._running_lock:
-            self._running.add(future)
-        future.add_done_callback(self._finished)
-
-    def _finished(self, future: Future[None]) -> None:
-        with self._running_lock:
-            self._running.discard(future)
