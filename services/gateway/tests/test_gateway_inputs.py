@@ -15,7 +15,7 @@ import uvicorn
 from starlette.websockets import WebSocketDisconnect
 from websockets.sync.client import connect
 
-from gateway.__main__ import server_config
+from gateway.adapters.service import server_config
 from gateway.app import create_app
 from gateway.config import GatewaySettings
 from gateway.core.inputs import MAX_JSON_DEPTH, json_depth

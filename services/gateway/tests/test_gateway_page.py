@@ -17,7 +17,7 @@ from contextlib import contextmanager
 import pytest
 import uvicorn
 
-from gateway.__main__ import server_config
+from gateway.adapters.service import server_config
 from gateway.app import create_app
 from gateway.config import GatewaySettings
 from shared.bus import InMemoryBus

@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from contextlib import ExitStack
 
+import httpx
 import pytest
 from fastapi.testclient import TestClient
 
@@ -15,7 +22,7 @@ from shared import keys
 from shared.messages import RequestEvent
 from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
-from tooling.procs import free_port, router_process
+from tooling.procs import free_port, router_process, wait_until
 
 from .conftest import CoordinatorDouble
 
@@ -100,3 +107,68 @@ def test_a_router_restart_ends_in_one_terminal_event(recv):
         assert seqs == [1, 2, 3, 4]
         ws.send_json({"type": "cancel", "request_id": "sentinel", "ref": "s"})
         assert recv(ws, timeout=10)["ref"] == "s"  # no second terminal event before it
+
+
+def _gateway_process(router: str, port: int) -> subprocess.Popen[str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LANGNAV_GATEWAY_")}
+    env |= {"LANGNAV_ZENOH_CONNECT": json.dumps([router]), "LANGNAV_GATEWAY_PORT": str(port)}
+    return subprocess.Popen(
+        [sys.executable, "-m", "gateway"], env=env, stderr=subprocess.PIPE, text=True
+    )
+
+
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
+def test_the_gateway_process_serves_announces_itself_and_stops_cleanly(router, stop):
+    port = free_port()
+    proc = _gateway_process(router, port)
+    try:
+        with open_session(ZenohSettings(connect=[router])) as session:
+            bus = ZenohBus(session)
+            try:
+                wait_until(
+                    lambda: bool(bus.alive(keys.alive("gateway"), timeout=1.0)),
+                    timeout=30,  # the start-up imports take 10+ s on a loaded machine
+                    what="the gateway's liveliness token",
+                )
+                # Listening by the time the log says so, which it does after the token.
+                wait_until(
+                    lambda: _answers(f"http://127.0.0.1:{port}/health/live"),
+                    timeout=30,
+                    what="the gateway's HTTP port",
+                )
+                proc.send_signal(stop)
+                assert proc.wait(timeout=20) == 0
+                wait_until(
+                    lambda: not bus.alive(keys.alive("gateway"), timeout=1.0),
+                    timeout=10,
+                    what="the gateway's token withdrawn",
+                )
+            finally:
+                bus.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate(timeout=5)
+
+
+def _answers(url: str) -> bool:
+    try:
+        return httpx.get(url, timeout=2).json() == {"status": "live"}
+    except httpx.TransportError:
+        return False
+
+
+def test_a_gateway_whose_port_is_taken_stops_with_the_reason(router):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        proc = _gateway_process(router, taken.getsockname()[1])
+        try:
+            _, stderr = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate(timeout=5)
+    assert proc.returncode == 1
+    assert "could not serve on http://127.0.0.1:" in stderr
+    assert "Traceback" not in stderr
