@@ -58,7 +58,7 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.ros import read_goal_statuses
+from shared.ros.cdr import read_goal_statuses
 from shared.runtime import interrupt_on_signals
 from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session

@@ -29,7 +29,9 @@ from _common import header, run_main, summary, verdict
 
 from shared import keys
 from shared.bus import Sample
-from shared.ros import IMAGE, RosCodec, depth_image, now_stamp, rgb_image
+from shared.ros.codec import IMAGE, RosCodec
+from shared.ros.convert import now_stamp
+from shared.ros.images import depth_image, rgb_image
 from shared.settings import RobotTopics, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from tooling.procs import free_port, router_process

@@ -46,7 +46,9 @@ from shared.messages import (
     Transform,
     encode,
 )
-from shared.ros import RosCodec, depth_image, now_stamp
+from shared.ros.codec import RosCodec
+from shared.ros.convert import now_stamp
+from shared.ros.images import depth_image
 from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.core.camera import OPTICAL_FRAME, camera_pose

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from shared.ros import Nav2Error
+from shared.ros.codes import Nav2Error
 from sim_robot.core.goals import NavParams
 from sim_robot.core.mapping import MapParams, build_map
 from sim_robot.core.planner import INSCRIBED, PlanError, Planner, inflate

@@ -19,7 +19,9 @@ import statistics
 import time
 
 from shared.messages import Pose2D
-from shared.ros import RosCodec, depth_image, now_stamp, rgb_image
+from shared.ros.codec import RosCodec
+from shared.ros.convert import now_stamp
+from shared.ros.images import depth_image, rgb_image
 from sim_robot.core.camera import OPTICAL_FRAME, camera_pose
 from sim_robot.core.render import Renderer
 from sim_robot.core.world import available_worlds, load_world

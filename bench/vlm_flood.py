@@ -35,7 +35,8 @@ from pydantic import ValidationError
 
 from shared import keys
 from shared.messages import LocateQuery, ServiceError, decode, encode
-from shared.ros import RosCodec, rgb_image
+from shared.ros.codec import RosCodec
+from shared.ros.images import rgb_image
 from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from tooling.procs import free_port, router_process, wait_until

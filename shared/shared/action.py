@@ -11,7 +11,8 @@ from __future__ import annotations
 import uuid
 from typing import Any
 
-from shared.ros import GoalStatus, GoalStatusRecord
+from shared.ros.cdr import GoalStatusRecord
+from shared.ros.codes import GoalStatus
 
 ZERO_STAMP = {"sec": 0, "nanosec": 0}
 """A zero stamp: "now" to Nav2 for a goal's frame, "this goal only" in a CancelGoal request."""

@@ -36,28 +36,62 @@ from grounding.adapters.maps import read_grid
 from navigator.core.goals import progress_from_feedback
 from navigator.core.results import result_from_response
 from navigator.core.status import cancel_reply_from_response
-from shared import action, ros
+from shared import action
 from shared.geometry import box_region
 from shared.messages import BBox, CameraIntrinsics, Point3, Quaternion, Transform, decode, encode
+from shared.ros.cdr import (
+    GoalStatusRecord,
+    TfRecord,
+    crop_image,
+    goal_status_array,
+    read_goal_statuses,
+    read_tf,
+)
+from shared.ros.codec import (
+    CAMERA_INFO,
+    CANCEL_GOAL_REQUEST,
+    CANCEL_GOAL_RESPONSE,
+    COMPRESSED_IMAGE,
+    GOAL_STATUS_ARRAY,
+    IMAGE,
+    NTP,
+    NTP_FEEDBACK_MESSAGE,
+    NTP_GET_RESULT_REQUEST,
+    NTP_GET_RESULT_RESPONSE,
+    NTP_SEND_GOAL_REQUEST,
+    NTP_SEND_GOAL_RESPONSE,
+    OCCUPANCY_GRID,
+    TF_MESSAGE,
+    RosCodec,
+)
+from shared.ros.codes import GoalStatus
+from shared.ros.convert import (
+    intrinsics_from_camera_info,
+    seconds_to_stamp,
+    stamp_to_seconds,
+    tf_message,
+    transforms_from_tf,
+)
+from shared.ros.images import compressed_image, depth_image, encoded_size, image_to_array, rgb_image
 from shared.settings import RosDistro
 
 FUZZ = settings.get_profile("langnav-fuzz")
 
-CODECS = {distro: ros.RosCodec(distro) for distro in RosDistro}
+CODECS = {distro: RosCodec(distro) for distro in RosDistro}
 READ_TYPES = [
-    ros.IMAGE,
-    ros.COMPRESSED_IMAGE,
-    ros.CAMERA_INFO,
-    ros.TF_MESSAGE,
-    ros.OCCUPANCY_GRID,
-    ros.GOAL_STATUS_ARRAY,
-    ros.NTP_SEND_GOAL_REQUEST,
-    ros.NTP_SEND_GOAL_RESPONSE,
-    ros.NTP_GET_RESULT_REQUEST,
-    ros.NTP_GET_RESULT_RESPONSE,
-    ros.NTP_FEEDBACK_MESSAGE,
-    ros.CANCEL_GOAL_REQUEST,
-    ros.CANCEL_GOAL_RESPONSE,
+    IMAGE,
+    COMPRESSED_IMAGE,
+    CAMERA_INFO,
+    TF_MESSAGE,
+    OCCUPANCY_GRID,
+    GOAL_STATUS_ARRAY,
+    NTP_SEND_GOAL_REQUEST,
+    NTP_SEND_GOAL_RESPONSE,
+    NTP_GET_RESULT_REQUEST,
+    NTP_GET_RESULT_RESPONSE,
+    NTP_FEEDBACK_MESSAGE,
+    CANCEL_GOAL_REQUEST,
+    CANCEL_GOAL_RESPONSE,
 ]
 """Every type a langnav service or the simulated robot decodes."""
 
@@ -97,7 +131,7 @@ def _deferred(store: Any, typename: str) -> st.SearchStrategy[dict[str, Any]]:
 
 
 def plain_values(store: Any, typename: str) -> st.SearchStrategy[dict[str, Any]]:
-    """Return a strategy of plain values (:meth:`ros.RosCodec.build` input) for ``typename``."""
+    """Return a strategy of plain values (:meth:`RosCodec.build` input) for ``typename``."""
     fields: dict[str, st.SearchStrategy[Any]] = {}
     for name, (kind, detail) in store.fielddefs[typename][1]:
         if kind == 1:
@@ -202,7 +236,7 @@ def outcome(call: Callable[[], Any]) -> tuple[bool, Any]:
     ("typename", "distro"),
     [(t, RosDistro.JAZZY) for t in READ_TYPES]
     # Humble's NavigateToPose differs (an empty result); the other types are the same.
-    + [(t, RosDistro.HUMBLE) for t in READ_TYPES if t.startswith(ros.NTP)],
+    + [(t, RosDistro.HUMBLE) for t in READ_TYPES if t.startswith(NTP)],
 )
 @FUZZ
 @given(data=st.data())
@@ -238,11 +272,11 @@ def test_a_written_colour_image_reads_back(
     codec = CODECS[RosDistro.JAZZY]
     height, width = size
     pixels = np.random.default_rng(seed).integers(0, 256, (height, width, 3), dtype=np.uint8)
-    cdr = codec.encode(ros.rgb_image(codec, pixels, ros.seconds_to_stamp(stamp), frame))
-    message = codec.decode(cdr, ros.IMAGE)
-    assert np.array_equal(ros.image_to_array(message), pixels)
+    cdr = codec.encode(rgb_image(codec, pixels, seconds_to_stamp(stamp), frame))
+    message = codec.decode(cdr, IMAGE)
+    assert np.array_equal(image_to_array(message), pixels)
     assert message.header.frame_id == frame
-    assert ros.stamp_to_seconds(message.header.stamp) == pytest.approx(stamp, abs=1e-6)
+    assert stamp_to_seconds(message.header.stamp) == pytest.approx(stamp, abs=1e-6)
 
 
 @FUZZ
@@ -254,8 +288,8 @@ def test_a_written_colour_image_reads_back(
 )
 def test_a_written_depth_image_reads_back(depth: np.ndarray, encoding: str) -> None:
     codec = CODECS[RosDistro.JAZZY]
-    cdr = codec.encode(ros.depth_image(codec, depth, {"sec": 1, "nanosec": 2}, "cam", encoding))
-    back = ros.image_to_array(codec.decode(cdr, ros.IMAGE))
+    cdr = codec.encode(depth_image(codec, depth, {"sec": 1, "nanosec": 2}, "cam", encoding))
+    back = image_to_array(codec.decode(cdr, IMAGE))
     if encoding == "32FC1":
         assert np.array_equal(back, depth)
     else:  # whole millimetres
@@ -292,11 +326,11 @@ def test_a_written_tf_message_reads_back(
         )
         for sec, ns, parent, child, t, q in items
     ]
-    cdr = codec.encode(ros.tf_message(codec, pairs))
-    assert ros.read_tf(cdr) == [
+    cdr = codec.encode(tf_message(codec, pairs))
+    assert read_tf(cdr) == [
         (sec + ns * 1e-9, parent, child, t, q) for sec, ns, parent, child, t, q in items
     ]
-    assert [t for _, t in ros.transforms_from_tf(codec.decode(cdr, ros.TF_MESSAGE))] == [
+    assert [t for _, t in transforms_from_tf(codec.decode(cdr, TF_MESSAGE))] == [
         t for _, t in pairs
     ]
 
@@ -309,14 +343,14 @@ def _same(a: Any, b: Any) -> bool:
     return repr(a) == repr(b)
 
 
-def _rosbags_tf(cdr: bytes) -> list[ros.TfRecord]:
-    message = CODECS[RosDistro.JAZZY].decode(cdr, ros.TF_MESSAGE)
-    out: list[ros.TfRecord] = []
+def _rosbags_tf(cdr: bytes) -> list[TfRecord]:
+    message = CODECS[RosDistro.JAZZY].decode(cdr, TF_MESSAGE)
+    out: list[TfRecord] = []
     for t in message.transforms:
         tr, q = t.transform.translation, t.transform.rotation
         out.append(
             (
-                ros.stamp_to_seconds(t.header.stamp),
+                stamp_to_seconds(t.header.stamp),
                 str(t.header.frame_id).lstrip("/"),
                 str(t.child_frame_id).lstrip("/"),
                 (tr.x, tr.y, tr.z),
@@ -334,7 +368,7 @@ def _without_nul(cdr: bytes, text: bytes) -> bytes:
 
 _JAZZY = CODECS[RosDistro.JAZZY]
 _TF_MAP = _JAZZY.encode(
-    ros.tf_message(
+    tf_message(
         _JAZZY,
         [
             (
@@ -356,11 +390,11 @@ _TF_EMPTY_STRING = (
 
 
 @FUZZ
-@given(cdr=payloads(ros.TF_MESSAGE))
+@given(cdr=payloads(TF_MESSAGE))
 @example(cdr=_without_nul(_TF_MAP, b"map")).via("a name without its NUL lost its last letter")
 @example(cdr=_TF_EMPTY_STRING).via("a string of length 0")
 def test_read_tf_reads_what_rosbags_reads(cdr: bytes) -> None:
-    ours = outcome(lambda: within_memory(lambda: ros.read_tf(cdr), cdr))
+    ours = outcome(lambda: within_memory(lambda: read_tf(cdr), cdr))
     theirs = outcome(lambda: _rosbags_tf(cdr))
     assert ours[0] == theirs[0], (ours, theirs)
     if ours[0]:
@@ -369,8 +403,8 @@ def test_read_tf_reads_what_rosbags_reads(cdr: bytes) -> None:
         assert "TFMessage" in ours[1]
 
 
-def _rosbags_statuses(cdr: bytes) -> list[ros.GoalStatusRecord]:
-    message = CODECS[RosDistro.JAZZY].decode(cdr, ros.GOAL_STATUS_ARRAY)
+def _rosbags_statuses(cdr: bytes) -> list[GoalStatusRecord]:
+    message = CODECS[RosDistro.JAZZY].decode(cdr, GOAL_STATUS_ARRAY)
     return [
         (
             bytes(s.goal_info.goal_id.uuid),
@@ -383,14 +417,14 @@ def _rosbags_statuses(cdr: bytes) -> list[ros.GoalStatusRecord]:
 
 
 @FUZZ
-@given(cdr=payloads(ros.GOAL_STATUS_ARRAY))
+@given(cdr=payloads(GOAL_STATUS_ARRAY))
 def test_read_goal_statuses_reads_what_rosbags_reads(cdr: bytes) -> None:
-    ours = outcome(lambda: within_memory(lambda: ros.read_goal_statuses(cdr), cdr))
+    ours = outcome(lambda: within_memory(lambda: read_goal_statuses(cdr), cdr))
     theirs = outcome(lambda: _rosbags_statuses(cdr))
     assert ours[0] == theirs[0], (ours, theirs)
     if ours[0]:
         assert ours[1] == theirs[1]
-        assert ros.read_goal_statuses(ros.goal_status_array(ours[1])) == ours[1]
+        assert read_goal_statuses(goal_status_array(ours[1])) == ours[1]
     else:
         assert "GoalStatusArray" in ours[1]
 
@@ -408,7 +442,7 @@ def images(draw: st.DrawFn, encodings: list[str] = _ENCODINGS) -> bytes:
     size = max(step * height + draw(st.sampled_from([0, 0, 0, 0, 2, -1, -5])), 0)
     codec = CODECS[RosDistro.JAZZY]
     message = codec.build(
-        ros.IMAGE,
+        IMAGE,
         {
             "header": {"stamp": {"sec": 5, "nanosec": 6}, "frame_id": draw(_strings)},
             "height": height,
@@ -420,53 +454,53 @@ def images(draw: st.DrawFn, encodings: list[str] = _ENCODINGS) -> bytes:
         },
     )
     little = draw(st.booleans())
-    return bytes(codec.store.serialize_cdr(message, ros.IMAGE, little_endian=little))
+    return bytes(codec.store.serialize_cdr(message, IMAGE, little_endian=little))
 
 
-_image_payloads = st.one_of(images(), images().flatmap(mangled), payloads(ros.IMAGE))
+_image_payloads = st.one_of(images(), images().flatmap(mangled), payloads(IMAGE))
 
 
 @pytest.mark.parametrize("extra", [1, 3, 4, 9])
 def test_a_crop_refuses_bytes_after_the_image_as_rosbags_does(extra: int) -> None:
     depth = np.ones((2, 3), np.float32)
-    cdr = _JAZZY.encode(ros.depth_image(_JAZZY, depth, {"sec": 1, "nanosec": 0}, "cam", "16UC1"))
+    cdr = _JAZZY.encode(depth_image(_JAZZY, depth, {"sec": 1, "nanosec": 0}, "cam", "16UC1"))
     cdr += b"\x07" * extra
     if extra <= 3:  # the final alignment may follow
-        _JAZZY.decode(cdr, ros.IMAGE)
-        ros.crop_image(cdr, (0, 0, 1, 1))
+        _JAZZY.decode(cdr, IMAGE)
+        crop_image(cdr, (0, 0, 1, 1))
         return
     with pytest.raises(ValueError, match="size mismatch"):
-        _JAZZY.decode(cdr, ros.IMAGE)
+        _JAZZY.decode(cdr, IMAGE)
     with pytest.raises(ValueError, match="bytes after the message"):
-        ros.crop_image(cdr, (0, 0, 1, 1))
+        crop_image(cdr, (0, 0, 1, 1))
 
 
 @pytest.mark.parametrize("text", [b"cam", b"16UC1"])
 def test_a_crop_refuses_a_string_without_its_nul(text: bytes) -> None:
     depth = np.ones((2, 3), np.float32)
-    cdr = _JAZZY.encode(ros.depth_image(_JAZZY, depth, {"sec": 1, "nanosec": 0}, "cam", "16UC1"))
+    cdr = _JAZZY.encode(depth_image(_JAZZY, depth, {"sec": 1, "nanosec": 0}, "cam", "16UC1"))
     with pytest.raises(ValueError, match="terminating NUL"):
-        ros.crop_image(_without_nul(cdr, text), (0, 0, 1, 1))
+        crop_image(_without_nul(cdr, text), (0, 0, 1, 1))
     with pytest.raises(ValueError, match="terminator"):
-        _JAZZY.decode(_without_nul(cdr, text), ros.IMAGE)
+        _JAZZY.decode(_without_nul(cdr, text), IMAGE)
 
 
 @FUZZ
 @given(cdr=st.one_of(images(), _image_payloads), data=st.data())
 def test_a_crop_is_the_region_of_the_image_rosbags_reads(cdr: bytes, data: st.DataObject) -> None:
     # Regions mostly inside the size the image claims, so that most crops could succeed.
-    read, claimed = outcome(lambda: CODECS[RosDistro.JAZZY].decode(cdr, ros.IMAGE))
+    read, claimed = outcome(lambda: CODECS[RosDistro.JAZZY].decode(cdr, IMAGE))
     width, height = (claimed.width, claimed.height) if read else (4, 4)
     col0, row0 = data.draw(st.integers(-1, width)), data.draw(st.integers(-1, height))
     col1 = data.draw(st.integers(col0 + 1, width + 1) | st.integers(-1, width + 1))
     row1 = data.draw(st.integers(row0 + 1, height + 1) | st.integers(-1, height + 1))
     region = (col0, row0, col1, row1)
-    ok, crop = outcome(lambda: within_memory(lambda: ros.crop_image(cdr, region), cdr))
+    ok, crop = outcome(lambda: within_memory(lambda: crop_image(cdr, region), cdr))
     if not ok:
         return
     codec = CODECS[RosDistro.JAZZY]
-    original = codec.decode(cdr, ros.IMAGE)
-    cropped = codec.decode(crop, ros.IMAGE)
+    original = codec.decode(cdr, IMAGE)
+    cropped = codec.decode(crop, IMAGE)
     col0, row0, col1, row1 = region
     assert (cropped.width, cropped.height) == (col1 - col0, row1 - row0)
     assert (cropped.encoding, cropped.is_bigendian) == (original.encoding, original.is_bigendian)
@@ -481,10 +515,10 @@ def test_a_crop_is_the_region_of_the_image_rosbags_reads(cdr: bytes, data: st.Da
 @FUZZ
 @given(cdr=_image_payloads)
 def test_image_pixels_are_an_array_of_the_declared_size_or_a_value_error(cdr: bytes) -> None:
-    ok, message = outcome(lambda: CODECS[RosDistro.JAZZY].decode(cdr, ros.IMAGE))
+    ok, message = outcome(lambda: CODECS[RosDistro.JAZZY].decode(cdr, IMAGE))
     if not ok:
         return
-    ok, pixels = outcome(lambda: within_memory(lambda: ros.image_to_array(message), cdr))
+    ok, pixels = outcome(lambda: within_memory(lambda: image_to_array(message), cdr))
     if not ok:
         return
     if message.encoding in DEPTH_ENCODINGS:
@@ -531,7 +565,7 @@ def test_the_depth_sent_for_a_box_is_its_region_or_a_value_error(
     if not ok:
         return
     payload, offset = sent
-    image = CODECS[RosDistro.JAZZY].decode(payload, ros.IMAGE)
+    image = CODECS[RosDistro.JAZZY].decode(payload, IMAGE)
     if offset is None:
         assert payload == cdr
     else:
@@ -567,7 +601,7 @@ def encoded_images(draw: st.DrawFn) -> tuple[bytes, tuple[str, int, int]]:
 @given(image=encoded_images())
 def test_an_encoded_image_tells_its_size(image: tuple[bytes, tuple[str, int, int]]) -> None:
     data, expected = image
-    assert ros.encoded_size(data) == expected
+    assert encoded_size(data) == expected
 
 
 @FUZZ
@@ -581,7 +615,7 @@ def test_an_encoded_image_tells_its_size(image: tuple[bytes, tuple[str, int, int
 )
 @example(data=b"\xff\xd8" + b"\xff\x01" * 3 + b"\xff\xc0\x00\x11\x08\x00\x07\x00\x05")
 def test_any_bytes_have_an_encoded_size_or_a_value_error(data: bytes) -> None:
-    ok, value = outcome(lambda: within_memory(lambda: ros.encoded_size(data), data))
+    ok, value = outcome(lambda: within_memory(lambda: encoded_size(data), data))
     if ok:
         kind, width, height = value
         assert kind in ("jpeg", "png") and width > 0 and height > 0
@@ -593,9 +627,9 @@ def compressed_payloads(draw: st.DrawFn) -> bytes:
     codec = CODECS[RosDistro.JAZZY]
     image = draw(st.one_of(encoded_images().map(lambda i: i[0]), st.binary(max_size=30)))
     fmt = draw(st.sampled_from(["rgb8; jpeg compressed bgr8", "png", "16UC1; compressedDepth"]))
-    message = ros.compressed_image(codec, image, fmt, {"sec": 1, "nanosec": 2}, draw(_strings))
+    message = compressed_image(codec, image, fmt, {"sec": 1, "nanosec": 2}, draw(_strings))
     return bytes(
-        codec.store.serialize_cdr(message, ros.COMPRESSED_IMAGE, little_endian=draw(st.booleans()))
+        codec.store.serialize_cdr(message, COMPRESSED_IMAGE, little_endian=draw(st.booleans()))
     )
 
 
@@ -606,11 +640,11 @@ def test_the_coordinator_reads_a_compressed_header_or_refuses_it(cdr: bytes) -> 
     ok, image = outcome(lambda: within_memory(lambda: read_compressed(codec, cdr, 1.0), cdr))
     if not ok:
         return
-    message = codec.decode(cdr, ros.COMPRESSED_IMAGE)
-    assert (image.header.encoding, image.header.width, image.header.height) == ros.encoded_size(
+    message = codec.decode(cdr, COMPRESSED_IMAGE)
+    assert (image.header.encoding, image.header.width, image.header.height) == encoded_size(
         message.data
     )
-    back = codec.decode(codec.encode(message), ros.COMPRESSED_IMAGE)
+    back = codec.decode(codec.encode(message), COMPRESSED_IMAGE)
     assert bytes(back.data) == bytes(message.data) and back.format == message.format
 
 
@@ -641,9 +675,9 @@ def tf_trees(draw: st.DrawFn) -> bytes:
             }
         )
     codec = CODECS[RosDistro.JAZZY]
-    message = codec.build(ros.TF_MESSAGE, {"transforms": transforms})
+    message = codec.build(TF_MESSAGE, {"transforms": transforms})
     little = draw(st.booleans())
-    return bytes(codec.store.serialize_cdr(message, ros.TF_MESSAGE, little_endian=little))
+    return bytes(codec.store.serialize_cdr(message, TF_MESSAGE, little_endian=little))
 
 
 def _tf_cdr(*edges: tuple[str, str, float]) -> bytes:
@@ -656,12 +690,12 @@ def _tf_cdr(*edges: tuple[str, str, float]) -> bytes:
         }
         for parent, child, x in edges
     ]
-    return codec.encode(codec.build(ros.TF_MESSAGE, {"transforms": transforms}))
+    return codec.encode(codec.build(TF_MESSAGE, {"transforms": transforms}))
 
 
 @FUZZ
 @given(
-    samples=st.lists(st.one_of(tf_trees(), payloads(ros.TF_MESSAGE)), min_size=1, max_size=3),
+    samples=st.lists(st.one_of(tf_trees(), payloads(TF_MESSAGE)), min_size=1, max_size=3),
     static=st.booleans(),
     at=st.none() | st.floats(-1, 5) | st.floats(),
 )
@@ -675,7 +709,7 @@ def test_the_coordinators_tf_intake_gives_a_finite_transform_or_a_tf_error(
     buffer = TfBuffer()
     frames = set()
     for cdr in samples:
-        ok, items = outcome(partial(ros.read_tf, cdr))
+        ok, items = outcome(partial(read_tf, cdr))
         for stamp, parent, child, translation, rotation in items if ok else []:
             try:
                 buffer.add_parts(stamp, parent, child, translation, rotation, static=static)
@@ -700,18 +734,16 @@ def test_the_coordinators_tf_intake_gives_a_finite_transform_or_a_tf_error(
 
 def _camera_info(k: list[float]) -> bytes:
     codec = CODECS[RosDistro.JAZZY]
-    return codec.encode(codec.build(ros.CAMERA_INFO, {"width": 640, "height": 480, "k": k}))
+    return codec.encode(codec.build(CAMERA_INFO, {"width": 640, "height": 480, "k": k}))
 
 
 @FUZZ
-@given(cdr=payloads(ros.CAMERA_INFO))
+@given(cdr=payloads(CAMERA_INFO))
 @example(cdr=_camera_info([500.0, 0, math.nan, 0, 500.0, 240.0, 0, 0, 1])).via("cx of NaN")
 @example(cdr=_camera_info([math.inf, 0, 320.0, 0, 500.0, 240.0, 0, 0, 1])).via("fx of inf")
 def test_camera_info_gives_intrinsics_or_a_value_error(cdr: bytes) -> None:
     codec = CODECS[RosDistro.JAZZY]
-    ok, intrinsics = outcome(
-        lambda: ros.intrinsics_from_camera_info(codec.decode(cdr, ros.CAMERA_INFO))
-    )
+    ok, intrinsics = outcome(lambda: intrinsics_from_camera_info(codec.decode(cdr, CAMERA_INFO)))
     if ok:
         assert intrinsics.width > 0 and intrinsics.height > 0 and intrinsics.fx > 0
         # The intrinsics travel on in every GoalQuery: JSON must carry them.
@@ -722,21 +754,21 @@ def test_camera_info_gives_intrinsics_or_a_value_error(cdr: bytes) -> None:
 def grids(draw: st.DrawFn) -> bytes:
     """An OccupancyGrid whose cell count may or may not match its size."""
     codec = CODECS[RosDistro.JAZZY]
-    values = draw(plain_values(codec.store, ros.OCCUPANCY_GRID))
+    values = draw(plain_values(codec.store, OCCUPANCY_GRID))
     width, height = draw(st.integers(0, 5)), draw(st.integers(0, 5))
     cells = width * height + draw(st.sampled_from([0, 0, 0, 1, -1]))
     values["info"] = {**values["info"], "width": width, "height": height}
     values["data"] = np.zeros(max(cells, 0), np.int8)
-    message = codec.build(ros.OCCUPANCY_GRID, values)
+    message = codec.build(OCCUPANCY_GRID, values)
     little = draw(st.booleans())
-    return bytes(codec.store.serialize_cdr(message, ros.OCCUPANCY_GRID, little_endian=little))
+    return bytes(codec.store.serialize_cdr(message, OCCUPANCY_GRID, little_endian=little))
 
 
 @FUZZ
-@given(cdr=st.one_of(grids(), grids().flatmap(mangled), payloads(ros.OCCUPANCY_GRID)))
+@given(cdr=st.one_of(grids(), grids().flatmap(mangled), payloads(OCCUPANCY_GRID)))
 def test_a_map_is_a_grid_or_a_value_error(cdr: bytes) -> None:
     codec = CODECS[RosDistro.JAZZY]
-    ok, grid = outcome(lambda: read_grid(codec.decode(cdr, ros.OCCUPANCY_GRID)))
+    ok, grid = outcome(lambda: read_grid(codec.decode(cdr, OCCUPANCY_GRID)))
     if ok:
         assert grid.cells.shape == (grid.cells.shape[0], grid.cells.shape[1])
         assert grid.cells.size > 0
@@ -761,19 +793,17 @@ def test_nav2_answers_become_messages_that_survive_the_wire(
 ) -> None:
     codec = CODECS[distro]
     kind = data.draw(
-        st.sampled_from(
-            [ros.NTP_FEEDBACK_MESSAGE, ros.NTP_GET_RESULT_RESPONSE, ros.CANCEL_GOAL_RESPONSE]
-        )
+        st.sampled_from([NTP_FEEDBACK_MESSAGE, NTP_GET_RESULT_RESPONSE, CANCEL_GOAL_RESPONSE])
     )
     ok, response = outcome(lambda: codec.decode(data.draw(payloads(kind)), kind))
     if not ok:
         return
-    if kind == ros.NTP_FEEDBACK_MESSAGE:
+    if kind == NTP_FEEDBACK_MESSAGE:
         message: BaseModel = progress_from_feedback("r1", response)
-    elif kind == ros.NTP_GET_RESULT_RESPONSE:
+    elif kind == NTP_GET_RESULT_RESPONSE:
         message = result_from_response("r1", response)
     else:
-        known = data.draw(st.none() | st.sampled_from(list(ros.GoalStatus)))
+        known = data.draw(st.none() | st.sampled_from(list(GoalStatus)))
         message = cancel_reply_from_response("r1", bytes(16), response, known=known)
     # Nav2's floats may be NaN (a float32 on the wire): shared.messages writes those as null,
     # which no reader takes back -- reported, not this reader's to decide.

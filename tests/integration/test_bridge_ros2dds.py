@@ -38,7 +38,7 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.ros import TF_MESSAGE, RosCodec
+from shared.ros.codec import TF_MESSAGE, RosCodec
 from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.dds import LOOPBACK_CONFIG, RosNode

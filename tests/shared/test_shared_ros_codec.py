@@ -26,7 +26,42 @@ from pycdr2.types import (
     uint32,
 )
 
-from shared import ros
+from shared.ros.cdr import crop_image, goal_status_array, read_goal_statuses, read_tf
+from shared.ros.codec import (
+    CAMERA_INFO,
+    COMPRESSED_IMAGE,
+    GOAL_STATUS_ARRAY,
+    IMAGE,
+    NTP_FEEDBACK_MESSAGE,
+    NTP_GET_RESULT_REQUEST,
+    NTP_GET_RESULT_RESPONSE,
+    NTP_SEND_GOAL_REQUEST,
+    NTP_SEND_GOAL_RESPONSE,
+    SPIN,
+    SPIN_FEEDBACK_MESSAGE,
+    SPIN_GET_RESULT_RESPONSE,
+    SPIN_SEND_GOAL_REQUEST,
+    TF_MESSAGE,
+    RosCodec,
+)
+from shared.ros.codes import SpinError, spin_error_text
+from shared.ros.convert import (
+    pose2d_from_pose_stamped,
+    quaternion_to_yaw,
+    seconds_to_stamp,
+    stamp_to_seconds,
+    tf_message,
+    transforms_from_tf,
+    yaw_to_quaternion,
+)
+from shared.ros.images import (
+    check_colour_format,
+    compressed_image,
+    depth_image,
+    encoded_size,
+    image_to_array,
+    rgb_image,
+)
 from shared.settings import RobotConfig, RosDistro
 
 VECTORS = Path(__file__).resolve().parent / "data" / "ros2-cdr-vectors.json"
@@ -42,12 +77,12 @@ def _vector_ids() -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def codec() -> ros.RosCodec:
-    return ros.RosCodec(RosDistro.JAZZY)
+def codec() -> RosCodec:
+    return RosCodec(RosDistro.JAZZY)
 
 
 @pytest.mark.parametrize("name", _vector_ids())
-def test_golden_vector_decodes_to_listed_values(codec: ros.RosCodec, name: str) -> None:
+def test_golden_vector_decodes_to_listed_values(codec: RosCodec, name: str) -> None:
     vector = _vectors()[name]
     typename = vector["type"].replace("action_msgs/srv/", "action_msgs/msg/")
     message = codec.decode(bytes.fromhex(vector["cdr_hex"]), typename)
@@ -55,7 +90,7 @@ def test_golden_vector_decodes_to_listed_values(codec: ros.RosCodec, name: str) 
 
 
 @pytest.mark.parametrize("name", _vector_ids())
-def test_golden_vector_encodes_byte_identically(codec: ros.RosCodec, name: str) -> None:
+def test_golden_vector_encodes_byte_identically(codec: RosCodec, name: str) -> None:
     vector = _vectors()[name]
     typename = vector["type"].replace("action_msgs/srv/", "action_msgs/msg/")
     assert codec.encode(codec.build(typename, vector["values"])).hex() == vector["cdr_hex"]
@@ -64,15 +99,15 @@ def test_golden_vector_encodes_byte_identically(codec: ros.RosCodec, name: str) 
 def test_vectors_cover_every_message_we_speak() -> None:
     types = {v["type"] for v in _vectors().values()}
     wanted = {
-        ros.IMAGE,
-        ros.CAMERA_INFO,
-        ros.TF_MESSAGE,
-        ros.GOAL_STATUS_ARRAY,
-        ros.NTP_SEND_GOAL_REQUEST,
-        ros.NTP_SEND_GOAL_RESPONSE,
-        ros.NTP_GET_RESULT_REQUEST,
-        ros.NTP_GET_RESULT_RESPONSE,
-        ros.NTP_FEEDBACK_MESSAGE,
+        IMAGE,
+        CAMERA_INFO,
+        TF_MESSAGE,
+        GOAL_STATUS_ARRAY,
+        NTP_SEND_GOAL_REQUEST,
+        NTP_SEND_GOAL_RESPONSE,
+        NTP_GET_RESULT_REQUEST,
+        NTP_GET_RESULT_RESPONSE,
+        NTP_FEEDBACK_MESSAGE,
     }
     assert wanted <= types
 
@@ -190,21 +225,21 @@ def _pose(x: float, y: float, yaw: float) -> PoseStamped:
     )
 
 
-def test_decodes_send_goal_serialized_by_pycdr2(codec: ros.RosCodec) -> None:
+def test_decodes_send_goal_serialized_by_pycdr2(codec: RosCodec) -> None:
     raw = SendGoalRequest(
         goal_id=UUID(uuid=list(range(100, 116))),
         goal=Goal(pose=_pose(4.7, -1.25, 0.5), behavior_tree="bt.xml"),
     ).serialize()
-    msg = codec.decode(raw, ros.NTP_SEND_GOAL_REQUEST)
+    msg = codec.decode(raw, NTP_SEND_GOAL_REQUEST)
     assert bytes(msg.goal_id.uuid) == bytes(range(100, 116))
-    pose = ros.pose2d_from_pose_stamped(msg.goal.pose)
+    pose = pose2d_from_pose_stamped(msg.goal.pose)
     assert (pose.x, pose.y, pose.frame_id) == (4.7, -1.25, "map")
     assert pose.yaw == pytest.approx(0.5)
     assert msg.goal.behavior_tree == "bt.xml"
     assert codec.encode(msg) == raw
 
 
-def test_decodes_feedback_serialized_by_pycdr2(codec: ros.RosCodec) -> None:
+def test_decodes_feedback_serialized_by_pycdr2(codec: RosCodec) -> None:
     raw = FeedbackMessage(
         goal_id=UUID(uuid=[7] * 16),
         feedback=Feedback(
@@ -215,14 +250,14 @@ def test_decodes_feedback_serialized_by_pycdr2(codec: ros.RosCodec) -> None:
             distance_remaining=2.5,
         ),
     ).serialize()
-    msg = codec.decode(raw, ros.NTP_FEEDBACK_MESSAGE)
-    assert ros.stamp_to_seconds(msg.feedback.navigation_time) == pytest.approx(3.25)
+    msg = codec.decode(raw, NTP_FEEDBACK_MESSAGE)
+    assert stamp_to_seconds(msg.feedback.navigation_time) == pytest.approx(3.25)
     assert msg.feedback.number_of_recoveries == 2
     assert msg.feedback.distance_remaining == pytest.approx(2.5)
     assert codec.encode(msg) == raw
 
 
-def test_decodes_depth_image_serialized_by_pycdr2(codec: ros.RosCodec) -> None:
+def test_decodes_depth_image_serialized_by_pycdr2(codec: RosCodec) -> None:
     depth_mm = np.array([[1000, 0, 2500], [65535, 1, 300]], dtype="<u2")
     raw = Image(
         header=Header(stamp=Time(sec=10, nanosec=20), frame_id="camera_color_optical_frame"),
@@ -233,25 +268,25 @@ def test_decodes_depth_image_serialized_by_pycdr2(codec: ros.RosCodec) -> None:
         step=6,
         data=list(depth_mm.reshape(-1).view(np.uint8)),
     ).serialize()
-    depth = ros.image_to_array(codec.decode(raw, ros.IMAGE))
+    depth = image_to_array(codec.decode(raw, IMAGE))
     assert depth.shape == (2, 3)
     assert depth.reshape(-1).tolist() == pytest.approx([1.0, 0.0, 2.5, 65.535, 0.001, 0.3])
 
 
-def test_decodes_jazzy_result_serialized_by_pycdr2(codec: ros.RosCodec) -> None:
+def test_decodes_jazzy_result_serialized_by_pycdr2(codec: RosCodec) -> None:
     raw = GetResultResponse(
         status=6, result=Result(error_code=9003, error_msg="timed out")
     ).serialize()
-    msg = codec.decode(raw, ros.NTP_GET_RESULT_RESPONSE)
+    msg = codec.decode(raw, NTP_GET_RESULT_RESPONSE)
     assert (msg.status, msg.result.error_code, msg.result.error_msg) == (6, 9003, "timed out")
 
 
 def test_humble_result_is_empty() -> None:
-    humble = ros.RosCodec(RosDistro.HUMBLE)
-    raw = humble.encode(humble.build(ros.NTP_GET_RESULT_RESPONSE, {"status": 4}))
-    assert humble.decode(raw, ros.NTP_GET_RESULT_RESPONSE).status == 4
+    humble = RosCodec(RosDistro.HUMBLE)
+    raw = humble.encode(humble.build(NTP_GET_RESULT_RESPONSE, {"status": 4}))
+    assert humble.decode(raw, NTP_GET_RESULT_RESPONSE).status == 4
     with pytest.raises(ValueError):
-        ros.RosCodec(RosDistro.JAZZY).decode(raw, ros.NTP_GET_RESULT_RESPONSE)
+        RosCodec(RosDistro.JAZZY).decode(raw, NTP_GET_RESULT_RESPONSE)
 
 
 @dataclass
@@ -290,13 +325,13 @@ class SpinFeedbackMessage(IdlStruct, typename="nav2_msgs/action/Spin_FeedbackMes
     feedback: SpinFeedback
 
 
-def test_spin_messages_serialized_by_pycdr2(codec: ros.RosCodec) -> None:
+def test_spin_messages_serialized_by_pycdr2(codec: RosCodec) -> None:
     goal = SpinSendGoalRequest(
         goal_id=UUID(uuid=list(range(16))),
         goal=SpinGoal(target_yaw=-1.5, time_allowance=Duration(sec=10, nanosec=5)),
     ).serialize()
-    msg = codec.decode(goal, ros.SPIN_SEND_GOAL_REQUEST)
-    assert (msg.goal.target_yaw, ros.stamp_to_seconds(msg.goal.time_allowance)) == (
+    msg = codec.decode(goal, SPIN_SEND_GOAL_REQUEST)
+    assert (msg.goal.target_yaw, stamp_to_seconds(msg.goal.time_allowance)) == (
         -1.5,
         pytest.approx(10.0, abs=1e-8),
     )
@@ -307,36 +342,36 @@ def test_spin_messages_serialized_by_pycdr2(codec: ros.RosCodec) -> None:
             total_elapsed_time=Duration(sec=3, nanosec=0), error_code=701, error_msg="late"
         ),
     ).serialize()
-    msg = codec.decode(result, ros.SPIN_GET_RESULT_RESPONSE)
+    msg = codec.decode(result, SPIN_GET_RESULT_RESPONSE)
     assert (msg.status, msg.result.error_code, msg.result.error_msg) == (6, 701, "late")
     assert codec.encode(msg) == result
     feedback = SpinFeedbackMessage(
         goal_id=UUID(uuid=[9] * 16), feedback=SpinFeedback(angular_distance_traveled=0.75)
     ).serialize()
-    msg = codec.decode(feedback, ros.SPIN_FEEDBACK_MESSAGE)
+    msg = codec.decode(feedback, SPIN_FEEDBACK_MESSAGE)
     assert msg.feedback.angular_distance_traveled == 0.75
     assert codec.encode(msg) == feedback
 
 
 def test_humble_spin_result_has_no_error_code() -> None:
-    humble = ros.RosCodec(RosDistro.HUMBLE)
-    fields = [name for name, _ in humble.store.fielddefs[f"{ros.SPIN}_Result"][1]]
+    humble = RosCodec(RosDistro.HUMBLE)
+    fields = [name for name, _ in humble.store.fielddefs[f"{SPIN}_Result"][1]]
     assert fields == ["total_elapsed_time"]
-    assert ros.spin_error_text(int(ros.SpinError.TIMEOUT)) == (
+    assert spin_error_text(int(SpinError.TIMEOUT)) == (
         "the spin ran out of its time allowance (Nav2 Spin error 701 TIMEOUT)"
     )
-    assert ros.spin_error_text(0) is None
+    assert spin_error_text(0) is None
 
 
 # ---- images, conversions, errors
 
 
-def test_rgb_and_bgr_images_round_trip(codec: ros.RosCodec) -> None:
+def test_rgb_and_bgr_images_round_trip(codec: RosCodec) -> None:
     pixels = np.random.default_rng(1).integers(0, 255, (4, 5, 3), dtype=np.uint8)
-    raw = codec.encode(ros.rgb_image(codec, pixels, ros.seconds_to_stamp(1.5), "cam"))
-    assert np.array_equal(ros.image_to_array(codec.decode(raw, ros.IMAGE)), pixels)
+    raw = codec.encode(rgb_image(codec, pixels, seconds_to_stamp(1.5), "cam"))
+    assert np.array_equal(image_to_array(codec.decode(raw, IMAGE)), pixels)
     bgr = codec.build(
-        ros.IMAGE,
+        IMAGE,
         {
             "height": 4,
             "width": 5,
@@ -345,21 +380,21 @@ def test_rgb_and_bgr_images_round_trip(codec: ros.RosCodec) -> None:
             "data": np.pad(pixels[:, :, ::-1].reshape(4, 15), ((0, 0), (0, 1))).reshape(-1),
         },
     )
-    assert np.array_equal(ros.image_to_array(bgr), pixels)
+    assert np.array_equal(image_to_array(bgr), pixels)
 
 
 @pytest.mark.parametrize("encoding", ["16UC1", "32FC1"])
-def test_depth_images_round_trip(codec: ros.RosCodec, encoding: str) -> None:
+def test_depth_images_round_trip(codec: RosCodec, encoding: str) -> None:
     depth = np.array([[0.0, 1.234], [5.5, 0.0]], dtype=np.float32)
-    msg = ros.depth_image(codec, depth, ros.seconds_to_stamp(2.0), "cam", encoding)
-    out = ros.image_to_array(codec.decode(codec.encode(msg), ros.IMAGE))
+    msg = depth_image(codec, depth, seconds_to_stamp(2.0), "cam", encoding)
+    out = image_to_array(codec.decode(codec.encode(msg), IMAGE))
     assert out == pytest.approx(depth, abs=1e-3)
 
 
-def test_crops_keep_the_bytes_header_and_encoding(codec: ros.RosCodec) -> None:
+def test_crops_keep_the_bytes_header_and_encoding(codec: RosCodec) -> None:
     pixels = np.random.default_rng(2).integers(0, 255, (4, 5, 3), dtype=np.uint8)
     padded = codec.build(
-        ros.IMAGE,
+        IMAGE,
         {
             "header": {"stamp": {"sec": 3, "nanosec": 4}, "frame_id": "cam"},
             "height": 4,
@@ -369,21 +404,21 @@ def test_crops_keep_the_bytes_header_and_encoding(codec: ros.RosCodec) -> None:
             "data": np.pad(pixels[:, :, ::-1].reshape(4, 15), ((0, 0), (0, 1))).reshape(-1),
         },
     )
-    crop = codec.decode(ros.crop_image(codec.encode(padded), (1, 2, 4, 4)), ros.IMAGE)
+    crop = codec.decode(crop_image(codec.encode(padded), (1, 2, 4, 4)), IMAGE)
     assert (crop.width, crop.height, crop.step, crop.encoding) == (3, 2, 9, "bgr8")
     assert (crop.header.stamp.sec, crop.header.stamp.nanosec, crop.header.frame_id) == (3, 4, "cam")
-    assert np.array_equal(ros.image_to_array(crop), pixels[2:4, 1:4])
+    assert np.array_equal(image_to_array(crop), pixels[2:4, 1:4])
     depth = np.array([[0.0, 1.234, 2.0], [5.5, 0.0, 7.0]], dtype=np.float32)
-    cdr = codec.encode(ros.depth_image(codec, depth, ros.seconds_to_stamp(2.0), "cam", "16UC1"))
-    crop = codec.decode(ros.crop_image(cdr, (1, 0, 3, 2)), ros.IMAGE)
-    assert ros.image_to_array(crop) == pytest.approx(depth[:, 1:], abs=1e-3)
+    cdr = codec.encode(depth_image(codec, depth, seconds_to_stamp(2.0), "cam", "16UC1"))
+    crop = codec.decode(crop_image(cdr, (1, 0, 3, 2)), IMAGE)
+    assert image_to_array(crop) == pytest.approx(depth[:, 1:], abs=1e-3)
     for region in ((0, 0, 0, 1), (2, 0, 1, 2), (0, 0, 4, 2), (-1, 0, 2, 2)):
         with pytest.raises(ValueError, match="not inside the 3x2 image"):
-            ros.crop_image(cdr, region)
+            crop_image(cdr, region)
     # CycloneDDS's padding count in the encapsulation options does not carry over to a crop.
     padded_cdr = cdr[:2] + b"\x00\x02" + cdr[4:]
-    assert ros.crop_image(padded_cdr, (1, 0, 3, 2)) == ros.crop_image(cdr, (1, 0, 3, 2))
-    assert ros.crop_image(padded_cdr, (1, 0, 3, 2))[:4] == b"\x00\x01\x00\x00"
+    assert crop_image(padded_cdr, (1, 0, 3, 2)) == crop_image(cdr, (1, 0, 3, 2))
+    assert crop_image(padded_cdr, (1, 0, 3, 2))[:4] == b"\x00\x01\x00\x00"
 
 
 @settings(max_examples=150, deadline=None)
@@ -405,13 +440,13 @@ def test_a_crop_is_the_message_rosbags_would_build(
     little_endian: bool,
     seed: int,
 ) -> None:
-    codec = ros.RosCodec()
+    codec = RosCodec()
     width, height = size
     pixel = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "mono8": 1, "16UC1": 2, "32FC1": 4}[encoding]
     step = width * pixel + padding
     data = np.random.default_rng(seed).integers(0, 255, step * height, dtype=np.uint8)
     image = codec.build(
-        ros.IMAGE,
+        IMAGE,
         {
             "header": {"stamp": {"sec": 7, "nanosec": 9}, "frame_id": frame_id},
             "height": height,
@@ -422,18 +457,18 @@ def test_a_crop_is_the_message_rosbags_would_build(
             "data": data,
         },
     )
-    cdr = bytes(codec.store.serialize_cdr(image, ros.IMAGE, little_endian=little_endian))
+    cdr = bytes(codec.store.serialize_cdr(image, IMAGE, little_endian=little_endian))
     a, b, c, d = corners
     col0, col1 = sorted((int(a * width), int(b * width)))
     row0, row1 = sorted((int(c * height), int(d * height)))
     col1, row1 = max(col1, col0 + 1), max(row1, row0 + 1)
     if col1 > width or row1 > height:
         with pytest.raises(ValueError, match="not inside"):
-            ros.crop_image(cdr, (col0, row0, col1, row1))
+            crop_image(cdr, (col0, row0, col1, row1))
         return
     rows = data.reshape(height, step)[row0:row1, col0 * pixel : col1 * pixel]
     expected = codec.build(
-        ros.IMAGE,
+        IMAGE,
         {
             "header": {"stamp": {"sec": 7, "nanosec": 9}, "frame_id": frame_id},
             "height": row1 - row0,
@@ -444,8 +479,8 @@ def test_a_crop_is_the_message_rosbags_would_build(
             "data": np.ascontiguousarray(rows).reshape(-1),
         },
     )
-    wanted = bytes(codec.store.serialize_cdr(expected, ros.IMAGE, little_endian=little_endian))
-    assert ros.crop_image(cdr, (col0, row0, col1, row1)) == wanted
+    wanted = bytes(codec.store.serialize_cdr(expected, IMAGE, little_endian=little_endian))
+    assert crop_image(cdr, (col0, row0, col1, row1)) == wanted
 
 
 @pytest.mark.parametrize(
@@ -458,52 +493,52 @@ def test_a_crop_is_the_message_rosbags_would_build(
     ],
 )
 def test_crop_refuses_what_is_not_an_image(
-    codec: ros.RosCodec, mangle: Callable[[bytes], bytes], message: str
+    codec: RosCodec, mangle: Callable[[bytes], bytes], message: str
 ) -> None:
     depth = np.ones((2, 3), dtype=np.float32)
-    cdr = codec.encode(ros.depth_image(codec, depth, ros.seconds_to_stamp(2.0), "cam", "16UC1"))
+    cdr = codec.encode(depth_image(codec, depth, seconds_to_stamp(2.0), "cam", "16UC1"))
     with pytest.raises(ValueError, match=message):
-        ros.crop_image(mangle(cdr), (0, 0, 1, 1))
+        crop_image(mangle(cdr), (0, 0, 1, 1))
 
 
-def test_short_image_data_is_a_clear_error(codec: ros.RosCodec) -> None:
+def test_short_image_data_is_a_clear_error(codec: RosCodec) -> None:
     msg = codec.build(
-        ros.IMAGE, {"height": 4, "width": 4, "encoding": "rgb8", "step": 12, "data": [0] * 10}
+        IMAGE, {"height": 4, "width": 4, "encoding": "rgb8", "step": 12, "data": [0] * 10}
     )
     with pytest.raises(ValueError, match="does not fit"):
-        ros.image_to_array(msg)
-    msg = codec.build(ros.IMAGE, {"height": 1, "width": 1, "encoding": "yuv422", "step": 2})
+        image_to_array(msg)
+    msg = codec.build(IMAGE, {"height": 1, "width": 1, "encoding": "yuv422", "step": 2})
     with pytest.raises(ValueError, match="unsupported image encoding"):
-        ros.image_to_array(msg)
+        image_to_array(msg)
 
 
-def test_garbage_cdr_is_a_value_error(codec: ros.RosCodec) -> None:
+def test_garbage_cdr_is_a_value_error(codec: RosCodec) -> None:
     with pytest.raises(ValueError, match="cannot decode"):
-        codec.decode(b"\x00\x01\x00\x00\x05", ros.IMAGE)
+        codec.decode(b"\x00\x01\x00\x00\x05", IMAGE)
 
 
-def test_build_rejects_unknown_fields(codec: ros.RosCodec) -> None:
+def test_build_rejects_unknown_fields(codec: RosCodec) -> None:
     with pytest.raises(ValueError, match="no fields"):
-        codec.build(ros.IMAGE, {"widht": 3})
+        codec.build(IMAGE, {"widht": 3})
 
 
 def test_stamps_and_yaw() -> None:
-    assert ros.seconds_to_stamp(12.25) == {"sec": 12, "nanosec": 250_000_000}
-    q = ros.yaw_to_quaternion(2.0)
-    assert ros.quaternion_to_yaw(q) == pytest.approx(2.0)
+    assert seconds_to_stamp(12.25) == {"sec": 12, "nanosec": 250_000_000}
+    q = yaw_to_quaternion(2.0)
+    assert quaternion_to_yaw(q) == pytest.approx(2.0)
 
 
-def test_tf_message_round_trip(codec: ros.RosCodec) -> None:
+def test_tf_message_round_trip(codec: RosCodec) -> None:
     from shared.messages import Point3, Transform
 
     t = Transform(
         parent_frame="odom",
         child_frame="base_link",
         translation=Point3(x=1.0, y=2.0, z=0.0),
-        rotation=ros.yaw_to_quaternion(0.3),
+        rotation=yaw_to_quaternion(0.3),
     )
-    raw = codec.encode(ros.tf_message(codec, [(ros.seconds_to_stamp(5.5), t)]))
-    [(stamp, back)] = ros.transforms_from_tf(codec.decode(raw, ros.TF_MESSAGE))
+    raw = codec.encode(tf_message(codec, [(seconds_to_stamp(5.5), t)]))
+    [(stamp, back)] = transforms_from_tf(codec.decode(raw, TF_MESSAGE))
     assert stamp == 5.5
     assert back == t
 
@@ -527,8 +562,8 @@ def _encoded(fmt: str, width: int, height: int, **options: object) -> bytes:
 def test_encoded_images_tell_their_size_from_the_header(
     data: bytes, expected: tuple[str, int, int]
 ) -> None:
-    assert ros.encoded_size(data) == expected
-    assert ros.encoded_size(memoryview(data)) == expected
+    assert encoded_size(data) == expected
+    assert encoded_size(memoryview(data)) == expected
 
 
 @pytest.mark.parametrize(
@@ -545,14 +580,14 @@ def test_encoded_images_tell_their_size_from_the_header(
 )
 def test_what_is_not_an_encoded_image_is_refused(data: bytes, message: str) -> None:
     with pytest.raises(ValueError, match=message):
-        ros.encoded_size(data)
+        encoded_size(data)
 
 
 @pytest.mark.parametrize(
     "fmt", ["rgb8; jpeg compressed bgr8", "bgr8; png compressed bgr8", "jpeg", "png", ""]
 )
 def test_colour_formats_pass(fmt: str) -> None:
-    ros.check_colour_format(fmt)
+    check_colour_format(fmt)
 
 
 @pytest.mark.parametrize(
@@ -561,15 +596,15 @@ def test_colour_formats_pass(fmt: str) -> None:
 )
 def test_depth_formats_are_refused(fmt: str) -> None:
     with pytest.raises(ValueError, match="is a depth image"):
-        ros.check_colour_format(fmt)
+        check_colour_format(fmt)
 
 
-def test_compressed_images_round_trip(codec: ros.RosCodec) -> None:
+def test_compressed_images_round_trip(codec: RosCodec) -> None:
     jpeg = _encoded("JPEG", 16, 8)
-    msg = ros.compressed_image(
+    msg = compressed_image(
         codec, jpeg, "rgb8; jpeg compressed bgr8", {"sec": 1, "nanosec": 2}, "cam"
     )
-    back = codec.decode(codec.encode(msg), ros.COMPRESSED_IMAGE)
+    back = codec.decode(codec.encode(msg), COMPRESSED_IMAGE)
     assert back.format == "rgb8; jpeg compressed bgr8" and back.header.frame_id == "cam"
     assert bytes(back.data) == jpeg
 
@@ -605,9 +640,9 @@ def test_read_tf_agrees_with_rosbags(
     ],
     little_endian: bool,
 ) -> None:
-    codec = ros.RosCodec()
+    codec = RosCodec()
     message = codec.build(
-        ros.TF_MESSAGE,
+        TF_MESSAGE,
         {
             "transforms": [
                 {
@@ -622,7 +657,7 @@ def test_read_tf_agrees_with_rosbags(
             ]
         },
     )
-    cdr = bytes(codec.store.serialize_cdr(message, ros.TF_MESSAGE, little_endian=little_endian))
+    cdr = bytes(codec.store.serialize_cdr(message, TF_MESSAGE, little_endian=little_endian))
     expected = [
         (
             stamp,
@@ -631,19 +666,19 @@ def test_read_tf_agrees_with_rosbags(
             (t.translation.x, t.translation.y, t.translation.z),
             (t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w),
         )
-        for stamp, t in ros.transforms_from_tf(codec.decode(cdr, ros.TF_MESSAGE))
+        for stamp, t in transforms_from_tf(codec.decode(cdr, TF_MESSAGE))
     ]
-    assert ros.read_tf(cdr) == expected
+    assert read_tf(cdr) == expected
     # Every truncation that drops more than the final alignment is refused.
     for cut in range(4, len(cdr) - 3, 7):
         with pytest.raises(ValueError, match="TFMessage"):
-            ros.read_tf(cdr[:cut])
+            read_tf(cdr[:cut])
 
 
 def test_read_tf_refuses_what_is_not_a_tf_message() -> None:
     for data in (b"", b"\x00\x07\x00\x00\x01\x00\x00\x00", b"\x00\x01\x00\x00\xff\xff\xff\x7f"):
         with pytest.raises(ValueError, match="TFMessage"):
-            ros.read_tf(data)
+            read_tf(data)
 
 
 _goal_statuses = st.lists(
@@ -657,9 +692,9 @@ _goal_statuses = st.lists(
 )
 
 
-def _status_message(codec: ros.RosCodec, statuses: list[tuple[bytes, int, int, int]]) -> object:
+def _status_message(codec: RosCodec, statuses: list[tuple[bytes, int, int, int]]) -> object:
     return codec.build(
-        ros.GOAL_STATUS_ARRAY,
+        GOAL_STATUS_ARRAY,
         {
             "status_list": [
                 {
@@ -680,22 +715,20 @@ def _status_message(codec: ros.RosCodec, statuses: list[tuple[bytes, int, int, i
 def test_goal_status_array_cdr_agrees_with_rosbags(
     statuses: list[tuple[bytes, int, int, int]], little_endian: bool
 ) -> None:
-    codec = ros.RosCodec()
+    codec = RosCodec()
     message = _status_message(codec, statuses)
     # Written byte for byte as rosbags writes it (little-endian, as every ROS 2 host here).
-    assert ros.goal_status_array(statuses) == codec.encode(message)
-    cdr = bytes(
-        codec.store.serialize_cdr(message, ros.GOAL_STATUS_ARRAY, little_endian=little_endian)
-    )
-    assert ros.read_goal_statuses(cdr) == statuses
+    assert goal_status_array(statuses) == codec.encode(message)
+    cdr = bytes(codec.store.serialize_cdr(message, GOAL_STATUS_ARRAY, little_endian=little_endian))
+    assert read_goal_statuses(cdr) == statuses
     for cut in range(4, len(cdr) - 3, 5):
         with pytest.raises(ValueError, match="GoalStatusArray"):
-            ros.read_goal_statuses(cdr[:cut])
+            read_goal_statuses(cdr[:cut])
 
 
 def test_goal_status_cdr_refuses_what_is_not_a_status_array() -> None:
     for data in (b"", b"\x00\x07\x00\x00\x01\x00\x00\x00", b"\x00\x01\x00\x00\xff\xff\xff\x7f"):
         with pytest.raises(ValueError, match="GoalStatusArray"):
-            ros.read_goal_statuses(data)
+            read_goal_statuses(data)
     with pytest.raises(ValueError, match="16 bytes"):
-        ros.goal_status_array([(b"short", 0, 0, 1)])
+        goal_status_array([(b"short", 0, 0, 1)])

@@ -61,16 +61,9 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.ros import (
-    CAMERA_INFO,
-    IMAGE,
-    RosCodec,
-    depth_image,
-    image_to_array,
-    rgb_image,
-    seconds_to_stamp,
-    tf_message,
-)
+from shared.ros.codec import CAMERA_INFO, IMAGE, RosCodec
+from shared.ros.convert import seconds_to_stamp, tf_message
+from shared.ros.images import depth_image, image_to_array, rgb_image
 from shared.settings import RobotConfig
 
 ROBOT = "bot1"

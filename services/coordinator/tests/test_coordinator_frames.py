@@ -22,7 +22,9 @@ from coordinator.core.frames import (
 )
 from coordinator.core.tf import TfBuffer
 from shared.messages import BBox, CameraIntrinsics, ErrorCode, Point3, Quaternion, Transform
-from shared.ros import IMAGE, RosCodec, compressed_image, depth_image, rgb_image, seconds_to_stamp
+from shared.ros.codec import IMAGE, RosCodec
+from shared.ros.convert import seconds_to_stamp
+from shared.ros.images import compressed_image, depth_image, rgb_image
 
 CODEC = RosCodec()
 OPTICAL = "camera_color_optical_frame"

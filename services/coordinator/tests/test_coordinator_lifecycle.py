@@ -21,7 +21,8 @@ from shared.messages import (
     RequestStage,
     SubmitReply,
 )
-from shared.ros import IMAGE, RosCodec, image_to_array
+from shared.ros.codec import IMAGE, RosCodec
+from shared.ros.images import image_to_array
 from tooling.procs import wait_until
 
 WAIT_S = 5.0

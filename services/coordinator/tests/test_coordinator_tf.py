@@ -27,7 +27,9 @@ from coordinator.core.tf import (
     slerp,
 )
 from shared.messages import CameraIntrinsics, ErrorCode, Point3, Quaternion, Transform
-from shared.ros import RosCodec, depth_image, rgb_image, seconds_to_stamp
+from shared.ros.codec import RosCodec
+from shared.ros.convert import seconds_to_stamp
+from shared.ros.images import depth_image, rgb_image
 
 S45 = math.sqrt(0.5)
 YAW90 = (0.0, 0.0, S45, S45)

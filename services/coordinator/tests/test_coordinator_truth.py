@@ -14,13 +14,9 @@ from shared import keys
 from shared.action import goal_id_bytes
 from shared.bus import Bus, Query
 from shared.messages import ErrorCode, NavOutcome, NavProgress, Pose2D, RequestStage
-from shared.ros import (
-    CANCEL_GOAL_REQUEST,
-    CANCEL_GOAL_RESPONSE,
-    GoalStatus,
-    RosCodec,
-    goal_status_array,
-)
+from shared.ros.cdr import goal_status_array
+from shared.ros.codec import CANCEL_GOAL_REQUEST, CANCEL_GOAL_RESPONSE, RosCodec
+from shared.ros.codes import GoalStatus
 from tooling.procs import wait_until
 
 TEXT = "I need to send a letter"

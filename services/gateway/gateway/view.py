@@ -20,7 +20,8 @@ import simplejpeg
 from pydantic import Field
 
 from shared.messages import Model, Pose2D
-from shared.ros import image_to_array, quaternion_to_yaw
+from shared.ros.convert import quaternion_to_yaw
+from shared.ros.images import image_to_array
 
 MAX_PATH_POINTS = 200
 """A path is thinned to at most this many points for the page (a cell-by-cell plan has

@@ -23,7 +23,9 @@ from shared import keys
 from shared.bus import Closeable, InMemoryBus, Query, Sample, reply_model
 from shared.keys import robot_keys
 from shared.messages import MemoryQuery, MemorySnapshot, Point3, Pose2D, RememberedObject, decode
-from shared.ros import OCCUPANCY_GRID, RosCodec, path_message, rgb_image, seconds_to_stamp
+from shared.ros.codec import OCCUPANCY_GRID, RosCodec
+from shared.ros.convert import path_message, seconds_to_stamp
+from shared.ros.images import rgb_image
 from shared.settings import RobotConfig
 
 from .conftest import CoordinatorDouble, assert_error

@@ -30,7 +30,8 @@ from shared.messages import (
     Transform,
     encode,
 )
-from shared.ros import OCCUPANCY_GRID, RosCodec, depth_image, rgb_image
+from shared.ros.codec import OCCUPANCY_GRID, RosCodec
+from shared.ros.images import depth_image, rgb_image
 from shared.settings import default_robots
 
 CODEC = RosCodec()

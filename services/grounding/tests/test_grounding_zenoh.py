@@ -29,7 +29,8 @@ from shared.messages import (
     Transform,
     encode,
 )
-from shared.ros import OCCUPANCY_GRID, RosCodec, depth_image
+from shared.ros.codec import OCCUPANCY_GRID, RosCodec
+from shared.ros.images import depth_image
 from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from tooling.procs import wait_until

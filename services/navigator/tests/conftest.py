@@ -18,7 +18,8 @@ import pytest
 from shared import keys
 from shared.bus import Bus, Query
 from shared.messages import Pose2D
-from shared.ros import (
+from shared.ros.cdr import goal_status_array
+from shared.ros.codec import (
     CANCEL_GOAL_REQUEST,
     CANCEL_GOAL_RESPONSE,
     NTP_FEEDBACK_MESSAGE,
@@ -26,14 +27,10 @@ from shared.ros import (
     NTP_GET_RESULT_RESPONSE,
     NTP_SEND_GOAL_REQUEST,
     NTP_SEND_GOAL_RESPONSE,
-    TERMINAL_STATUSES,
-    CancelReturn,
-    GoalStatus,
     RosCodec,
-    goal_status_array,
-    now_stamp,
-    pose_stamped,
 )
+from shared.ros.codes import TERMINAL_STATUSES, CancelReturn, GoalStatus
+from shared.ros.convert import now_stamp, pose_stamped
 from shared.settings import RobotConfig, RosDistro
 
 WAIT_S = 5.0

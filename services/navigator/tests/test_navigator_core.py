@@ -39,18 +39,17 @@ from shared.messages import (
     Point3,
     Pose2D,
 )
-from shared.ros import (
+from shared.ros.codec import (
     CANCEL_GOAL_REQUEST,
     CANCEL_GOAL_RESPONSE,
     NTP_FEEDBACK_MESSAGE,
     NTP_GET_RESULT_REQUEST,
     NTP_GET_RESULT_RESPONSE,
     NTP_SEND_GOAL_REQUEST,
-    CancelReturn,
-    GoalStatus,
     RosCodec,
-    pose_stamped,
 )
+from shared.ros.codes import CancelReturn, GoalStatus
+from shared.ros.convert import pose_stamped
 from shared.settings import RosDistro
 
 JAZZY = RosCodec(RosDistro.JAZZY)

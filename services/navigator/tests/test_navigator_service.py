@@ -32,12 +32,8 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.ros import (
-    NTP_SEND_GOAL_REQUEST,
-    NTP_SEND_GOAL_RESPONSE,
-    GoalStatus,
-    RosCodec,
-)
+from shared.ros.codec import NTP_SEND_GOAL_REQUEST, NTP_SEND_GOAL_RESPONSE, RosCodec
+from shared.ros.codes import GoalStatus
 from shared.settings import RobotConfig, RosDistro
 from tooling.procs import wait_until
 

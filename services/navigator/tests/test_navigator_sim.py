@@ -43,13 +43,9 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.ros import (
-    NTP_SEND_GOAL_REQUEST,
-    SPIN_SEND_GOAL_REQUEST,
-    GoalStatus,
-    RosCodec,
-    read_goal_statuses,
-)
+from shared.ros.cdr import read_goal_statuses
+from shared.ros.codec import NTP_SEND_GOAL_REQUEST, SPIN_SEND_GOAL_REQUEST, RosCodec
+from shared.ros.codes import GoalStatus
 from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.simulator import Simulator

@@ -27,7 +27,7 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.ros import SpinError
+from shared.ros.codes import SpinError
 from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.simulator import Simulator

@@ -23,7 +23,7 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.ros import GoalStatus
+from shared.ros.codes import GoalStatus
 from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from tooling.procs import wait_until

@@ -25,7 +25,7 @@ from PIL import Image
 from shared import keys
 from shared.bus import Sample
 from shared.messages import Pose2D, ServiceError, SimSetPose, decode, encode
-from shared.ros import (
+from shared.ros.codec import (
     CAMERA_INFO,
     CANCEL_GOAL_REQUEST,
     CANCEL_GOAL_RESPONSE,
@@ -40,10 +40,10 @@ from shared.ros import (
     OCCUPANCY_GRID,
     PATH,
     TF_MESSAGE,
-    GoalStatus,
     RosCodec,
-    encoded_size,
-    image_to_array,
+)
+from shared.ros.codes import GoalStatus
+from shared.ros.convert import (
     intrinsics_from_camera_info,
     now_stamp,
     pose_stamped,
@@ -51,6 +51,7 @@ from shared.ros import (
     stamp_to_seconds,
     transforms_from_tf,
 )
+from shared.ros.images import encoded_size, image_to_array
 from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.robot_node import RobotNode

@@ -22,7 +22,7 @@ from cyclonedds import pub, sub, topic
 
 from shared.bus import InMemoryBus, Sample
 from shared.messages import Pose2D
-from shared.ros import (
+from shared.ros.codec import (
     CAMERA_INFO,
     CANCEL_GOAL_REQUEST,
     GOAL_STATUS_ARRAY,
@@ -39,13 +39,10 @@ from shared.ros import (
     SPIN_SEND_GOAL_REQUEST,
     SPIN_SEND_GOAL_RESPONSE,
     TF_MESSAGE,
-    GoalStatus,
     RosCodec,
-    now_stamp,
-    pose_stamped,
-    stamp_to_seconds,
-    transforms_from_tf,
 )
+from shared.ros.codes import GoalStatus
+from shared.ros.convert import now_stamp, pose_stamped, stamp_to_seconds, transforms_from_tf
 from shared.settings import RobotConfig
 from sim_robot.adapters.dds import (
     LOOPBACK_CONFIG,

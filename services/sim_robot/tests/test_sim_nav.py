@@ -10,7 +10,7 @@ import uuid
 import pytest
 
 from shared.messages import Pose2D
-from shared.ros import CancelReturn, GoalStatus, Nav2Error, SpinError
+from shared.ros.codes import CancelReturn, GoalStatus, Nav2Error, SpinError
 from sim_robot.core.goals import (
     ZERO_UUID,
     Action,

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from shared.ros import OCCUPANCY_GRID, Nav2Error, RosCodec
+from shared.ros.codec import OCCUPANCY_GRID, RosCodec
+from shared.ros.codes import Nav2Error
 from sim_robot.core.mapping import MapParams, build_map, occupancy_grid_values
 from sim_robot.core.planner import (
     CANCEL_CHECK_EVERY,

@@ -17,7 +17,7 @@ import pytest
 
 from shared.bus import Bus, InMemoryBus, Sample
 from shared.messages import Pose2D, SimRobotState, decode
-from shared.ros import (
+from shared.ros.codec import (
     CANCEL_GOAL_REQUEST,
     CANCEL_GOAL_RESPONSE,
     GOAL_STATUS_ARRAY,
@@ -25,11 +25,10 @@ from shared.ros import (
     NTP_SEND_GOAL_REQUEST,
     NTP_SEND_GOAL_RESPONSE,
     TF_MESSAGE,
-    GoalStatus,
     RosCodec,
-    pose_stamped,
-    transforms_from_tf,
 )
+from shared.ros.codes import GoalStatus
+from shared.ros.convert import pose_stamped, transforms_from_tf
 from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.robot_node import RobotNode, RobotNodeConfig

@@ -21,15 +21,9 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.ros import (
-    IMAGE,
-    NTP_SEND_GOAL_REQUEST,
-    TF_MESSAGE,
-    GoalStatus,
-    RosCodec,
-    pose_stamped,
-    transforms_from_tf,
-)
+from shared.ros.codec import IMAGE, NTP_SEND_GOAL_REQUEST, TF_MESSAGE, RosCodec
+from shared.ros.codes import GoalStatus
+from shared.ros.convert import pose_stamped, transforms_from_tf
 from shared.settings import RobotConfig
 from sim_robot.adapters.robot_node import RobotNode
 from sim_robot.adapters.simulator import Simulator, vlm_settings_for

@@ -10,7 +10,7 @@ import pytest
 
 from shared.bus import InMemoryBus, Sample
 from shared.messages import Pose2D
-from shared.ros import (
+from shared.ros.codec import (
     CAMERA_INFO,
     GOAL_STATUS_ARRAY,
     IMAGE,
@@ -20,9 +20,8 @@ from shared.ros import (
     OCCUPANCY_GRID,
     TF_MESSAGE,
     RosCodec,
-    pose_stamped,
-    stamp_to_seconds,
 )
+from shared.ros.convert import pose_stamped, stamp_to_seconds
 from shared.settings import RobotConfig
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings

@@ -26,7 +26,8 @@ from shared.messages import (
     SceneDescription,
     encode,
 )
-from shared.ros import RosCodec, compressed_image, depth_image, rgb_image
+from shared.ros.codec import RosCodec
+from shared.ros.images import compressed_image, depth_image, rgb_image
 from vlm.adapters.abort import AbortReason
 from vlm.adapters.queryables import Cancellations, serve_vlm
 from vlm.adapters.vlm_client import VlmClient

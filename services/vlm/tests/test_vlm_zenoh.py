@@ -16,7 +16,8 @@ import pytest
 from shared import keys
 from shared.bus import query_model
 from shared.messages import ErrorCode, LocateQuery, LocateResult, ServiceError, decode, encode
-from shared.ros import RosCodec, rgb_image
+from shared.ros.codec import RosCodec
+from shared.ros.images import rgb_image
 from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from tooling.procs import wait_until

@@ -44,7 +44,9 @@ from shared.messages import (
     decode,
     encode,
 )
-from shared.ros import COMPRESSED_IMAGE, IMAGE, RosCodec, crop_image, image_to_array
+from shared.ros.cdr import crop_image
+from shared.ros.codec import COMPRESSED_IMAGE, IMAGE, RosCodec
+from shared.ros.images import image_to_array
 from shared.runtime import Handles
 
 log = logging.getLogger(__name__)

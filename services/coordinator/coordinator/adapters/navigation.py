@@ -34,7 +34,7 @@ from shared.messages import (
     SpinCommand,
     encode,
 )
-from shared.ros import GoalStatus
+from shared.ros.codes import GoalStatus
 
 log = logging.getLogger(__name__)
 

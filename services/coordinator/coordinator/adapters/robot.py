@@ -34,18 +34,10 @@ from shared import keys
 from shared.action import cancel_goal_values, status_of
 from shared.bus import Bus, Sample, fetch_latched
 from shared.messages import NavProgress, NavResult, Pose2D, Quaternion, RobotStatus, decode
-from shared.ros import (
-    CAMERA_INFO,
-    CANCEL_GOAL_REQUEST,
-    CANCEL_GOAL_RESPONSE,
-    GoalStatus,
-    GoalStatusRecord,
-    RosCodec,
-    intrinsics_from_camera_info,
-    quaternion_to_yaw,
-    read_goal_statuses,
-    read_tf,
-)
+from shared.ros.cdr import GoalStatusRecord, read_goal_statuses, read_tf
+from shared.ros.codec import CAMERA_INFO, CANCEL_GOAL_REQUEST, CANCEL_GOAL_RESPONSE, RosCodec
+from shared.ros.codes import GoalStatus
+from shared.ros.convert import intrinsics_from_camera_info, quaternion_to_yaw
 from shared.runtime import Handles
 from shared.settings import RobotConfig
 

@@ -17,15 +17,10 @@ from dataclasses import dataclass
 from coordinator.core.tf import TfBuffer, TfError
 from shared.geometry import box_region
 from shared.messages import BBox, CameraIntrinsics, ErrorCode, ErrorInfo, Point3, Transform
-from shared.ros import (
-    COMPRESSED_IMAGE,
-    IMAGE,
-    RosCodec,
-    check_colour_format,
-    crop_image,
-    encoded_size,
-    stamp_to_seconds,
-)
+from shared.ros.cdr import crop_image
+from shared.ros.codec import COMPRESSED_IMAGE, IMAGE, RosCodec
+from shared.ros.convert import stamp_to_seconds
+from shared.ros.images import check_colour_format, encoded_size
 
 COLOR_ENCODINGS = frozenset({"rgb8", "bgr8", "rgba8", "bgra8", "mono8"})
 DEPTH_ENCODINGS = frozenset({"16UC1", "32FC1"})

@@ -4,7 +4,7 @@ status gives a goal, and the error a failed navigation ends its request with."""
 from __future__ import annotations
 
 from shared.messages import ErrorCode, ErrorInfo, NavOutcome, NavResult
-from shared.ros import GoalStatus, nav2_error_text
+from shared.ros.codes import GoalStatus, nav2_error_text
 
 
 def result_from_status(request_id: str, status: GoalStatus) -> NavResult:

@@ -35,7 +35,8 @@ from gateway.view import (
 from shared.bus import Bus, Closeable, Sample, fetch_latched
 from shared.keys import robot_keys
 from shared.messages import ErrorCode
-from shared.ros import COMPRESSED_IMAGE, IMAGE, OCCUPANCY_GRID, PATH, RosCodec, read_path
+from shared.ros.codec import COMPRESSED_IMAGE, IMAGE, OCCUPANCY_GRID, PATH, RosCodec
+from shared.ros.convert import read_path
 from shared.settings import RobotConfig
 
 log = logging.getLogger(__name__)

@@ -37,7 +37,7 @@ function errorText(error) {
 
 // ---------------------------------------------------------------- failures in plain words
 
-// Nav2's error codes (shared/shared/ros.py Nav2Error): what happened, and what to try.
+// Nav2's error codes (shared/shared/ros/codes.py Nav2Error): what happened, and what to try.
 const NAV2_WORDS = {
   104: ["The robot could not keep to its path.", "Try again, or pick a spot with more room."],
   105: [

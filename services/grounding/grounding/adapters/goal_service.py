@@ -14,7 +14,8 @@ from shared import keys
 from shared.bus import Bus, Closeable, Query, reply_error, reply_model
 from shared.errors import first_error
 from shared.messages import ErrorCode, GoalQuery, GroundingMethod, decode
-from shared.ros import IMAGE, RosCodec, image_to_array
+from shared.ros.codec import IMAGE, RosCodec
+from shared.ros.images import image_to_array
 
 log = logging.getLogger(__name__)
 

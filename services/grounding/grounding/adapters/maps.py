@@ -21,7 +21,8 @@ import numpy.typing as npt
 from grounding.core import FreeSpace
 from shared import keys
 from shared.bus import Bus, Closeable, Sample, fetch_latched
-from shared.ros import OCCUPANCY_GRID, RosCodec, quaternion_to_yaw
+from shared.ros.codec import OCCUPANCY_GRID, RosCodec
+from shared.ros.convert import quaternion_to_yaw
 from shared.settings import RobotConfig
 
 log = logging.getLogger(__name__)

@@ -9,7 +9,7 @@ from grounding.adapters.maps import MapCache
 from grounding.config import GroundingSettings
 from shared import keys
 from shared.bus import Bus
-from shared.ros import RosCodec
+from shared.ros.codec import RosCodec
 from shared.runtime import Handles
 
 log = logging.getLogger(__name__)

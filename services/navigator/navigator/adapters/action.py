@@ -23,7 +23,8 @@ from shared import keys
 from shared.action import cancel_goal_values
 from shared.bus import Bus, Cancellation, Reply, fetch_latched
 from shared.messages import CancelReply, ErrorCode, ErrorInfo
-from shared.ros import (
+from shared.ros.cdr import GoalStatusRecord, read_goal_statuses
+from shared.ros.codec import (
     CANCEL_GOAL_REQUEST,
     CANCEL_GOAL_RESPONSE,
     NTP_FEEDBACK_MESSAGE,
@@ -36,12 +37,9 @@ from shared.ros import (
     SPIN_GET_RESULT_RESPONSE,
     SPIN_SEND_GOAL_REQUEST,
     SPIN_SEND_GOAL_RESPONSE,
-    CancelReturn,
-    GoalStatus,
-    GoalStatusRecord,
     RosCodec,
-    read_goal_statuses,
 )
+from shared.ros.codes import CancelReturn, GoalStatus
 from shared.settings import RobotConfig
 
 log = logging.getLogger(__name__)

@@ -29,7 +29,7 @@ from shared import keys
 from shared.action import goal_id_text
 from shared.bus import Bus, Cancellation, publish_model
 from shared.messages import NavResult
-from shared.ros import GoalStatus
+from shared.ros.codes import GoalStatus
 
 log = logging.getLogger(__name__)
 

@@ -32,7 +32,7 @@ from shared import keys
 from shared.action import goal_id_text, new_goal_id, status_of
 from shared.bus import Bus, Query, Sample, publish_model, reply_error, reply_model
 from shared.messages import CancelReply, ErrorCode, ErrorInfo, NavigateCommand, decode
-from shared.ros import read_goal_statuses
+from shared.ros.cdr import read_goal_statuses
 from shared.runtime import Handles, Workers
 
 log = logging.getLogger(__name__)

@@ -11,7 +11,7 @@ from typing import Any
 
 from shared.action import ZERO_STAMP, goal_id_bytes, uuid_values
 from shared.messages import NavigateCommand, NavProgress, Quaternion, SpinCommand, SpinProgress
-from shared.ros import (
+from shared.ros.convert import (
     pose2d_from_pose_stamped,
     seconds_to_stamp,
     stamp_to_seconds,

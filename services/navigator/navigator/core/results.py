@@ -10,7 +10,7 @@ from typing import Any
 
 from shared.action import RUNNING_STATUSES
 from shared.messages import CancelReply, NavOutcome, NavResult, Pose2D, SpinCommand
-from shared.ros import GoalStatus, spin_error_text
+from shared.ros.codes import GoalStatus, spin_error_text
 
 
 def result_pending(response: Any) -> bool:

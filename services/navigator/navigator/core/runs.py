@@ -11,7 +11,7 @@ import threading
 from collections.abc import Callable
 
 from shared.messages import NavProgress, NavResult, Pose2D
-from shared.ros import GoalStatus
+from shared.ros.codes import GoalStatus
 
 
 class NavigationRun:

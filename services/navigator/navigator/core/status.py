@@ -10,7 +10,8 @@ from typing import Any
 
 from shared.action import RUNNING_STATUSES, status_of
 from shared.messages import CancelReply, ErrorCode, ErrorInfo
-from shared.ros import CancelReturn, GoalStatus, GoalStatusRecord
+from shared.ros.cdr import GoalStatusRecord
+from shared.ros.codes import CancelReturn, GoalStatus
 
 
 def running_goals(statuses: list[GoalStatusRecord]) -> list[tuple[bytes, GoalStatus]]:

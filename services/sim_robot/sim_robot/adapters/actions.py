@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from shared.ros import (
+from shared.ros.cdr import goal_status_array
+from shared.ros.codec import (
     CANCEL_GOAL_REQUEST,
     CANCEL_GOAL_RESPONSE,
     GOAL_STATUS_ARRAY,
@@ -31,13 +32,10 @@ from shared.ros import (
     SPIN_GET_RESULT_RESPONSE,
     SPIN_SEND_GOAL_REQUEST,
     SPIN_SEND_GOAL_RESPONSE,
-    GoalStatus,
     RosCodec,
-    goal_status_array,
-    pose_stamped,
-    seconds_to_stamp,
-    stamp_to_seconds,
 )
+from shared.ros.codes import GoalStatus
+from shared.ros.convert import pose_stamped, seconds_to_stamp, stamp_to_seconds
 from shared.settings import RobotConfig
 from sim_robot.adapters.ros_link import BadRequest, RosLink
 from sim_robot.core.clock import SimClock

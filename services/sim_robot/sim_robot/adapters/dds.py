@@ -15,9 +15,9 @@ expects (it routes nothing that looks otherwise):
   and writers (``rmw_dds_common/msg/ParticipantEntitiesInfo``): the bridge finds nodes, and so
   publishers, services and actions, through it.
 
-The DDS types are generated from langnav's ROS definitions (:func:`shared.ros.typestore`), so
+The DDS types are generated from langnav's ROS definitions (:func:`shared.ros.codec.typestore`), so
 discovery carries the real type names and layouts. Samples cross as raw CDR, exactly what
-:class:`shared.ros.RosCodec` writes and what the bridge puts on its Zenoh keys: cyclonedds'
+:class:`shared.ros.codec.RosCodec` writes and what the bridge puts on its Zenoh keys: cyclonedds'
 typed path (``IdlStruct.deserialize`` of the CDR, then ``write`` serializing it again) costs
 ~85 ms for one 640x480 RGB + 16UC1 depth pair, as its uint8 sequences go element by element
 through Python; the raw write costs ~1.5 ms with the bridge reading (see the sim_robot README).
@@ -42,7 +42,7 @@ from typing import Any
 from cyclonedds import core, domain, idl, pub, qos, sub, topic
 from cyclonedds.idl import types as idl_types
 
-from shared.ros import typestore
+from shared.ros.codec import typestore
 from shared.settings import RosDistro
 from sim_robot.adapters.ros_link import BadRequest
 
@@ -225,9 +225,9 @@ def _take(reader: Any) -> list[bytes]:
 class RosNode:
     """One ROS 2 node on a DDS participant of its own, announced on ``ros_discovery_info``.
 
-    Publishers and services take and give ROS 2 CDR (what :class:`shared.ros.RosCodec` writes),
-    as on the bridge's Zenoh keys: a ``sim_robot.adapters.ros_link.RosLink``. Service handlers
-    run on a worker pool (a handler may wait, e.g. for a navigation to end).
+    Publishers and services take and give ROS 2 CDR (what :class:`shared.ros.codec.RosCodec`
+    writes), as on the bridge's Zenoh keys: a ``sim_robot.adapters.ros_link.RosLink``. Service
+    handlers run on a worker pool (a handler may wait, e.g. for a navigation to end).
     """
 
     def __init__(

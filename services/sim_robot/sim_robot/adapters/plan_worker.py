@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from shared.ros import Nav2Error
+from shared.ros.codes import Nav2Error
 from sim_robot.adapters.priority import lower_this_thread
 from sim_robot.core.goals import PlanOutcome, PlanRequest
 from sim_robot.core.planner import PlanCanceled, PlanError, Planner

@@ -31,22 +31,18 @@ from pydantic import ValidationError
 from shared import keys
 from shared.bus import Bus, Closeable, Query, publish_model, reply_error, reply_model
 from shared.messages import ErrorCode, Pose2D, SimHideObjects, SimRobotState, SimSetPose, decode
-from shared.ros import (
+from shared.ros.codec import (
     CAMERA_INFO,
     COMPRESSED_IMAGE,
     IMAGE,
     OCCUPANCY_GRID,
     PATH,
     TF_MESSAGE,
-    GoalStatus,
     RosCodec,
-    compressed_image,
-    depth_image,
-    path_message,
-    rgb_image,
-    seconds_to_stamp,
-    tf_message,
 )
+from shared.ros.codes import GoalStatus
+from shared.ros.convert import path_message, seconds_to_stamp, tf_message
+from shared.ros.images import compressed_image, depth_image, rgb_image
 from shared.settings import RobotConfig
 from sim_robot.adapters.actions import ActionServers
 from sim_robot.adapters.plan_worker import PlanWorker

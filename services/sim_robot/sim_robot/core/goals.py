@@ -15,7 +15,7 @@ from enum import Enum
 from pydantic import BaseModel, ConfigDict, Field
 
 from shared.messages import Pose2D
-from shared.ros import CancelReturn, GoalStatus, Nav2Error
+from shared.ros.codes import CancelReturn, GoalStatus, Nav2Error
 from sim_robot.core.planner import Circle, CostParams, Path, PlanError
 
 UUID_LENGTH = 16

@@ -53,7 +53,7 @@ from __future__ import annotations
 import math
 
 from shared.messages import Pose2D
-from shared.ros import CancelReturn, GoalStatus, Nav2Error, SpinError
+from shared.ros.codes import CancelReturn, GoalStatus, Nav2Error, SpinError
 from sim_robot.core.goals import (
     RECOVERABLE,
     UUID_LENGTH,

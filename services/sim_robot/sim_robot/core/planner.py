@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.ros import Nav2Error
+from shared.ros.codes import Nav2Error
 from sim_robot.core.mapping import OccupancyMap
 
 LETHAL = 254

@@ -39,14 +39,8 @@ from shared.messages import (
     SceneDescription,
     decode,
 )
-from shared.ros import (
-    COMPRESSED_IMAGE,
-    IMAGE,
-    RosCodec,
-    check_colour_format,
-    encoded_size,
-    image_to_array,
-)
+from shared.ros.codec import COMPRESSED_IMAGE, IMAGE, RosCodec
+from shared.ros.images import check_colour_format, encoded_size, image_to_array
 from shared.runtime import Handles
 from vlm.adapters.abort import Abort, AbortReason
 from vlm.cancels import CanceledIds

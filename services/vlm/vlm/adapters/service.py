@@ -6,7 +6,7 @@ import logging
 
 from shared import keys
 from shared.bus import Bus
-from shared.ros import RosCodec
+from shared.ros.codec import RosCodec
 from shared.runtime import Handles
 from vlm.adapters.queryables import serve_vlm
 from vlm.adapters.vlm_client import VlmClient
