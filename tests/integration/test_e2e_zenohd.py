@@ -98,8 +98,13 @@ def test_zenohd_routes_publications_queries_and_tokens(zenohd_router: str) -> No
                 timeout=10,
                 what="the token through zenohd",
             )
-            b.publish("test/zenohd/topic", payload, attachment=b"meta")
-            assert seen.wait(10)
+            # A camera-sized put is dropped, not queued, when the link is congested (Zenoh's
+            # default for puts), as a frame should be: resend it as a camera would, bounded.
+            for _ in range(20):
+                b.publish("test/zenohd/topic", payload, attachment=b"meta")
+                if seen.wait(0.5):
+                    break
+            assert seen.is_set(), "no 1 MiB publication arrived through zenohd in 20 tries"
             assert got[0].payload == payload and got[0].attachment == b"meta"
             [reply] = b.query("test/zenohd/service", b"abc", attachment=b"x", timeout=5)
             assert reply.ok and reply.payload == b"cba" and reply.attachment == b"x"
