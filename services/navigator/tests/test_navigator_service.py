@@ -278,7 +278,10 @@ def test_send_goal_without_nav2_is_unavailable(
         assert accepted.error.code is ErrorCode.NAVIGATION_UNAVAILABLE
         # Nothing serves the goal nor its cancel: that, and only that, says no Nav2 took it.
         assert accepted.error.message.startswith("nothing answered the goal (after ")
-        assert "the robot was not given the goal" in accepted.error.message
+        assert (
+            "most likely never got the goal, but nothing on its side can confirm it"
+            in accepted.error.message
+        )
     assert outputs.items == []
 
 

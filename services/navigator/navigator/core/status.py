@@ -88,7 +88,8 @@ def unanswered_goal_error(
     when the robot says so: the goal's status shows an end, Nav2's cancel answer does not know
     it (``cancel_code`` ERROR_UNKNOWN_GOAL_ID), the robot's action status (``status_read``)
     lists it nowhere, or nothing on the robot's side answered the send nor the cancel
-    (``unreachable``: no Nav2 there at all). Anything else is ``stop_unconfirmed``: the robot
+    (``unreachable``: most likely no Nav2 there at all, the one verdict not on the robot's
+    word, and its message says so). Anything else is ``stop_unconfirmed``: the robot
     may be moving. ``status``: the goal's last status heard from the robot (None: not listed).
     """
     unavailable, unconfirmed = ErrorCode.NAVIGATION_UNAVAILABLE, ErrorCode.STOP_UNCONFIRMED
@@ -127,7 +128,8 @@ def unanswered_goal_error(
         return ErrorInfo(
             code=unavailable,
             message=f"{said}; nothing answered its cancel either (no Nav2 reachable): the "
-            f"robot was not given the {what}",
+            f"robot most likely never got the {what}, but nothing on its side can confirm it "
+            "(had a link dropped after handing it over, the robot would be moving)",
         )
     return ErrorInfo(
         code=unconfirmed,
