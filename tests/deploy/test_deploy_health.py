@@ -15,7 +15,7 @@ import pytest
 
 from shared.health import probe
 from shared.settings import ZenohSettings
-from tooling.procs import free_port, wait_until
+from tooling.procs import free_port, service_process, wait_until
 
 
 def _probe_cli(router: str, *args: str) -> subprocess.CompletedProcess[str]:
@@ -32,13 +32,13 @@ def _probe_cli(router: str, *args: str) -> subprocess.CompletedProcess[str]:
 @pytest.fixture(scope="module")
 def grounding(router: str) -> Iterator[subprocess.Popen[bytes]]:
     """Run the grounding service (default instance name) as the compose container would."""
-    env = {**os.environ, "LANGNAV_ZENOH_CONNECT": json.dumps([router])}
-    env.pop("LANGNAV_GROUNDING_INSTANCE", None)
-    proc = subprocess.Popen([sys.executable, "-m", "grounding"], env=env)
-    yield proc
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=15)
+    with service_process(
+        "grounding",
+        router=router,
+        env={"LANGNAV_GROUNDING_INSTANCE": None},
+        stop_signal=signal.SIGINT,
+    ) as proc:
+        yield proc
 
 
 class _Handler(BaseHTTPRequestHandler):

@@ -17,7 +17,9 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, ExitStack
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import pytest
@@ -29,7 +31,7 @@ from shared.health import host_instance_prefix, probe
 from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session, zenoh_config
 from tooling import access
-from tooling.procs import free_port, port_open, wait_until
+from tooling.procs import free_port, port_open, service_process, wait_until
 
 ROBOTS = [RobotConfig(name="bot1"), RobotConfig(name="bot2")]
 BOT1 = keys.robot_keys(ROBOTS[0])
@@ -70,16 +72,20 @@ class Deployment:
             session.close()  # type: ignore[no-untyped-call]  # zenoh's stub lacks the type
 
 
-def _run_router(command: list[str], port: int, env: dict[str, str]) -> subprocess.Popen[bytes]:
-    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-    def listening() -> bool:
-        if proc.poll() is not None:
-            raise RuntimeError(f"{command[0]} exited with code {proc.returncode}")
-        return port_open(port)
-
-    wait_until(listening, timeout=15, what=f"the router ({command[0]})")
-    return proc
+def _router(
+    command: str | list[str], port: int, env: dict[str, str]
+) -> AbstractContextManager[subprocess.Popen[bytes]]:
+    """Run a router (a Python module, or zenohd's command line) in exactly ``env``."""
+    return service_process(
+        command,
+        env=env,
+        inherit=False,
+        ready=partial(port_open, port),
+        what=f"the router ({command if isinstance(command, str) else command[0]})",
+        timeout=15,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
 
 
 @pytest.fixture(scope="module", params=["zenohd", "python"])
@@ -93,17 +99,16 @@ def deployment(
     env = {k: v for k, v in os.environ.items() if not k.startswith("LANGNAV_")}
     if request.param == "zenohd":
         zenohd = request.getfixturevalue("zenohd_binary")
-        proc = _run_router([zenohd, "-c", str(config)], port, env)
+        router = _router([zenohd, "-c", str(config)], port, env)
     else:
         env |= {"LANGNAV_ROUTER_CONFIG": str(config), "LANGNAV_ROUTER_LISTEN": f'["{endpoint}"]'}
-        proc = _run_router([sys.executable, "-m", "tooling.router"], port, env)
-    deployed = Deployment(endpoint, secrets)
-    try:
-        yield deployed
-    finally:
-        deployed.close()
-        proc.terminate()
-        proc.wait(timeout=10)
+        router = _router("tooling.router", port, env)
+    with router:
+        deployed = Deployment(endpoint, secrets)
+        try:
+            yield deployed
+        finally:
+            deployed.close()
 
 
 # ---------------------------------------------------------------- helpers
@@ -584,8 +589,7 @@ def mesh(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
         secrets, ROBOTS, simulator=True, listen=[edge], meshed=[meshed]
     )
     env = {k: v for k, v in os.environ.items() if not k.startswith("LANGNAV_")}
-    procs = []
-    try:
+    with ExitStack() as routers:
         for path, endpoint, port in (
             (config, edge, edge_port),
             (access.meshed_file(secrets, "bot1"), robot, robot_port),
@@ -594,16 +598,12 @@ def mesh(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
                 "LANGNAV_ROUTER_CONFIG": str(path),
                 "LANGNAV_ROUTER_LISTEN": json.dumps([endpoint]),
             }
-            procs.append(_run_router([sys.executable, "-m", "tooling.router"], port, routed))
+            routers.enter_context(_router("tooling.router", port, routed))
         deployed = Deployment(edge, secrets, elsewhere=dict.fromkeys(BEHIND, robot))
         try:
             yield deployed
         finally:
             deployed.close()
-    finally:
-        for proc in reversed(procs):
-            proc.terminate()
-            proc.wait(timeout=10)
 
 
 def test_each_side_logs_in_to_its_own_router_only(mesh: Deployment) -> None:

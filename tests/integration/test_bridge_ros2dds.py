@@ -16,11 +16,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import signal
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -45,7 +42,7 @@ from sim_robot.adapters.dds import LOOPBACK_CONFIG, RosNode
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.core.world import load_world
-from tooling.procs import wait_until
+from tooling.procs import service_process, token_up, wait_until
 
 BRIDGE_CONFIG = Path(__file__).resolve().parents[2] / "deploy" / "bridge" / "bridge.json5"
 NAMESPACE = "bot1"
@@ -85,28 +82,22 @@ def bridge(
     router: str, domain: int, loopback: None, bus: ZenohBus, bridge_binary: str
 ) -> Iterator[None]:
     """Run our zenoh-bridge-ros2dds with the compose config, as a client of ``router``."""
-    env = {**os.environ, "ROS_DISTRO": "jazzy", "RUST_LOG": "warn"}
-    proc = subprocess.Popen(
-        [
-            bridge_binary,
-            "-c", str(BRIDGE_CONFIG),
-            "--namespace", f"/{NAMESPACE}",
-            "--domain", str(domain),
-            "--connect", router,
-            "--cfg", "plugins/ros2dds/ros_localhost_only:true",
-        ],
-        env=env,
-    )  # fmt: skip
-
-    def plugin_up() -> bool:
-        if proc.poll() is not None:
-            raise RuntimeError(f"the bridge exited with code {proc.returncode}")
-        return bool(bus.alive(BRIDGE_PLUGINS, timeout=0.5))
-
-    wait_until(plugin_up, timeout=30, what="the bridge's ros2dds plugin")
-    yield
-    proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=15)
+    command = [
+        bridge_binary,
+        "-c", str(BRIDGE_CONFIG),
+        "--namespace", f"/{NAMESPACE}",
+        "--domain", str(domain),
+        "--connect", router,
+        "--cfg", "plugins/ros2dds/ros_localhost_only:true",
+    ]  # fmt: skip
+    with service_process(
+        command,
+        env={"ROS_DISTRO": "jazzy", "RUST_LOG": "warn"},
+        ready=lambda: bool(bus.alive(BRIDGE_PLUGINS, timeout=0.5)),
+        what="the bridge's ros2dds plugin",
+        stop_signal=signal.SIGINT,
+    ):
+        yield
 
 
 @pytest.fixture(scope="module")
@@ -180,45 +171,41 @@ def test_the_navigator_drives_the_simulated_nav2_through_the_bridge(
     )
     sim = Simulator(bus, load_world(settings.world), settings)
     sim.start()
-    env = {
-        **os.environ,
-        "LANGNAV_ZENOH_CONNECT": json.dumps([router]),
-        "LANGNAV_NAVIGATOR_ROBOTS": json.dumps([{"name": "bot1", "namespace": NAMESPACE}]),
-    }
-    navigator = subprocess.Popen([sys.executable, "-m", "navigator"], env=env)
     results: list[NavResult] = []
     sub = bus.subscribe(
         keys.nav_result("bot1", "bridged-1"),
         lambda s: results.append(decode(NavResult, s.payload)),
     )
+    robots = json.dumps([{"name": "bot1", "namespace": NAMESPACE}])
     try:
-        wait_until(
-            lambda: bool(bus.alive(keys.alive("navigator"), timeout=0.5)),
-            timeout=30,
+        with service_process(
+            "navigator",
+            router=router,
+            env={"LANGNAV_NAVIGATOR_ROBOTS": robots},
+            ready=token_up(bus, "navigator"),
             what="the navigator",
-        )
-        # Once the bridge has seen the whole action server (3 services, 2 topics) it routes it
-        # and announces the route with a liveliness token (`/` written as `§` in its chunk).
-        wait_until(
-            lambda: any(
-                f"{NAMESPACE}§navigate_to_pose" in k
-                for k in bus.alive(BRIDGE_ACTION_SERVERS, timeout=0.5)
-            ),
-            timeout=30,
-            what="the bridge's route to the NavigateToPose server",
-        )
-        command = NavigateCommand(
-            request_id="bridged-1", goal=NavGoal(position=Point3(x=1.0, y=2.0))
-        )
-        [reply] = bus.query(keys.navigate("bot1"), encode(command), timeout=20)
-        assert reply.ok, reply.payload
-        assert decode(NavigateAccepted, reply.payload).accepted
-        wait_until(lambda: bool(results), timeout=30, what="the navigation result")
-        assert results[0].outcome == NavOutcome.SUCCEEDED, results[0]
-        pose = sim.nodes[0].nav.pose
-        assert math.hypot(pose.x - 1.0, pose.y - 2.0) <= settings.nav.xy_tolerance + 0.05
+            stop_signal=signal.SIGINT,
+        ):
+            # Once the bridge has seen the whole action server (3 services, 2 topics) it routes it
+            # and announces the route with a liveliness token (`/` written as `§` in its chunk).
+            wait_until(
+                lambda: any(
+                    f"{NAMESPACE}§navigate_to_pose" in k
+                    for k in bus.alive(BRIDGE_ACTION_SERVERS, timeout=0.5)
+                ),
+                timeout=30,
+                what="the bridge's route to the NavigateToPose server",
+            )
+            command = NavigateCommand(
+                request_id="bridged-1", goal=NavGoal(position=Point3(x=1.0, y=2.0))
+            )
+            [reply] = bus.query(keys.navigate("bot1"), encode(command), timeout=20)
+            assert reply.ok, reply.payload
+            assert decode(NavigateAccepted, reply.payload).accepted
+            wait_until(lambda: bool(results), timeout=30, what="the navigation result")
+            assert results[0].outcome == NavOutcome.SUCCEEDED, results[0]
+            pose = sim.nodes[0].nav.pose
+            assert math.hypot(pose.x - 1.0, pose.y - 2.0) <= settings.nav.xy_tolerance + 0.05
     finally:
         sub.close()
-        navigator.send_signal(signal.SIGINT)
-        navigator.wait(timeout=20)
         sim.close()

@@ -22,6 +22,7 @@ import subprocess
 import threading
 import time
 from collections.abc import Iterator
+from functools import partial
 from pathlib import Path
 
 import pytest
@@ -45,7 +46,7 @@ from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.core.world import load_world
 from tooling import access
-from tooling.procs import free_port, port_open, wait_until
+from tooling.procs import free_port, port_open, service_process, wait_until
 from tooling.stack import Stack
 from tooling.wiring import MeshedRouterConfig, StackConfig
 
@@ -59,19 +60,15 @@ def zenohd_router(zenohd_binary: str) -> Iterator[str]:
     """Yield the endpoint of a running zenohd without access control."""
     port = free_port()
     command = [zenohd_binary, "-l", f"tcp/127.0.0.1:{port}", "--no-multicast-scouting"]
-    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-
-        def listening() -> bool:
-            if proc.poll() is not None:
-                raise RuntimeError(f"zenohd exited with code {proc.returncode}")
-            return port_open(port)
-
-        wait_until(listening, timeout=15, what="zenohd")
+    with service_process(
+        command,
+        ready=partial(port_open, port),
+        what="zenohd",
+        timeout=15,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    ):
         yield f"tcp/127.0.0.1:{port}"
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
 
 
 def test_zenohd_routes_publications_queries_and_tokens(zenohd_router: str) -> None:

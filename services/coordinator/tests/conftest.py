@@ -55,6 +55,7 @@ from shared.messages import (
     Quaternion,
     RequestEvent,
     RequestStage,
+    RobotStatus,
     SubmitReply,
     SubmitRequest,
     Transform,
@@ -65,6 +66,7 @@ from shared.ros.codec import CAMERA_INFO, IMAGE, RosCodec
 from shared.ros.convert import seconds_to_stamp, tf_message
 from shared.ros.images import depth_image, image_to_array, rgb_image
 from shared.settings import RobotConfig
+from tooling.procs import wait_until
 
 ROBOT = "bot1"
 WAIT_S = 5.0
@@ -445,6 +447,18 @@ class World:
         self.robot.publish_tf()
         return self.robot.publish_frame()
 
+    def wait_frames_seen(self, timeout: float) -> None:
+        """Publish frames until the coordinator's robot status says it sees them."""
+
+        def seen() -> bool:
+            self.ready()
+            status = query_model(
+                self.bus, keys.robot_status(ROBOT), RobotStatus, timeout=5.0, service="coordinator"
+            )
+            return status.frames_ok
+
+        wait_until(seen, timeout=timeout, what="the coordinator to see camera frames")
+
     def submit(
         self,
         text: str = "I need to send a letter",
@@ -491,8 +505,11 @@ def world(tmp_path: Path) -> Iterator[World]:
     bus.close()
 
 
+WorldFactory = Callable[[Bus], World]
+
+
 @pytest.fixture
-def make_world(tmp_path: Path) -> Iterator[Callable[[Bus], World]]:
+def make_world(tmp_path: Path) -> Iterator[WorldFactory]:
     """Return a factory of worlds on a given bus (a Zenoh one, say), closed after the test."""
     worlds: list[World] = []
 

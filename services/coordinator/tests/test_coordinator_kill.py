@@ -7,21 +7,23 @@ Through a real router, the robot and the other services being the in-test double
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
-import sys
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from shared import keys
 from shared.bus import Bus, query_model
-from shared.messages import ErrorCode, NavOutcome, RequestRecord, RequestStage, RobotStatus
+from shared.messages import ErrorCode, NavOutcome, RequestRecord, RequestStage
 from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
-from tooling.procs import wait_until
+from tooling.procs import service_process, token_up, wait_until
+
+if TYPE_CHECKING:
+    from .conftest import World, WorldFactory
 
 S = RequestStage
 ROBOT = "bot1"
@@ -34,36 +36,24 @@ def record(bus: Bus, request_id: str) -> RequestRecord:
 
 
 @contextmanager
-def coordinator(bus: Bus, env: dict[str, str], world) -> Iterator[subprocess.Popen[bytes]]:
+def coordinator(bus: Bus, env: dict[str, str], world: World) -> Iterator[subprocess.Popen[bytes]]:
     """Run ``python -m coordinator`` until it serves and sees frames; kill it at the end."""
-    proc = subprocess.Popen([sys.executable, "-m", "coordinator"], env=env)
-    try:
-        wait_until(
-            lambda: bus.alive(keys.alive("coordinator", "ktest"), timeout=1.0) != [],
-            timeout=15,
-            what="the coordinator's liveliness token",
-        )
-
-        def frames_ok() -> bool:
-            world.ready()
-            status = query_model(
-                bus, keys.robot_status(ROBOT), RobotStatus, timeout=5.0, service="coordinator"
-            )
-            return status.frames_ok
-
-        wait_until(frames_ok, timeout=30, what="the coordinator to see camera frames")
+    with service_process(
+        "coordinator",
+        env=env,
+        ready=token_up(bus, "coordinator", "ktest"),
+        what="the coordinator's liveliness token",
+        timeout=15,
+        stop_signal=signal.SIGKILL,
+    ) as proc:
+        world.wait_frames_seen(timeout=30)
         yield proc
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.wait(timeout=10)
 
 
 def test_a_killed_coordinator_comes_back_to_its_requests(
-    router: str, make_world, tmp_path: Path
+    router: str, make_world: WorldFactory, tmp_path: Path
 ) -> None:
     env = {
-        **os.environ,
         "LANGNAV_COORDINATOR_JOURNAL_PATH": str(tmp_path / "journal.sqlite3"),
         "LANGNAV_ZENOH_CONNECT": json.dumps([router]),
         "LANGNAV_COORDINATOR_INSTANCE": "ktest",

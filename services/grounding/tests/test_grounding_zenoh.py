@@ -6,11 +6,8 @@ service starts, so the service's start-up query finds it) and a client of the go
 
 from __future__ import annotations
 
-import json
-import os
 import signal
-import subprocess
-import sys
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -31,9 +28,11 @@ from shared.messages import (
 )
 from shared.ros.codec import OCCUPANCY_GRID, RosCodec
 from shared.ros.images import depth_image
-from shared.settings import ZenohSettings
-from shared.zenoh_bus import ZenohBus, open_session
+from shared.zenoh_bus import ZenohBus
 from tooling.procs import wait_until
+
+if TYPE_CHECKING:
+    from conftest import ServiceRunner
 
 CODEC = RosCodec()
 OPTICAL = "camera_color_optical_frame"
@@ -68,31 +67,20 @@ def blocked_map() -> bytes:
     return CODEC.encode(message)
 
 
-def test_service_process_answers_and_stops_cleanly(router: str) -> None:
-    env = {
-        **os.environ,
-        "LANGNAV_ZENOH_CONNECT": json.dumps([router]),
-        "LANGNAV_GROUNDING_INSTANCE": "itest",
-        "LANGNAV_GROUNDING_STANDOFFS": '{"mailbox": 0.5}',
-    }
+def test_service_process_answers_and_stops_cleanly(
+    zenoh_bus: ZenohBus, zenoh_service: ServiceRunner
+) -> None:
     grid = blocked_map()
-    with open_session(ZenohSettings(connect=[router])) as session:
-        bus = ZenohBus(session)
+    bus = zenoh_bus
 
-        def latched(query: Query) -> None:
-            query.reply(grid, key=MAP_KEY)
+    def latched(query: Query) -> None:
+        query.reply(grid, key=MAP_KEY)
 
-        robot_map = bus.serve(MAP_KEY, latched)
-        proc = subprocess.Popen([sys.executable, "-m", "grounding"], env=env)
-        try:
-            wait_until(
-                lambda: (
-                    bus.alive(keys.alive("grounding"), timeout=1.0)
-                    == [keys.alive("grounding", "itest")]
-                ),
-                timeout=8,
-                what="the grounding liveliness token",
-            )
+    robot_map = bus.serve(MAP_KEY, latched)
+    try:
+        with zenoh_service(
+            "grounding", {"LANGNAV_GROUNDING_STANDOFFS": '{"mailbox": 0.5}'}
+        ) as proc:
             depth = CODEC.encode(
                 depth_image(
                     CODEC,
@@ -151,9 +139,5 @@ def test_service_process_answers_and_stops_cleanly(router: str) -> None:
             assert info.value.error.code is ErrorCode.INVALID_REQUEST
             proc.send_signal(signal.SIGINT)
             assert proc.wait(timeout=10) == 0
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(timeout=5)
-            robot_map.close()
-            bus.close()
+    finally:
+        robot_map.close()

@@ -273,8 +273,12 @@ class FakeNav2:
             return self.goals[goal_id].status
 
 
+Nav2Factory = Callable[..., FakeNav2]
+"""``make(bus, robot, **options)``: a FakeNav2, closed at the end of the test."""
+
+
 @pytest.fixture
-def fake_nav2() -> Iterator[Callable[..., FakeNav2]]:
+def fake_nav2() -> Iterator[Nav2Factory]:
     """Return a factory of action servers, closed at the end of the test."""
     servers: list[FakeNav2] = []
 

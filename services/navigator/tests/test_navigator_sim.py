@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import queue
+import signal
 import subprocess
-import sys
 import threading
 from collections.abc import Iterator
+from contextlib import ExitStack
 from functools import partial
 from pathlib import Path
 
@@ -51,7 +51,7 @@ from shared.zenoh_bus import ZenohBus, open_session
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.core.world import load_world
-from tooling.procs import wait_until
+from tooling.procs import service_process, token_up, wait_until
 
 ROBOT = "bot1"
 WAIT_S = 10.0
@@ -152,26 +152,9 @@ def robot(router: str) -> Iterator[Robot]:
 class Navigator:
     """A ``python -m navigator`` process, its log in a file."""
 
-    def __init__(self, router: str, instance: str, log: Path, bus: ZenohBus) -> None:
-        env = {
-            **os.environ,
-            "LANGNAV_ZENOH_CONNECT": json.dumps([router]),
-            "LANGNAV_NAVIGATOR_INSTANCE": instance,
-            "LANGNAV_NAVIGATOR_ROBOTS": json.dumps([{"name": ROBOT}]),
-        }
+    def __init__(self, proc: subprocess.Popen[bytes], log: Path) -> None:
+        self.proc = proc
         self.log = log
-        with log.open("wb") as out:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "navigator"], env=env, stderr=out, stdout=out
-            )
-        wait_until(
-            lambda: (
-                bus.alive(keys.alive("navigator"), timeout=1.0)
-                == [keys.alive("navigator", instance)]
-            ),
-            timeout=WAIT_S,
-            what=f"navigator {instance}'s liveliness token",
-        )
 
     def text(self) -> str:
         return self.log.read_text(errors="replace")
@@ -188,13 +171,30 @@ def distance(a: Pose2D, x: float, y: float) -> float:
 def test_a_killed_navigators_goal_is_adopted_and_followed(
     router: str, robot: Robot, tmp_path: Path
 ) -> None:
-    navigators: list[Navigator] = []
+    running = ExitStack()
 
     def navigator(name: str) -> Navigator:
-        navigators.append(Navigator(router, name, tmp_path / f"{name}.log", robot.bus))
-        return navigators[-1]
+        log = tmp_path / f"{name}.log"
+        with log.open("wb") as out:
+            proc = running.enter_context(
+                service_process(
+                    "navigator",
+                    router=router,
+                    env={
+                        "LANGNAV_NAVIGATOR_INSTANCE": name,
+                        "LANGNAV_NAVIGATOR_ROBOTS": json.dumps([{"name": ROBOT}]),
+                    },
+                    ready=token_up(robot.bus, "navigator", name, alone=True),
+                    what=f"navigator {name}'s liveliness token",
+                    timeout=WAIT_S,
+                    stop_signal=signal.SIGKILL,
+                    stdout=out,
+                    stderr=out,
+                )
+            )
+        return Navigator(proc, log)
 
-    try:
+    with running:
         first = navigator("first")
         accepted = robot.command("r1", 3.0, 0.0)
         assert accepted.accepted and accepted.goal_id is not None
@@ -240,10 +240,6 @@ def test_a_killed_navigators_goal_is_adopted_and_followed(
         later = robot.pose_after(10)
         assert distance(later, stopped.x, stopped.y) < 0.01  # and it stays stopped
         assert "Traceback" not in third.text()
-    finally:
-        for each in navigators:
-            if each.proc.poll() is None:
-                each.kill()
 
 
 LOSSY = "lossy"

@@ -9,9 +9,7 @@ from __future__ import annotations
 import base64
 import io
 import json
-import os
 import subprocess
-import sys
 import threading
 import time
 import uuid
@@ -59,6 +57,7 @@ from sim_robot.adapters.ros_link import BadRequest, ZenohRosLink
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
 from sim_robot.core.world import load_world
+from tooling.procs import service_process, token_up, wait_until
 
 WAIT = 10.0
 codec = RosCodec()
@@ -358,33 +357,28 @@ def test_a_second_simulator_process_shares_the_world(
         keys.sim_pose("bot1"), encode(SimSetPose(pose=Pose2D(x=0.0, y=0.0))), timeout=WAIT
     )
     assert reply.ok and decode(Pose2D, reply.payload) == Pose2D(x=0.0, y=0.0)
-    env = dict(os.environ)
-    env.update(
-        {
-            "LANGNAV_ZENOH_CONNECT": json.dumps([router]),
-            "LANGNAV_SIM_ROBOTS": json.dumps([{"name": "bot2", "namespace": "ns2"}]),
-            "LANGNAV_SIM_START_POSES": json.dumps({"bot2": {"x": 0.0, "y": 1.0}}),
-            "LANGNAV_SIM_VLM_ENABLED": "false",
-            "LANGNAV_SIM_SPEED": "5",
-            "LANGNAV_SIM_FRAME_RATE": "1",
-        }
-    )
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sim_robot"],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        stdin=subprocess.DEVNULL,
-    )
+    env = {
+        "LANGNAV_SIM_ROBOTS": json.dumps([{"name": "bot2", "namespace": "ns2"}]),
+        "LANGNAV_SIM_START_POSES": json.dumps({"bot2": {"x": 0.0, "y": 1.0}}),
+        "LANGNAV_SIM_VLM_ENABLED": "false",
+        "LANGNAV_SIM_SPEED": "5",
+        "LANGNAV_SIM_FRAME_RATE": "1",
+    }
     bot2 = keys.action_keys("ns2", "/navigate_to_pose")
-    try:
-        deadline = time.monotonic() + 20.0
-        while not client.alive(keys.alive("sim_robot", "bot2"), timeout=1.0):
-            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
-            assert time.monotonic() < deadline, "the second simulator did not come up"
-        while not [s.robot for s in node.others()] == ["bot2"]:
-            assert time.monotonic() < deadline, "bot1 never heard of bot2"
-            time.sleep(0.05)
+    with service_process(
+        "sim_robot",
+        router=router,
+        env=env,
+        ready=token_up(client, "sim_robot", "bot2"),
+        what="the second simulator",
+        timeout=20.0,
+        stdout=subprocess.DEVNULL,
+    ) as proc:
+        wait_until(
+            lambda: [s.robot for s in node.others()] == ["bot2"],
+            timeout=20.0,
+            what="bot1 to hear of bot2",
+        )
         # The other process knows where bot1 is: a goal on it is occupied.
         blocked = _send_goal(client, bot2, 0.0, 0.0)
         result = _get_result(client, bot2, blocked)
@@ -395,15 +389,8 @@ def test_a_second_simulator_process_shares_the_world(
         assert _get_result(client, node, one).status == GoalStatus.SUCCEEDED
         r2 = _get_result(client, bot2, two)
         assert r2.status == GoalStatus.SUCCEEDED, (r2.result.error_code, str(r2.result.error_msg))
-    finally:
         proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-        if proc.stderr is not None:
-            proc.stderr.close()
+        proc.wait(timeout=10)
     assert proc.returncode == 0
 
 

@@ -1,7 +1,9 @@
 """Processes and ports on this machine: what the launcher, the tests and the benchmarks share.
 
-:func:`popen_tied` starts a child that dies with its parent; :func:`router_process` runs a
-Python Zenoh router (``python -m tooling.router``) for a test module; :func:`free_port`,
+:func:`popen_tied` starts a child that dies with its parent; :func:`service_process` runs one
+for a test (``python -m <service>`` or a command line), ready once a check such as
+:func:`token_up` holds, and stops it at the end; :func:`router_process` runs a Python Zenoh
+router (``python -m tooling.router``) for a test module; :func:`free_port`,
 :func:`port_open`, :func:`http_ok` and :func:`wait_until` are the loopback checks and the
 bounded poll everything waits with.
 """
@@ -20,7 +22,12 @@ import urllib.error
 import urllib.request
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from functools import partial
+from pathlib import Path
 from typing import IO
+
+from shared import keys
+from shared.bus import Bus
 
 
 def free_port() -> int:
@@ -89,24 +96,83 @@ def popen_tied(
 
 
 @contextmanager
+def service_process(
+    command: str | Sequence[str],
+    *,
+    router: str | None = None,
+    env: Mapping[str, str | None] | None = None,
+    inherit: bool = True,
+    ready: Callable[[], bool] | None = None,
+    what: str | None = None,
+    timeout: float = 30.0,
+    stop_signal: int = signal.SIGTERM,
+    stdout: int | IO[bytes] | None = None,
+    stderr: int | IO[bytes] | None = None,
+) -> Iterator[subprocess.Popen[bytes]]:
+    """Run a process for a test (:func:`popen_tied`, stdin closed); yield it once ``ready`` holds.
+
+    ``command``: a Python module to run with ``-m``, or a whole command line. ``router``: the
+    Zenoh endpoint it joins (``LANGNAV_ZENOH_CONNECT``); ``env``: variables set over this
+    process's own (``inherit``; None unsets one). Exiting before it is ready fails at once, with
+    its exit code; ``ready`` not holding within ``timeout`` s fails naming ``what``. On leaving,
+    one still running gets ``stop_signal`` and is killed if it has not stopped within 10 s.
+    """
+    argv = [sys.executable, "-m", command] if isinstance(command, str) else list(command)
+    environment = dict(os.environ) if inherit else {}
+    if router is not None:
+        environment["LANGNAV_ZENOH_CONNECT"] = json.dumps([router])
+    for name, value in (env or {}).items():
+        if value is None:
+            environment.pop(name, None)
+        else:
+            environment[name] = value
+    proc = popen_tied(argv, env=environment, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL)
+    name = command if isinstance(command, str) else Path(argv[0]).name
+    try:
+        if ready is not None:
+
+            def up() -> bool:
+                if proc.poll() is not None:
+                    raise RuntimeError(f"{name} exited with code {proc.returncode}")
+                return ready()
+
+            wait_until(up, timeout=timeout, what=what or f"{name} to be ready")
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(stop_signal)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
+
+
+def token_up(
+    bus: Bus, service: str, instance: str | None = None, *, alone: bool = False
+) -> Callable[[], bool]:
+    """Return a check: is ``service``'s liveliness token (``instance``'s, if given) on ``bus``?
+    ``alone``: and no other instance's (one that was stopped has withdrawn its own)."""
+
+    def check() -> bool:
+        tokens = bus.alive(keys.alive(service), timeout=1.0)
+        if instance is None:
+            return bool(tokens)
+        mine = keys.alive(service, instance)
+        return tokens == [mine] if alone else mine in tokens
+
+    return check
+
+
+@contextmanager
 def router_process(port: int, *, timeout: float = 15.0) -> Iterator[str]:
     """Run a Python Zenoh router on 127.0.0.1:``port``; yield its endpoint once it listens."""
     endpoint = f"tcp/127.0.0.1:{port}"
-    env = {**os.environ, "LANGNAV_ROUTER_LISTEN": json.dumps([endpoint])}
-    proc = popen_tied([sys.executable, "-m", "tooling.router"], env=env)
-    try:
-
-        def listening() -> bool:
-            if proc.poll() is not None:
-                raise RuntimeError(f"the router exited with code {proc.returncode}")
-            return port_open(port)
-
-        wait_until(listening, timeout=timeout, what=f"the router on {endpoint}")
+    with service_process(
+        "tooling.router",
+        env={"LANGNAV_ROUTER_LISTEN": json.dumps([endpoint])},
+        ready=partial(port_open, port),
+        what=f"the router on {endpoint}",
+        timeout=timeout,
+    ):
         yield endpoint
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)

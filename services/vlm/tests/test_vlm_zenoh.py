@@ -3,10 +3,7 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
 from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING
 
@@ -18,17 +15,19 @@ from shared.bus import query_model
 from shared.messages import ErrorCode, LocateQuery, LocateResult, ServiceError, decode, encode
 from shared.ros.codec import RosCodec
 from shared.ros.images import rgb_image
-from shared.settings import ZenohSettings
-from shared.zenoh_bus import ZenohBus, open_session
-from tooling.procs import wait_until
+from shared.zenoh_bus import ZenohBus
 
 if TYPE_CHECKING:
-    from conftest import VlmServerState
+    from conftest import ServiceRunner
+
+    from .conftest import VlmServerState
 
 CODEC = RosCodec()
 
 
-def test_service_process_answers_and_stops_cleanly(router: str, vlm_server: VlmServerState) -> None:
+def test_service_process_answers_and_stops_cleanly(
+    zenoh_bus: ZenohBus, zenoh_service: ServiceRunner, vlm_server: VlmServerState
+) -> None:
     vlm_server.content = json.dumps(
         {
             "target": "chair",
@@ -37,42 +36,23 @@ def test_service_process_answers_and_stops_cleanly(router: str, vlm_server: VlmS
             "objects": [{"bbox_2d": [161, 119, 322, 238], "label": "chair"}],
         }
     )
-    env = {
-        **os.environ,
-        "LANGNAV_ZENOH_CONNECT": json.dumps([router]),
-        "LANGNAV_VLM_BASE_URL": vlm_server.base_url,
-        "LANGNAV_VLM_API_KEY": "sk-itest",
-        "LANGNAV_VLM_INSTANCE": "itest",
-    }
-    proc = subprocess.Popen([sys.executable, "-m", "vlm"], env=env)
-    try:
-        with open_session(ZenohSettings(connect=[router])) as session:
-            bus = ZenohBus(session)
-            try:
-                wait_until(
-                    lambda: (
-                        bus.alive(keys.alive("vlm"), timeout=1.0) == [keys.alive("vlm", "itest")]
-                    ),
-                    timeout=30,  # the start-up imports take 10+ s on a loaded machine
-                    what="the vlm liveliness token",
-                )
-                image = rgb_image(
-                    CODEC,
-                    np.full((480, 640, 3), 90, np.uint8),
-                    {"sec": 1, "nanosec": 0},
-                    "camera_color_optical_frame",
-                )
-                result = query_model(
-                    bus,
-                    keys.vlm_locate(),
-                    LocateResult,
-                    CODEC.encode(image),
-                    attachment=encode(LocateQuery(request_id="r1", text="I want to sit")),
-                    timeout=10.0,
-                    service="vlm",
-                )
-            finally:
-                bus.close()
+    env = {"LANGNAV_VLM_BASE_URL": vlm_server.base_url, "LANGNAV_VLM_API_KEY": "sk-itest"}
+    with zenoh_service("vlm", env) as proc:
+        image = rgb_image(
+            CODEC,
+            np.full((480, 640, 3), 90, np.uint8),
+            {"sec": 1, "nanosec": 0},
+            "camera_color_optical_frame",
+        )
+        result = query_model(
+            zenoh_bus,
+            keys.vlm_locate(),
+            LocateResult,
+            CODEC.encode(image),
+            attachment=encode(LocateQuery(request_id="r1", text="I want to sit")),
+            timeout=10.0,
+            service="vlm",
+        )
         assert result.found and result.reply == "You can sit on the chair."
         # 161 * 640 / 644 = 160, 119 * 480 / 476 = 120
         box = result.detections[0].bbox
@@ -81,53 +61,26 @@ def test_service_process_answers_and_stops_cleanly(router: str, vlm_server: VlmS
         assert headers["authorization"] == "Bearer sk-itest"
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=10) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=5)
 
 
 def test_a_cancel_published_over_zenoh_abandons_the_locate(
-    router: str, vlm_server: VlmServerState
+    zenoh_bus: ZenohBus, zenoh_service: ServiceRunner, vlm_server: VlmServerState
 ) -> None:
     vlm_server.hold = True
-    env = {
-        **os.environ,
-        "LANGNAV_ZENOH_CONNECT": json.dumps([router]),
-        "LANGNAV_VLM_BASE_URL": vlm_server.base_url,
-        "LANGNAV_VLM_INSTANCE": "itest",
-    }
-    proc = subprocess.Popen([sys.executable, "-m", "vlm"], env=env)
-    try:
-        with open_session(ZenohSettings(connect=[router])) as session:
-            bus = ZenohBus(session)
-            try:
-                wait_until(
-                    lambda: bool(bus.alive(keys.alive("vlm"), timeout=1.0)),
-                    timeout=30,  # the start-up imports take 10+ s on a loaded machine
-                    what="the vlm liveliness token",
-                )
-                image = rgb_image(
-                    CODEC, np.zeros((48, 64, 3), np.uint8), {"sec": 1, "nanosec": 0}, "cam"
-                )
-                with ThreadPoolExecutor(max_workers=1) as pool:
-                    pending = pool.submit(
-                        bus.query,
-                        keys.vlm_locate(),
-                        CODEC.encode(image),
-                        attachment=encode(LocateQuery(request_id="r7", text="Reach the door")),
-                        timeout=20.0,
-                    )
-                    assert vlm_server.wait_in_flight(1, timeout=10)
-                    bus.publish(keys.vlm_cancel("r7"), b"", reliable=True)
-                    [reply] = pending.result(timeout=10)
-            finally:
-                bus.close()
+    with zenoh_service("vlm", {"LANGNAV_VLM_BASE_URL": vlm_server.base_url}) as proc:
+        image = rgb_image(CODEC, np.zeros((48, 64, 3), np.uint8), {"sec": 1, "nanosec": 0}, "cam")
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            pending = pool.submit(
+                zenoh_bus.query,
+                keys.vlm_locate(),
+                CODEC.encode(image),
+                attachment=encode(LocateQuery(request_id="r7", text="Reach the door")),
+                timeout=20.0,
+            )
+            assert vlm_server.wait_in_flight(1, timeout=10)
+            zenoh_bus.publish(keys.vlm_cancel("r7"), b"", reliable=True)
+            [reply] = pending.result(timeout=10)
         assert not reply.ok
         assert decode(ServiceError, reply.payload).error.code is ErrorCode.INTERRUPTED
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=10) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=5)
