@@ -4,9 +4,10 @@
 - :func:`running_stack`: the whole system (``tooling.stack.Stack``) on free loopback ports, its
   logs in a temporary directory (their tails are printed when something goes wrong).
 - :class:`InstantVlmServer`: a boundary double of the VLM server that speaks the real OpenAI
-  chat-completions protocol. It forwards the first request to the simulated VLM server, records
-  its answer (correct for the scene: the robot stays at its start pose) and from then on replies
-  with that answer at once, so the VLM's own latency drops out of the figures.
+  chat-completions protocol (``tooling.fake_vlm``). It forwards the first request to the
+  simulated VLM server, records its answer (correct for the scene: the robot stays at its start
+  pose) and from then on replies with that answer at once, so the VLM's own latency drops out
+  of the figures.
   :func:`instant_vlm` runs it in a process of its own, as a VLM server is on a host of its own
   (at normal priority: a lower one would let langnav's own load delay its answers).
 - ``ROBOT_SIDE_NICE``: the simulator stands in for the robots' own computers; on this one
@@ -34,13 +35,11 @@ import sys
 import tempfile
 import threading
 import time
-import urllib.error
 import urllib.request
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +61,7 @@ from shared.ros.cdr import read_goal_statuses
 from shared.runtime import interrupt_on_signals
 from shared.settings import RobotConfig, ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling.fake_vlm import MODEL, Call, FakeVlmServer, Reply, error_reply, forward
 from tooling.procs import free_port as free_port  # the scripts take it from here
 from tooling.stack import Stack
 from tooling.wiring import StackConfig
@@ -189,23 +189,17 @@ services, and the simulator's action servers, run at 0."""
 class InstantVlmServer:
     """An OpenAI-compatible VLM server that answers at once with a recorded, correct answer."""
 
-    def __init__(self, model: str = "qwen2.5-vl-7b-instruct") -> None:
-        self.model = model
+    def __init__(self, model: str = MODEL) -> None:
         self.upstream: str | None = None
         """The simulated VLM server's API root, asked once for the answer to record."""
         self._recorded: bytes | None = None
         self._lock = threading.Lock()
-        self._server = ThreadingHTTPServer(("127.0.0.1", 0), _handler_for(self))
-        self._server.daemon_threads = True
-        self.port = int(self._server.server_address[1])
-        self._thread = threading.Thread(
-            target=self._server.serve_forever, name="instant-vlm", daemon=True
-        )
+        self.server = FakeVlmServer(self.answer, record=False, model=model)
 
     @property
     def base_url(self) -> str:
         """The API root to give the vlm service (``LANGNAV_VLM_BASE_URL``)."""
-        return f"http://127.0.0.1:{self.port}/v1"
+        return self.server.base_url
 
     @property
     def content(self) -> dict[str, Any] | None:
@@ -223,35 +217,31 @@ class InstantVlmServer:
         boxes = [o.get("bbox_2d") for o in content.get("objects", [])]
         return f"target {content.get('target')!r}, found {content.get('found')}, boxes {boxes}"
 
-    def complete(self, body: bytes) -> tuple[int, bytes]:
+    def answer(self, call: Call) -> Reply:
         """Answer one chat completion: the first from upstream, recorded; then the record."""
+        if call.method == "GET":
+            if call.path.rstrip("/") == "/v1/bench/recorded":
+                return Reply(200, self.describe().encode())
+            return self.server.canned(call)  # the model listing
+        if call.path.rstrip("/") != "/v1/chat/completions":
+            return error_reply(404, f"no route {call.path}")
         with self._lock:
             if self._recorded is not None:
-                return 200, self._recorded
+                return Reply(200, self._recorded)
             # Held while asking upstream: concurrent first calls wait for the one recording.
             if self.upstream is None:
-                return 503, _openai_error("no upstream VLM server to record an answer from")
-            status, answer = _post(f"{self.upstream}/chat/completions", body)
-            if status == 200:
-                self._recorded = answer
-            return status, answer
-
-    def models(self) -> bytes:
-        """Answer ``GET /v1/models``."""
-        listing = {
-            "object": "list",
-            "data": [{"id": self.model, "object": "model", "created": 0, "owned_by": "bench"}],
-        }
-        return json.dumps(listing).encode()
+                return error_reply(503, "no upstream VLM server to record an answer from")
+            reply = forward(self.upstream, call, timeout=30)
+            if reply.status == 200:
+                self._recorded = reply.body
+            return reply
 
     def __enter__(self) -> InstantVlmServer:
-        self._thread.start()
+        self.server.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._server.shutdown()
-        self._server.server_close()
-        self._thread.join(timeout=5)
+        self.server.close()
 
 
 @dataclass
@@ -302,57 +292,6 @@ def _serve_instant_vlm(upstream: str) -> None:
         server.upstream = upstream
         print(server.base_url, flush=True)
         threading.Event().wait()
-
-
-def _openai_error(message: str) -> bytes:
-    error = {"message": message, "type": "server_error", "code": None}
-    return json.dumps({"error": error}).encode()
-
-
-def _post(url: str, body: bytes) -> tuple[int, bytes]:
-    request = urllib.request.Request(  # noqa: S310 - loopback only
-        url, data=body, headers={"Content-Type": "application/json"}, method="POST"
-    )
-    try:
-        with urllib.request.urlopen(request, timeout=30) as resp:  # noqa: S310
-            return int(resp.status), bytes(resp.read())
-    except urllib.error.HTTPError as exc:
-        return int(exc.code), bytes(exc.read())
-    except (urllib.error.URLError, OSError) as exc:
-        return 502, _openai_error(f"upstream VLM server unreachable: {exc}")
-
-
-def _handler_for(server: InstantVlmServer) -> type[BaseHTTPRequestHandler]:
-    class Handler(BaseHTTPRequestHandler):
-        protocol_version = "HTTP/1.1"  # keep-alive, as the vlm service's httpx pool expects
-        disable_nagle_algorithm = True  # headers and body are separate writes
-
-        def do_GET(self) -> None:  # noqa: N802 - http.server's naming
-            if self.path.rstrip("/") == "/v1/models":
-                self._send(200, server.models())
-            elif self.path.rstrip("/") == "/v1/bench/recorded":
-                self._send(200, server.describe().encode())
-            else:
-                self._send(404, _openai_error(f"no route {self.path}"))
-
-        def do_POST(self) -> None:  # noqa: N802
-            body = self.rfile.read(int(self.headers.get("Content-Length", "0")))
-            if self.path.rstrip("/") != "/v1/chat/completions":
-                self._send(404, _openai_error(f"no route {self.path}"))
-                return
-            self._send(*server.complete(body))
-
-        def _send(self, status: int, body: bytes) -> None:
-            self.send_response(status)
-            self.send_header("Content-Type", "application/json")
-            self.send_header("Content-Length", str(len(body)))
-            self.end_headers()
-            self.wfile.write(body)
-
-        def log_message(self, format: str, *args: Any) -> None:  # noqa: A002
-            pass  # one line per request would cost more than the answer
-
-    return Handler
 
 
 # ---------------------------------------------------------------- a Zenoh client

@@ -45,14 +45,11 @@ import signal
 import tempfile
 import threading
 import time
-import urllib.error
-import urllib.request
 import uuid
 from collections import defaultdict, deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +74,7 @@ from shared.messages import (
 )
 from shared.zenoh_bus import ZenohBus, open_session
 from tooling import access
+from tooling.fake_vlm import Call, FakeVlmServer, Reply, forward
 from tooling.procs import wait_until
 from tooling.stack import Stack
 from tooling.wiring import RestartPolicy, StackConfig
@@ -106,63 +104,24 @@ class SlowVlm:
     def __init__(self, upstream: str) -> None:
         self.upstream = upstream
         self.delay = 0.0
-        self._server = ThreadingHTTPServer(("127.0.0.1", 0), _handler(self))
-        self._server.daemon_threads = True
-        self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
+        self._server = FakeVlmServer(self.answer, record=False)
 
     @property
     def base_url(self) -> str:
-        return f"http://127.0.0.1:{self._server.server_address[1]}/v1"
+        return self._server.base_url
+
+    def answer(self, call: Call) -> Reply:
+        """Pass ``call`` on upstream, a chat call after ``delay`` s (the VLM's time)."""
+        if call.method == "POST":
+            time.sleep(self.delay)
+        return forward(self.upstream, call)
 
     def __enter__(self) -> SlowVlm:
-        self._thread.start()
+        self._server.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._server.shutdown()
-        self._server.server_close()
-        self._thread.join(timeout=5)
-
-
-def _handler(vlm: SlowVlm) -> type[BaseHTTPRequestHandler]:
-    class Handler(BaseHTTPRequestHandler):
-        protocol_version = "HTTP/1.1"
-
-        def do_GET(self) -> None:  # noqa: N802 - http.server's naming
-            self._forward(None)
-
-        def do_POST(self) -> None:  # noqa: N802
-            body = self.rfile.read(int(self.headers.get("Content-Length", "0")))
-            time.sleep(vlm.delay)
-            self._forward(body)
-
-        def _forward(self, body: bytes | None) -> None:
-            request = urllib.request.Request(  # noqa: S310 - loopback only
-                vlm.upstream + self.path.removeprefix("/v1"),
-                data=body,
-                headers={"Content-Type": "application/json"},
-                method="GET" if body is None else "POST",
-            )
-            try:
-                with urllib.request.urlopen(request, timeout=60) as resp:  # noqa: S310
-                    status, answer = int(resp.status), resp.read()
-            except urllib.error.HTTPError as exc:
-                status, answer = int(exc.code), exc.read()
-            except OSError as exc:
-                status, answer = 502, json.dumps({"error": {"message": str(exc)}}).encode()
-            try:
-                self.send_response(status)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(answer)))
-                self.end_headers()
-                self.wfile.write(answer)
-            except OSError:
-                self.close_connection = True  # the client gave up on it
-
-        def log_message(self, format: str, *args: Any) -> None:  # noqa: A002
-            pass
-
-    return Handler
+        self._server.close()
 
 
 # ---------------------------------------------------------------- what the bus says

@@ -19,15 +19,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import select
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
 from collections import Counter
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import numpy as np
 import zenoh
@@ -39,6 +36,7 @@ from shared.ros.codec import RosCodec
 from shared.ros.images import rgb_image
 from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session
+from tooling.fake_vlm import Call, FakeVlmServer, Reply, openai_completion
 from tooling.procs import free_port, router_process, wait_until
 
 COORDINATOR_WAIT_S = 60.0
@@ -60,63 +58,27 @@ class SlowVlmServer:
         self.calls = 0
         self.abandoned = 0
         self.busy_s = 0.0
+        self._delay_s = delay_s
+        self._body = json.dumps(openai_completion(ANSWER)).encode()
         self._lock = threading.Lock()
-        body = json.dumps(
-            {
-                "id": "chatcmpl-bench",
-                "object": "chat.completion",
-                "created": 0,
-                "model": "qwen2.5-vl-7b-instruct",
-                "choices": [
-                    {
-                        "index": 0,
-                        "finish_reason": "stop",
-                        "message": {"role": "assistant", "content": ANSWER},
-                    }
-                ],
-            }
-        ).encode()
-        server = self
+        # One connection per call, as the figures in the vlm README were measured.
+        self._server = FakeVlmServer(self.answer, keep_alive=False, record=False).start()
+        self.base_url = self._server.base_url
 
-        class Handler(BaseHTTPRequestHandler):
-            def log_message(self, format: str, *args: object) -> None:
-                pass
-
-            def do_POST(self) -> None:
-                self.rfile.read(int(self.headers.get("Content-Length", "0")))
-                began = time.monotonic()
-                left = server.work(self.connection, began + delay_s)
-                with server._lock:
-                    server.calls += 1
-                    server.busy_s += time.monotonic() - began
-                    server.abandoned += left
-                if left:
-                    return
-                self.send_response(200)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(body)))
-                self.end_headers()
-                self.wfile.write(body)
-
-        self._http = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self._http.daemon_threads = True
-        self.base_url = f"http://127.0.0.1:{self._http.server_address[1]}/v1"
-        self._thread = threading.Thread(target=self._http.serve_forever, daemon=True)
-        self._thread.start()
-
-    @staticmethod
-    def work(conn: socket.socket, until: float) -> bool:
-        """Wait until ``until``; return True as soon as the client closes the connection."""
-        while (left := until - time.monotonic()) > 0:
-            readable, _, _ = select.select([conn], [], [], left)
-            if readable and conn.recv(1, socket.MSG_PEEK) == b"":
-                return True
-        return False
+    def answer(self, call: Call) -> Reply:
+        """Work on a chat call for ``delay_s``; drop it if the client leaves first."""
+        if call.method != "POST":
+            return self._server.canned(call)
+        began = time.monotonic()
+        left = call.client_gone(self._delay_s)
+        with self._lock:
+            self.calls += 1
+            self.busy_s += time.monotonic() - began
+            self.abandoned += left
+        return Reply(0, b"") if left else Reply(200, self._body)
 
     def close(self) -> None:
-        self._http.shutdown()
-        self._http.server_close()
-        self._thread.join(timeout=5)
+        self._server.close()
 
 
 def answer_of(handler: zenoh.Handler[zenoh.Reply]) -> tuple[str, str]:

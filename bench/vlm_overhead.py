@@ -4,8 +4,9 @@ Two figures, p50 and p95 over N calls after a warm-up:
   * pipeline: encode the frame (JPEG, base64), build the prompt and request body and serialize
     it, then decode the server's response JSON, parse the answer and map its boxes — the pure
     work of ``vlm.core.prepare_call`` + ``finish_call``, per backend and box convention;
-  * client: a whole ``VlmClient.locate`` against a loopback HTTP server that answers a canned
-    body at once, minus the server handler's own time — the pipeline plus HTTP on loopback.
+  * client: a whole ``VlmClient.locate`` against a loopback HTTP server (``tooling.fake_vlm``)
+    that answers a canned body at once, minus the server's own time on each request — the
+    pipeline plus HTTP on loopback.
 
 The frame is a camera-like scene (shaded wall and floor, coloured objects, sensor noise); JPEG
 cost depends on content, so a worst case (uniform random noise) is printed too.
@@ -20,15 +21,13 @@ import argparse
 import json
 import os
 import statistics
-import threading
 import time
 from collections.abc import Callable
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from typing import Any
 
 import numpy as np
 
 from shared.boxes import BoxConvention
+from tooling.fake_vlm import FakeVlmServer, ollama_chat, openai_completion
 from tooling.procs import wait_until
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
@@ -80,29 +79,8 @@ def answer_for(convention: BoxConvention) -> str:
 def response_bytes(settings: VlmSettings) -> bytes:
     """Return the raw response body the server would send for ``settings``' backend."""
     content = "```json\n" + answer_for(settings.effective_convention) + "\n```"
-    if settings.backend == "ollama":
-        data: dict[str, Any] = {
-            "model": settings.model,
-            "created_at": "2025-05-01T10:00:00Z",
-            "message": {"role": "assistant", "content": content},
-            "done": True,
-            "done_reason": "stop",
-        }
-    else:
-        data = {
-            "id": "chatcmpl-bench",
-            "object": "chat.completion",
-            "created": 0,
-            "model": settings.model,
-            "choices": [
-                {
-                    "index": 0,
-                    "message": {"role": "assistant", "content": content},
-                    "finish_reason": "stop",
-                }
-            ],
-        }
-    return json.dumps(data).encode()
+    shape = ollama_chat if settings.backend == "ollama" else openai_completion
+    return json.dumps(shape(content, model=settings.model)).encode()
 
 
 def percentiles(samples: list[float]) -> tuple[float, float]:
@@ -142,46 +120,11 @@ def bench_pipeline(settings: VlmSettings, frame: np.ndarray, calls: int) -> Figu
     return timed(once, calls)
 
 
-class CannedServer:
-    """A loopback HTTP server answering one body at once, timing its own handler."""
-
-    def __init__(self, body: bytes) -> None:
-        self.handler_s: list[float] = []
-        state = self
-
-        class Handler(BaseHTTPRequestHandler):
-            protocol_version = "HTTP/1.1"
-            # Headers and body go out as separate writes: without this, Nagle's algorithm
-            # meets the client's delayed ACK and every response waits ~40 ms.
-            disable_nagle_algorithm = True
-
-            def log_message(self, format: str, *args: Any) -> None:
-                pass
-
-            def do_POST(self) -> None:
-                start = time.perf_counter()
-                self.rfile.read(int(self.headers["Content-Length"]))
-                self.send_response(200)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(body)))
-                self.end_headers()
-                self.wfile.write(body)
-                state.handler_s.append(time.perf_counter() - start)
-
-        self._server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.root = f"http://127.0.0.1:{self._server.server_address[1]}"
-        self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
-        self._thread.start()
-
-    def close(self) -> None:
-        self._server.shutdown()
-        self._server.server_close()
-
-
 def bench_client(settings: VlmSettings, frame: np.ndarray, calls: int) -> tuple[float, float]:
     """Time whole locate calls over loopback, minus the server handler's own time."""
-    server = CannedServer(response_bytes(settings))
-    base = server.root if settings.backend == "ollama" else f"{server.root}/v1"
+    server = FakeVlmServer(record=False, model=settings.model).start()
+    server.raw_body = response_bytes(settings)
+    base = server.root_url if settings.backend == "ollama" else server.base_url
     live = settings.model_copy(update={"base_url": base})
     try:
         with VlmClient(live) as client:

@@ -8,16 +8,14 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pytest
 
+from tooling.fake_vlm import FakeVlmServer
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
-
-if TYPE_CHECKING:
-    from conftest import VlmServerState
 
 FRAME = np.random.default_rng(11).integers(0, 256, size=(480, 640, 3), dtype=np.uint8)
 FIRST = (160.0, 120.0, 320.0, 360.0)
@@ -192,7 +190,7 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", CASES.values(), ids=CASES.keys())
-def test_documented_responses(vlm_server: VlmServerState, case: Case) -> None:
+def test_documented_responses(vlm_server: FakeVlmServer, case: Case) -> None:
     vlm_server.raw_body = json.dumps(case.response).encode()
     settings = VlmSettings(
         base_url=vlm_server.root_url if case.path == "/api/chat" else vlm_server.base_url,

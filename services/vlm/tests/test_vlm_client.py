@@ -9,19 +9,17 @@ import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pytest
 
 from shared.messages import ErrorCode, LocateResult
+from tooling.fake_vlm import FakeVlmServer
 from vlm.adapters.abort import Abort, AbortReason
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
 from vlm.errors import VlmError
-
-if TYPE_CHECKING:
-    from conftest import VlmServerState
 
 FRAME = np.random.default_rng(7).integers(0, 256, size=(480, 640, 3), dtype=np.uint8)
 MAILBOX_ANSWER = (
@@ -46,13 +44,13 @@ def settings_for(base_url: str, **overrides: Any) -> VlmSettings:
 
 
 @pytest.fixture
-def client(vlm_server: VlmServerState) -> Iterator[VlmClient]:
+def client(vlm_server: FakeVlmServer) -> Iterator[VlmClient]:
     with VlmClient(settings_for(vlm_server.base_url)) as c:
         yield c
 
 
 def test_locate_posts_one_request_and_maps_the_box(
-    vlm_server: VlmServerState, client: VlmClient
+    vlm_server: FakeVlmServer, client: VlmClient
 ) -> None:
     vlm_server.content = MAILBOX_ANSWER
     result = client.locate(FRAME, "I need to send a letter")
@@ -73,7 +71,7 @@ def test_locate_posts_one_request_and_maps_the_box(
     assert "authorization" not in headers
 
 
-def test_api_key_is_sent_as_bearer(vlm_server: VlmServerState) -> None:
+def test_api_key_is_sent_as_bearer(vlm_server: FakeVlmServer) -> None:
     settings = settings_for(vlm_server.base_url + "/", api_key="sk-test-123")
     with VlmClient(settings) as c:
         c.locate(FRAME, "Reach the person")
@@ -83,7 +81,7 @@ def test_api_key_is_sent_as_bearer(vlm_server: VlmServerState) -> None:
     assert "sk-test-123" not in repr(settings)
 
 
-def test_ollama_backend_posts_to_api_chat(vlm_server: VlmServerState) -> None:
+def test_ollama_backend_posts_to_api_chat(vlm_server: FakeVlmServer) -> None:
     ollama = {
         "model": "qwen2.5vl:7b",
         "created_at": "2025-05-01T10:00:00.000000Z",
@@ -101,7 +99,7 @@ def test_ollama_backend_posts_to_api_chat(vlm_server: VlmServerState) -> None:
     assert result.detections[0].bbox.x_min == pytest.approx(320.0)
 
 
-def test_not_found_answer(vlm_server: VlmServerState, client: VlmClient) -> None:
+def test_not_found_answer(vlm_server: FakeVlmServer, client: VlmClient) -> None:
     vlm_server.content = (
         '{"target": "bus stop", "found": false, '
         '"reply": "The bus stop is not visible from here.", "objects": []}'
@@ -115,7 +113,7 @@ def test_not_found_answer(vlm_server: VlmServerState, client: VlmClient) -> None
 
 
 def test_http_500_is_retried_then_reported_with_status_and_message(
-    vlm_server: VlmServerState, client: VlmClient
+    vlm_server: FakeVlmServer, client: VlmClient
 ) -> None:
     vlm_server.status = 500
     vlm_server.raw_body = b'{"error": "CUDA out of memory"}'
@@ -141,7 +139,7 @@ def test_http_500_is_retried_then_reported_with_status_and_message(
     ids=["503", "502", "429", "dropped"],
 )
 def test_retryable_failures_are_retried(
-    vlm_server: VlmServerState, client: VlmClient, failure: Failure
+    vlm_server: FakeVlmServer, client: VlmClient, failure: Failure
 ) -> None:
     vlm_server.queue(*failure)
     vlm_server.queue(*failure)
@@ -160,7 +158,7 @@ def test_retryable_failures_are_retried(
     ],
 )
 def test_client_errors_are_not_retried(
-    vlm_server: VlmServerState, client: VlmClient, status: int, body: bytes, message: str
+    vlm_server: FakeVlmServer, client: VlmClient, status: int, body: bytes, message: str
 ) -> None:
     vlm_server.queue(status, body)
     vlm_server.queue_completion(MAILBOX_ANSWER)
@@ -171,7 +169,7 @@ def test_client_errors_are_not_retried(
     assert len(vlm_server.requests) == 1
 
 
-def test_retry_after_is_honoured_within_the_cap(vlm_server: VlmServerState) -> None:
+def test_retry_after_is_honoured_within_the_cap(vlm_server: FakeVlmServer) -> None:
     vlm_server.queue(429, b"slow down", {"Retry-After": "30"})
     vlm_server.queue_completion(MAILBOX_ANSWER)
     settings = settings_for(vlm_server.base_url, retry_backoff_max_s=0.3)
@@ -183,7 +181,7 @@ def test_retry_after_is_honoured_within_the_cap(vlm_server: VlmServerState) -> N
     assert 0.3 <= waited < 5.0
 
 
-def test_no_retry_starts_after_the_retry_window(vlm_server: VlmServerState) -> None:
+def test_no_retry_starts_after_the_retry_window(vlm_server: FakeVlmServer) -> None:
     for _ in range(3):
         vlm_server.queue(503, b"overloaded")
     vlm_server.queue_completion(MAILBOX_ANSWER)
@@ -199,7 +197,7 @@ def test_no_retry_starts_after_the_retry_window(vlm_server: VlmServerState) -> N
     assert len(vlm_server.requests) == 2
 
 
-def test_no_retries_when_switched_off(vlm_server: VlmServerState) -> None:
+def test_no_retries_when_switched_off(vlm_server: FakeVlmServer) -> None:
     vlm_server.queue(503, b"overloaded")
     vlm_server.queue_completion(MAILBOX_ANSWER)
     with VlmClient(settings_for(vlm_server.base_url, max_retries=0)) as c:
@@ -224,7 +222,7 @@ def test_unreachable_port_is_retried_then_vlm_unavailable(
     assert len(retries) == 2 and "attempt 1 of 3" in retries[0]
 
 
-def test_timeout_is_vlm_timeout_and_not_retried(vlm_server: VlmServerState) -> None:
+def test_timeout_is_vlm_timeout_and_not_retried(vlm_server: FakeVlmServer) -> None:
     vlm_server.hold = True
     with VlmClient(settings_for(vlm_server.base_url, timeout_s=0.3)) as c:
         with pytest.raises(VlmError) as info:
@@ -234,7 +232,7 @@ def test_timeout_is_vlm_timeout_and_not_retried(vlm_server: VlmServerState) -> N
     assert len(vlm_server.requests) == 1
 
 
-def test_close_interrupts_a_backoff(vlm_server: VlmServerState) -> None:
+def test_close_interrupts_a_backoff(vlm_server: FakeVlmServer) -> None:
     vlm_server.status = 503
     vlm_server.raw_body = b"overloaded"
     settings = settings_for(
@@ -275,7 +273,7 @@ def test_close_interrupts_a_backoff(vlm_server: VlmServerState) -> None:
     ],
 )
 def test_malformed_responses_are_bad_answers(
-    vlm_server: VlmServerState, client: VlmClient, raw: bytes, expected: str
+    vlm_server: FakeVlmServer, client: VlmClient, raw: bytes, expected: str
 ) -> None:
     vlm_server.raw_body = raw
     with pytest.raises(VlmError, match=re.escape(expected)) as info:
@@ -284,7 +282,7 @@ def test_malformed_responses_are_bad_answers(
     assert len(vlm_server.requests) == 1
 
 
-def test_unparseable_content_is_a_bad_answer(vlm_server: VlmServerState, client: VlmClient) -> None:
+def test_unparseable_content_is_a_bad_answer(vlm_server: FakeVlmServer, client: VlmClient) -> None:
     vlm_server.content = "I am sorry, I cannot see well today."
     with pytest.raises(VlmError) as info:
         client.locate(FRAME, "Reach the person")
@@ -301,7 +299,7 @@ def test_extreme_aspect_frames_are_invalid_requests(client: VlmClient) -> None:
 # ---------------------------------------------------------------- concurrency
 
 
-def test_in_flight_limit_answers_busy(vlm_server: VlmServerState) -> None:
+def test_in_flight_limit_answers_busy(vlm_server: FakeVlmServer) -> None:
     vlm_server.hold = True
     vlm_server.content = MAILBOX_ANSWER
     settings = settings_for(vlm_server.base_url, max_in_flight=2, queue_timeout_s=0.2)
@@ -320,7 +318,7 @@ def test_in_flight_limit_answers_busy(vlm_server: VlmServerState) -> None:
     assert len(vlm_server.requests) == 3
 
 
-def test_concurrent_calls_share_the_client(vlm_server: VlmServerState) -> None:
+def test_concurrent_calls_share_the_client(vlm_server: FakeVlmServer) -> None:
     vlm_server.content = MAILBOX_ANSWER
     barrier = threading.Barrier(4)
 
@@ -337,7 +335,7 @@ def test_concurrent_calls_share_the_client(vlm_server: VlmServerState) -> None:
 # ---------------------------------------------------------------- abandoned calls, deadline
 
 
-def test_a_cancelled_call_in_flight_frees_its_slot_at_once(vlm_server: VlmServerState) -> None:
+def test_a_cancelled_call_in_flight_frees_its_slot_at_once(vlm_server: FakeVlmServer) -> None:
     vlm_server.hold = True
     vlm_server.content = MAILBOX_ANSWER
     settings = settings_for(vlm_server.base_url, max_in_flight=1, queue_timeout_s=10.0)
@@ -358,7 +356,7 @@ def test_a_cancelled_call_in_flight_frees_its_slot_at_once(vlm_server: VlmServer
 
 
 def test_a_cancelled_call_waiting_for_a_slot_never_reaches_the_server(
-    vlm_server: VlmServerState,
+    vlm_server: FakeVlmServer,
 ) -> None:
     vlm_server.hold = True
     vlm_server.content = MAILBOX_ANSWER
@@ -380,7 +378,7 @@ def test_a_cancelled_call_waiting_for_a_slot_never_reaches_the_server(
 
 
 def test_a_call_cancelled_before_it_starts_sends_nothing(
-    vlm_server: VlmServerState, client: VlmClient
+    vlm_server: FakeVlmServer, client: VlmClient
 ) -> None:
     abort = Abort()
     abort.fire(AbortReason.CANCELED)
@@ -390,7 +388,7 @@ def test_a_call_cancelled_before_it_starts_sends_nothing(
     assert vlm_server.requests == []
 
 
-def test_a_slow_server_is_vlm_timeout_at_the_deadline(vlm_server: VlmServerState) -> None:
+def test_a_slow_server_is_vlm_timeout_at_the_deadline(vlm_server: FakeVlmServer) -> None:
     vlm_server.hold = True
     settings = settings_for(vlm_server.base_url, timeout_s=30.0, deadline_s=0.5)
     with VlmClient(settings) as c:
@@ -403,7 +401,7 @@ def test_a_slow_server_is_vlm_timeout_at_the_deadline(vlm_server: VlmServerState
     assert 0.5 <= took < 5.0
 
 
-def test_no_retry_waits_past_the_deadline(vlm_server: VlmServerState) -> None:
+def test_no_retry_waits_past_the_deadline(vlm_server: FakeVlmServer) -> None:
     vlm_server.queue(429, b"slow down", {"Retry-After": "5"})
     vlm_server.queue_completion(MAILBOX_ANSWER)
     settings = settings_for(vlm_server.base_url, retry_backoff_max_s=5.0, deadline_s=1.0)
@@ -418,7 +416,7 @@ def test_no_retry_waits_past_the_deadline(vlm_server: VlmServerState) -> None:
     assert took < 1.0 and len(vlm_server.requests) == 1
 
 
-def test_close_abandons_a_call_in_flight(vlm_server: VlmServerState) -> None:
+def test_close_abandons_a_call_in_flight(vlm_server: FakeVlmServer) -> None:
     vlm_server.hold = True
     c = VlmClient(settings_for(vlm_server.base_url, timeout_s=30.0))
     with ThreadPoolExecutor(max_workers=1) as pool:

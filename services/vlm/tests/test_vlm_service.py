@@ -8,7 +8,6 @@ import json
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -28,13 +27,11 @@ from shared.messages import (
 )
 from shared.ros.codec import RosCodec
 from shared.ros.images import compressed_image, depth_image, rgb_image
+from tooling.fake_vlm import FakeVlmServer
 from vlm.adapters.abort import AbortReason
 from vlm.adapters.queryables import Cancellations, serve_vlm
 from vlm.adapters.vlm_client import VlmClient
 from vlm.config import VlmSettings
-
-if TYPE_CHECKING:
-    from conftest import VlmServerState
 
 CODEC = RosCodec()
 STAMP = {"sec": 1700000000, "nanosec": 5}
@@ -54,7 +51,7 @@ PERSON_ANSWER = json.dumps(
 
 
 @pytest.fixture
-def bus(vlm_server: VlmServerState) -> Iterator[InMemoryBus]:
+def bus(vlm_server: FakeVlmServer) -> Iterator[InMemoryBus]:
     memory = InMemoryBus()
     settings = VlmSettings(base_url=vlm_server.base_url, timeout_s=5.0, retry_backoff_s=0.01)
     with VlmClient(settings) as client:
@@ -89,7 +86,7 @@ def error_of(bus: InMemoryBus, payload: bytes, attachment: bytes | None) -> tupl
     return info.value.error.code, info.value.error.message
 
 
-def test_locate_over_the_bus(vlm_server: VlmServerState, bus: InMemoryBus) -> None:
+def test_locate_over_the_bus(vlm_server: FakeVlmServer, bus: InMemoryBus) -> None:
     vlm_server.content = PERSON_ANSWER
     result = locate(bus, rgb_payload())
     assert result.found and result.target == "person"
@@ -101,7 +98,7 @@ def test_locate_over_the_bus(vlm_server: VlmServerState, bus: InMemoryBus) -> No
     assert text == "Request: Reach the person"
 
 
-def test_bgr_frames_are_sent_as_rgb(vlm_server: VlmServerState, bus: InMemoryBus) -> None:
+def test_bgr_frames_are_sent_as_rgb(vlm_server: FakeVlmServer, bus: InMemoryBus) -> None:
     vlm_server.content = PERSON_ANSWER
     image = rgb_image(CODEC, FRAME[:, :, ::-1], STAMP, "camera_color_optical_frame")
     image.encoding = "bgr8"
@@ -139,7 +136,7 @@ def test_empty_text_is_invalid_request(bus: InMemoryBus) -> None:
     assert code is ErrorCode.INVALID_REQUEST
 
 
-def test_vlm_errors_travel_with_their_code(vlm_server: VlmServerState, bus: InMemoryBus) -> None:
+def test_vlm_errors_travel_with_their_code(vlm_server: FakeVlmServer, bus: InMemoryBus) -> None:
     vlm_server.content = "no idea"
     code, message = error_of(bus, rgb_payload(), QUERY)
     assert code is ErrorCode.VLM_BAD_ANSWER and "'no idea'" in message
@@ -178,7 +175,7 @@ def compressed_payload(data: bytes) -> bytes:
 
 @pytest.mark.parametrize("fmt", ["JPEG", "PNG"])
 def test_a_compressed_frame_goes_to_the_server_as_the_robot_encoded_it(
-    vlm_server: VlmServerState, bus: InMemoryBus, fmt: str
+    vlm_server: FakeVlmServer, bus: InMemoryBus, fmt: str
 ) -> None:
     vlm_server.content = PERSON_ANSWER
     buffer = io.BytesIO()
@@ -208,7 +205,7 @@ def test_a_compressed_payload_that_is_no_image_is_invalid_request(bus: InMemoryB
 
 
 def test_a_cancel_abandons_the_locate_in_flight(
-    vlm_server: VlmServerState, bus: InMemoryBus
+    vlm_server: FakeVlmServer, bus: InMemoryBus
 ) -> None:
     vlm_server.hold = True
     with ThreadPoolExecutor(max_workers=1) as pool:
@@ -222,7 +219,7 @@ def test_a_cancel_abandons_the_locate_in_flight(
 
 
 def test_a_locate_after_its_cancel_is_answered_without_a_call(
-    vlm_server: VlmServerState, bus: InMemoryBus
+    vlm_server: FakeVlmServer, bus: InMemoryBus
 ) -> None:
     vlm_server.content = PERSON_ANSWER
     bus.publish(keys.vlm_cancel("r1"), b"")
@@ -235,7 +232,7 @@ def test_a_locate_after_its_cancel_is_answered_without_a_call(
 
 
 def test_a_cancel_on_a_key_that_names_no_request_is_ignored(
-    vlm_server: VlmServerState, bus: InMemoryBus, caplog: pytest.LogCaptureFixture
+    vlm_server: FakeVlmServer, bus: InMemoryBus, caplog: pytest.LogCaptureFixture
 ) -> None:
     vlm_server.content = PERSON_ANSWER
     bus.publish(f"{keys.vlm_cancel('r1').rsplit('/', 1)[0]}/not an id", b"")
@@ -284,7 +281,7 @@ def choose(bus: InMemoryBus, payload: bytes) -> ChooseResult:
     return query_model(bus, keys.vlm_choose(), ChooseResult, payload, timeout=10.0, service="vlm")
 
 
-def test_describe_over_the_bus(vlm_server: VlmServerState, bus: InMemoryBus) -> None:
+def test_describe_over_the_bus(vlm_server: FakeVlmServer, bus: InMemoryBus) -> None:
     vlm_server.content = SCENE_ANSWER
     scene = describe(bus, rgb_payload(), encode(DescribeQuery(request_id="r1")))
     assert scene.reply.startswith("I can see a red chair")
@@ -310,7 +307,7 @@ def test_describe_needs_its_query_and_a_colour_frame(bus: InMemoryBus) -> None:
         assert expected in info.value.error.message
 
 
-def test_choose_over_the_bus_is_text_only(vlm_server: VlmServerState, bus: InMemoryBus) -> None:
+def test_choose_over_the_bus_is_text_only(vlm_server: FakeVlmServer, bus: InMemoryBus) -> None:
     vlm_server.content = '{"index": 1, "reply": "You mean the sofa."}'
     query = ChooseQuery(request_id="r1", text="I want to watch TV", options=["chair", "sofa"])
     result = choose(bus, encode(query))
@@ -337,7 +334,7 @@ def test_choose_over_the_bus_is_text_only(vlm_server: VlmServerState, bus: InMem
     ],
 )
 def test_bad_choose_queries_are_invalid_requests(
-    vlm_server: VlmServerState, bus: InMemoryBus, payload: bytes, expected: str
+    vlm_server: FakeVlmServer, bus: InMemoryBus, payload: bytes, expected: str
 ) -> None:
     with pytest.raises(BusError) as info:
         choose(bus, payload)
@@ -348,7 +345,7 @@ def test_bad_choose_queries_are_invalid_requests(
 
 @pytest.mark.parametrize("call", ["describe", "choose"])
 def test_a_cancel_abandons_a_describe_or_choose_in_flight(
-    vlm_server: VlmServerState, bus: InMemoryBus, call: str
+    vlm_server: FakeVlmServer, bus: InMemoryBus, call: str
 ) -> None:
     vlm_server.hold = True
 

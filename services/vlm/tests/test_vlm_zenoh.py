@@ -16,17 +16,16 @@ from shared.messages import ErrorCode, LocateQuery, LocateResult, ServiceError, 
 from shared.ros.codec import RosCodec
 from shared.ros.images import rgb_image
 from shared.zenoh_bus import ZenohBus
+from tooling.fake_vlm import FakeVlmServer
 
 if TYPE_CHECKING:
     from conftest import ServiceRunner
-
-    from .conftest import VlmServerState
 
 CODEC = RosCodec()
 
 
 def test_service_process_answers_and_stops_cleanly(
-    zenoh_bus: ZenohBus, zenoh_service: ServiceRunner, vlm_server: VlmServerState
+    zenoh_bus: ZenohBus, zenoh_service: ServiceRunner, vlm_server: FakeVlmServer
 ) -> None:
     vlm_server.content = json.dumps(
         {
@@ -64,7 +63,7 @@ def test_service_process_answers_and_stops_cleanly(
 
 
 def test_a_cancel_published_over_zenoh_abandons_the_locate(
-    zenoh_bus: ZenohBus, zenoh_service: ServiceRunner, vlm_server: VlmServerState
+    zenoh_bus: ZenohBus, zenoh_service: ServiceRunner, vlm_server: FakeVlmServer
 ) -> None:
     vlm_server.hold = True
     with zenoh_service("vlm", {"LANGNAV_VLM_BASE_URL": vlm_server.base_url}) as proc:
