@@ -50,9 +50,13 @@ lint: setup
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/lint-imports --no-cache
 
+# The tests too, at the strictness pyproject.toml's override for them gives. Their folders are no
+# packages (pytest imports them with importlib): --explicit-package-bases names each module by its
+# path (services.vlm.tests.conftest), so the conftest.py files do not collide.
 typecheck: setup
 	$(VENV)/bin/mypy -p shared $(foreach s,$(wildcard services/*),-p $(notdir $(s)))
 	$(VENV)/bin/mypy bench
+	$(VENV)/bin/mypy --explicit-package-bases conftest.py tests $(wildcard services/*/tests)
 
 unit: setup
 	$(VENV)/bin/pytest -m "not e2e"

@@ -30,7 +30,7 @@ import pytest
 from shared.messages import RequestStage
 
 if TYPE_CHECKING:
-    from conftest import ComposeProject
+    from .conftest import ComposeProject
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 

@@ -39,12 +39,12 @@ from shared.messages import (
 )
 from shared.settings import RobotConfig
 from shared.zenoh_bus import ZenohBus, open_session
-from sim_robot.core.world import load_world
+from sim_robot.core.world import Pose, load_world
 from tooling import access
 from tooling.procs import free_port, wait_until
 
 if TYPE_CHECKING:
-    from conftest import ComposeProject
+    from .conftest import ComposeProject
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 
@@ -137,7 +137,7 @@ class Truth:
     def close(self) -> None:
         self._handle.close()
         self.bus.close()
-        self._session.close()
+        self._session.close()  # type: ignore[no-untyped-call]  # zenoh's stub lacks the type
 
 
 @pytest.fixture(scope="module")
@@ -147,7 +147,7 @@ def truth(project: ComposeProject) -> Iterator[Truth]:
     watcher.close()
 
 
-def distance(a: Pose2D, b: Pose2D) -> float:
+def distance(a: Pose2D, b: Pose2D | Pose) -> float:
     return math.hypot(a.x - b.x, a.y - b.y)
 
 

@@ -120,7 +120,8 @@ def paper_goal_from_ground_truth(case: Case) -> np.ndarray:
     fx, fy, cx, cy = load_world(case.world).camera.intrinsics
     z = d - case.standoff
     p_cam = np.array([(u - cx) * z / fx, (v - cy) * z / fy, z, 1.0])
-    return (t_map_cam @ p_cam)[:2]
+    point: np.ndarray = (t_map_cam @ p_cam)[:2]
+    return point
 
 
 @pytest.fixture(scope="module", params=sorted(CASES))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Iterator
+from functools import partial
 
 import pytest
 
@@ -39,6 +40,10 @@ def buses(request: pytest.FixtureRequest) -> Iterator[tuple[Bus, Bus]]:
         yield a, b
         a.close()
         b.close()
+
+
+def _reply(query: Query, payload: bytes) -> None:
+    query.reply(payload)
 
 
 def _settle(bus: Bus) -> None:
@@ -97,7 +102,7 @@ def test_query_with_nobody_serving_is_service_unavailable(buses: tuple[Bus, Bus]
 def test_wildcard_query_collects_every_robot(buses: tuple[Bus, Bus]) -> None:
     a, b = buses
     served = [
-        a.serve(keys.robot_status(r), lambda q, r=r: q.reply(r.encode())) for r in ("bot1", "bot2")
+        a.serve(keys.robot_status(r), partial(_reply, payload=r.encode())) for r in ("bot1", "bot2")
     ]
     _settle(a)
     replies = b.query(keys.robot_status(), timeout=3)
@@ -120,7 +125,7 @@ def test_liveliness_tokens(buses: tuple[Bus, Bus]) -> None:
 def test_a_concrete_key_is_answered_by_one_replica(buses: tuple[Bus, Bus]) -> None:
     a, b = buses
     # Two instances of one service: a query must not make both do the work.
-    served = [a.serve(keys.vlm_locate(), lambda q, n=n: q.reply(n)) for n in (b"one", b"two")]
+    served = [a.serve(keys.vlm_locate(), partial(_reply, payload=n)) for n in (b"one", b"two")]
     _settle(a)
     replies = b.query(keys.vlm_locate(), timeout=3)
     assert len(replies) == 1 and replies[0].payload in (b"one", b"two")
@@ -217,7 +222,7 @@ def test_latched_samples_come_from_the_key_or_from_a_bridge_style_cache(router: 
             )  # the sample was published before anyone listened: only the cache has it
             [reply] = fetch_latched(bus, key, timeout=3)
             assert (reply.key, reply.payload) == (key, b"latest")
-            publisher.undeclare()
+            publisher.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks the type
 
             # A plain queryable on the key itself (the simulator's way) is asked first.
             served = ZenohBus(robot_side).serve("bot1/map", lambda q: q.reply(b"grid"))
@@ -263,7 +268,11 @@ def test_no_answerer_and_a_timeout_are_told_apart(buses: tuple[Bus, Bus]) -> Non
     assert "none is running" in missing.value.error.message
 
     release = threading.Event()
-    handle = a.serve("test/cancel/late", lambda q: release.wait(3))
+
+    def answer_late(_query: Query) -> None:
+        release.wait(3)
+
+    handle = a.serve("test/cancel/late", answer_late)
     _settle(a)
     try:
         with pytest.raises(BusError) as late:

@@ -1,11 +1,16 @@
 """The ROS 2 codecs against bytes we did not produce: CycloneDDS golden vectors and pycdr2."""
 
+# pycdr2's field notation (array[uint8, 16], sequence[uint8]) is read at run time; to mypy those
+# are plain classes, which take no parameters and are not the lists the fields are given.
+# mypy: disable-error-code="type-arg, valid-type, arg-type"
+
 import io
 import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -68,8 +73,9 @@ VECTORS = Path(__file__).resolve().parent / "data" / "ros2-cdr-vectors.json"
 """Golden payloads encoded by CycloneDDS's own serializer: the project's test data."""
 
 
-def _vectors() -> dict[str, dict]:
-    return json.loads(VECTORS.read_text())["vectors"]
+def _vectors() -> dict[str, dict[str, Any]]:
+    vectors: dict[str, dict[str, Any]] = json.loads(VECTORS.read_text())["vectors"]
+    return vectors
 
 
 def _vector_ids() -> list[str]:

@@ -14,6 +14,7 @@ import math
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -115,7 +116,7 @@ class FakeRobot:
         return keys.ros_key(self.config.bridge_namespace, ros_name)
 
     @staticmethod
-    def _reply(payload):
+    def _reply(payload: Callable[[], bytes]) -> Callable[[Query], None]:
         def handler(query: Query) -> None:
             query.reply(payload())
 
@@ -249,7 +250,7 @@ class FakeGrounding:
             return
         depth = image_to_array(self.codec.decode(query.payload, IMAGE))
         u, v = goal_query.bbox.center
-        x0, y0 = goal_query.depth_offset  # the payload is the box's region of the image
+        x0, y0 = goal_query.depth_offset or (0, 0)  # the payload: the box's region of the image
         d = float(depth[int(v) - y0, int(u) - x0])
         k = goal_query.intrinsics
         camera = ((u - k.cx) * d / k.fx, (v - k.cy) * d / k.fy, d)
@@ -420,7 +421,7 @@ class World:
         assert events[-1].stage.terminal
 
     def settings(self, **overrides: object) -> CoordinatorSettings:
-        values: dict[str, object] = {
+        values: dict[str, Any] = {
             "robots": [self.config],
             "vlm_timeout_s": WAIT_S,
             "grounding_timeout_s": WAIT_S,

@@ -97,7 +97,8 @@ def test_slerp_endpoints_and_midpoint() -> None:
 
 def test_slerp_takes_the_short_way() -> None:
     # -q is the same rotation as q: the midpoint is still a 45 degree turn, not 135.
-    negated = tuple(-c for c in YAW90)
+    x, y, z, w = YAW90
+    negated = (-x, -y, -z, -w)
     assert yaw_of(slerp((0.0, 0.0, 0.0, 1.0), negated, 0.5)) == pytest.approx(math.pi / 4)
     # From +170 deg to -170 deg the short way passes through 180 deg.
     assert abs(yaw_of(slerp(yaw_q(math.radians(170)), yaw_q(math.radians(-170)), 0.5))) == (

@@ -7,6 +7,7 @@ GoalStatusArray on ``status`` (published on each change and served as the latche
 from __future__ import annotations
 
 import threading
+from typing import TYPE_CHECKING
 
 import pytest
 
@@ -18,6 +19,9 @@ from shared.ros.cdr import goal_status_array
 from shared.ros.codec import CANCEL_GOAL_REQUEST, CANCEL_GOAL_RESPONSE, RosCodec
 from shared.ros.codes import GoalStatus
 from tooling.procs import wait_until
+
+if TYPE_CHECKING:
+    from .conftest import World
 
 TEXT = "I need to send a letter"
 WAIT_S = 5.0
@@ -73,7 +77,7 @@ def robot_action(world):
     server.close()
 
 
-def navigating(world, **settings) -> str:
+def navigating(world: World, **settings: object) -> str:
     """Start the coordinator, submit, and return the goal id the navigator gave the request."""
     world.start(**settings)
     world.ready()

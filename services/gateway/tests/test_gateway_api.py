@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import pytest
 from fastapi.testclient import TestClient
@@ -145,7 +145,7 @@ def test_body_over_the_limit_is_413(make_client, coordinator):
     big = b'{"text": "' + b"x" * 100 + b'"}'
     assert_error(client.post(SUBMIT, content=big, headers=JSON), 413, "payload_too_large")
 
-    def chunks():  # no Content-Length: the limit is enforced while reading
+    def chunks() -> Iterator[bytes]:  # no Content-Length: the limit is enforced while reading
         yield big[:50]
         yield big[50:]
 

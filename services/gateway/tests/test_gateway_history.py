@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from gateway.config import GatewaySettings
@@ -91,7 +93,7 @@ def test_openapi_documents_the_history(client):
     assert {"404", "422", "503"} <= set(listing["responses"])
 
 
-def frames_until_terminal(ws, recv, request_id: str) -> list[dict]:
+def frames_until_terminal(ws, recv, request_id: str) -> list[dict[str, Any]]:
     frames = []
     while True:
         frame = recv(ws)

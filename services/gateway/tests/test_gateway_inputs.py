@@ -124,21 +124,23 @@ def test_bad_frames_get_error_frames_and_the_request_stream_lives_on(client, coo
         ws.send_json({"text": "Reach the mailbox"})
         request_id = recv(ws)["request_id"]
         assert recv(ws)["event"]["seq"] == 0
-        for frame, code, fragment in BAD_FRAMES:
-            ws.send_text(frame)
+        for text, code, fragment in BAD_FRAMES:
+            ws.send_text(text)
             error = recv(ws)
-            assert error["type"] == "error", frame[:80]
-            assert error["error"]["code"] == code, (frame[:80], error)
-            assert fragment in error["error"]["message"], (frame[:80], error)
+            assert error["type"] == "error", text[:80]
+            assert error["error"]["code"] == code, (text[:80], error)
+            assert fragment in error["error"]["message"], (text[:80], error)
             assert len(json.dumps(error)) < 1000
         ws.send_bytes(b"\xff" * 100)
         assert recv(ws)["error"]["code"] == "invalid_request"
         # The request's events still reach this socket, to the terminal one.
         coordinator.run_script(request_id)
-        seqs = []
-        while not seqs or not RequestEvent.model_validate(frame["event"]).stage.terminal:
+        seqs: list[int] = []
+        while True:
             frame = recv(ws)
             seqs.append(frame["event"]["seq"])
+            if RequestEvent.model_validate(frame["event"]).stage.terminal:
+                break
         assert seqs == [1, 2, 3, 4]
     assert len(coordinator.submissions) == 1
 

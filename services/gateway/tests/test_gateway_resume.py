@@ -155,7 +155,8 @@ def test_an_outage_ends_with_one_terminal_event_from_the_record(outage_bus, recv
             with client.websocket_connect(CHAT) as ws:
                 ws.send_json({"text": "Reach the mailbox", "ref": "a"})
                 ws.send_json({"text": "Reach the door", "ref": "b"})
-                ids, firsts = {}, 0
+                ids: dict[str, str] = {}
+                firsts = 0
                 while len(ids) < 2 or firsts < 2:
                     frame = recv(ws)
                     if frame["type"] == "accepted":
@@ -171,7 +172,7 @@ def test_an_outage_ends_with_one_terminal_event_from_the_record(outage_bus, recv
                 with pytest.raises(TimeoutError):
                     recv(ws, timeout=0.6)
                 coordinator.come_back()
-                seqs_a = []
+                seqs_a: list[int] = []
                 while not seqs_a or seqs_a[-1] != 4:
                     frame = recv(ws)
                     assert frame["type"] == "event", frame
@@ -181,7 +182,7 @@ def test_an_outage_ends_with_one_terminal_event_from_the_record(outage_bus, recv
                 # The robot's subscription was declared anew: it hears again.
                 assert outage_bus.hearing(keys.request_events("bot1")) == 1
                 coordinator.run_script(ids["b"])
-                seqs_b = []
+                seqs_b: list[int] = []
                 while not seqs_b or seqs_b[-1] != 4:
                     frame = recv(ws)
                     assert frame["type"] == "event", frame

@@ -99,7 +99,7 @@ def test_a_router_restart_ends_in_one_terminal_event(recv):
         coordinator.run_script(request_id)
         stack.enter_context(router_process(port))
 
-        seqs = []
+        seqs: list[int] = []
         while not seqs or seqs[-1] != 4:
             frame = recv(ws, timeout=60)
             assert frame["type"] == "event", frame
@@ -153,7 +153,7 @@ def test_the_gateway_process_serves_announces_itself_and_stops_cleanly(router, s
 
 def _answers(url: str) -> bool:
     try:
-        return httpx.get(url, timeout=2).json() == {"status": "live"}
+        return bool(httpx.get(url, timeout=2).json() == {"status": "live"})
     except httpx.TransportError:
         return False
 

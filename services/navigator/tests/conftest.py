@@ -12,6 +12,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import pytest
 
@@ -138,7 +139,7 @@ class FakeNav2:
         if latest is not None:  # nothing published yet: no reply, like an empty cache
             query.reply(latest)
 
-    def _reply(self, query: Query, typename: str, values: dict) -> None:
+    def _reply(self, query: Query, typename: str, values: dict[str, Any]) -> None:
         query.reply(self.codec.encode(self.codec.build(typename, values)))
 
     def _on_send_goal(self, query: Query) -> None:
@@ -282,7 +283,7 @@ def fake_nav2() -> Iterator[Nav2Factory]:
     """Return a factory of action servers, closed at the end of the test."""
     servers: list[FakeNav2] = []
 
-    def make(bus: Bus, robot: RobotConfig, **options: object) -> FakeNav2:
+    def make(bus: Bus, robot: RobotConfig, **options: Any) -> FakeNav2:
         server = FakeNav2(bus, robot, **options)
         servers.append(server)
         return server

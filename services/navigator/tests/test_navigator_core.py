@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 
@@ -57,7 +58,7 @@ HUMBLE = RosCodec(RosDistro.HUMBLE)
 GOAL_ID = bytes(range(16, 32))
 
 
-def roundtrip(codec: RosCodec, typename: str, values: dict) -> object:
+def roundtrip(codec: RosCodec, typename: str, values: dict[str, Any]) -> Any:
     return codec.decode(codec.encode(codec.build(typename, values)), typename)
 
 

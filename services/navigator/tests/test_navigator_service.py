@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import pytest
 
@@ -85,7 +86,7 @@ class Outputs:
 
 
 def settings(distro: RosDistro = RosDistro.JAZZY, **overrides: float) -> NavigatorSettings:
-    values = {
+    values: dict[str, Any] = {
         "send_goal_timeout_s": 2.0,
         "result_timeout_s": 10.0,
         "result_retry_s": 0.05,
@@ -285,7 +286,7 @@ def test_send_goal_without_nav2_is_unavailable(
     assert outputs.items == []
 
 
-def lost_answer(bus: InMemoryBus, **overrides: float) -> tuple[NavigateAccepted, NavigatorService]:
+def lost_answer(bus: InMemoryBus, **overrides: Any) -> tuple[NavigateAccepted, NavigatorService]:
     """Navigate once with a short send bound (Nav2's answer is lost); return its answer."""
     service = start(bus, settings(send_goal_timeout_s=0.3, **overrides))
     return navigate(bus, "r1"), service

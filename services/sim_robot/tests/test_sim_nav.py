@@ -420,9 +420,9 @@ def test_placing_the_robot_aborts_its_goal_and_refuses_bad_poses() -> None:
     assert (core.x, core.y, core.yaw) == (-1.0, -1.0, 1.0)
     assert core.goal(gid).status == GoalStatus.ABORTED
     assert "placed at (-1.00, -1.00)" in core.goal(gid).error_msg
-    assert "inside the crate" in core.place(Pose2D(x=3.0, y=0.0))
-    assert "outside the map" in core.place(Pose2D(x=50.0, y=0.0))
-    assert "non-finite" in core.place(Pose2D(x=math.inf, y=0.0))
+    assert "inside the crate" in (core.place(Pose2D(x=3.0, y=0.0)) or "")
+    assert "outside the map" in (core.place(Pose2D(x=50.0, y=0.0)) or "")
+    assert "non-finite" in (core.place(Pose2D(x=math.inf, y=0.0)) or "")
     assert (core.x, core.y) == (-1.0, -1.0)
 
 
@@ -542,12 +542,12 @@ def test_a_plan_for_a_preempted_goal_is_discarded_and_the_new_goal_gets_its_own(
 
 
 def test_deferred_plan_failures_end_goals_with_the_same_codes_and_messages() -> None:
-    for goal in ((3.0, 0.1), (3.65, 0.0), (30.0, 0.0)):
+    for target in ((3.0, 0.1), (3.65, 0.0), (30.0, 0.0)):
         ended = []
         for defer in (False, True):
             core = _core(defer_plans=defer)
             gid = _id()
-            core.send_goal(gid, GoalRequest("map", *goal), stamp=1.0)
+            core.send_goal(gid, GoalRequest("map", *target), stamp=1.0)
             plans = _run_deferred(core, gid)
             assert plans == (1 if defer else 0)
             g = core.goal(gid)

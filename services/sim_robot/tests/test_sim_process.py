@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import threading
 import uuid
+from functools import partial
 
 import pytest
 from pydantic import ValidationError
@@ -29,6 +30,7 @@ from sim_robot.adapters.robot_node import RobotNode
 from sim_robot.adapters.simulator import Simulator, vlm_settings_for
 from sim_robot.config import SimSettings
 from sim_robot.core.clock import SimClock
+from sim_robot.core.goals import Goal
 from sim_robot.core.world import Pose, load_world
 from sim_robot.vlm_server import VlmServerSettings
 
@@ -103,6 +105,10 @@ def _goal(codec: RosCodec, x: float, y: float) -> tuple[bytes, bytes]:
     return gid, codec.encode(request)
 
 
+def _ended(goal: Goal | None) -> bool:
+    return goal is not None and goal.status.terminal
+
+
 def _drive_crossing(bus: InMemoryBus, a: RobotNode, b: RobotNode) -> float:
     """Send a and b across each other's way; return their least distance (both must arrive)."""
     latest: dict[str, Pose2D] = {}
@@ -129,7 +135,7 @@ def _drive_crossing(bus: InMemoryBus, a: RobotNode, b: RobotNode) -> float:
         for node, gid in goals:
             goal = node.nav.goal(gid)
             with node._cond:
-                assert node._cond.wait_for(lambda g=goal: g.status.terminal, timeout=15.0)
+                assert node._cond.wait_for(partial(_ended, goal), timeout=15.0)
             assert goal.status == GoalStatus.SUCCEEDED, (node.robot.name, goal.error_msg)
     finally:
         handle.close()

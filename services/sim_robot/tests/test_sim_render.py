@@ -21,7 +21,7 @@ from sim_robot.core.camera import (
 )
 from sim_robot.core.primitives import shade
 from sim_robot.core.render import BACKGROUND_ID, FLOOR_ID, STILL_TOLERANCE, Frame, Renderer
-from sim_robot.core.world import Mount, World, available_worlds, load_world, parse_world
+from sim_robot.core.world import Mount, Pose, World, available_worlds, load_world, parse_world
 
 CAMERA = "camera: {width: 640, height: 480, fx: 500, cx: 320, cy: 240, mount: {x: 0.07, z: 0.5}}"
 FX, CX, CY = 500.0, 320.0, 240.0
@@ -199,7 +199,8 @@ def test_every_world_renders_every_case_target_from_its_start() -> None:
     for name in available_worlds():
         world = load_world(name)
         renderer = Renderer(world)
-        starts = [(c.start, c.target) for c in world.cases] or [(world.robot.start, None)]
+        starts: list[tuple[Pose, str | None]] = [(c.start, c.target) for c in world.cases]
+        starts = starts or [(world.robot.start, None)]
         for start, target in starts:
             pose = Pose2D(x=start.x, y=start.y, yaw=start.yaw)
             frame = renderer.render(camera_pose(pose, world.camera.mount))

@@ -7,7 +7,7 @@ import inspect
 import io
 import json
 import threading
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -20,7 +20,7 @@ from pydantic import ValidationError
 from shared.boxes import BoxConvention, BoxFrame, smart_resize
 from shared.messages import BBox
 from sim_robot.config import SimSettings
-from sim_robot.core.embedder import get_embedder
+from sim_robot.core.embedder import SentenceEmbedder, get_embedder
 from sim_robot.core.ground_truth import FrameHistory, GroundTruthFrame, VisibleObject, thumbnail
 from sim_robot.vlm_server import (
     DEFAULT_MODELS,
@@ -376,15 +376,19 @@ def test_warm_up_embeds_every_label_a_request_is_matched_against(
             encoded.append(list(texts))
             return get_embedder().encode(texts)
 
-    chooser = TargetChooser(lambda: Counting(), VlmServerSettings())
+    chooser = TargetChooser(lambda: cast(SentenceEmbedder, Counting()), VlmServerSettings())
     chooser.warm_up(["mailbox", "bus stop", " "])
     warmed = len(encoded)
     assert warmed == 1  # one batch: the built-in labels and the world's
     chooser.choose("Go to the bus stop", [], width=WIDTH)
     # The request's own text is all that is left to embed.
     assert encoded[warmed:] == [["Go to the bus stop"]]
+
     # A failing model is logged, not raised: requests try again.
-    broken = TargetChooser(lambda: 1 / 0, VlmServerSettings())
+    def no_model() -> SentenceEmbedder:
+        raise RuntimeError("the model did not load")
+
+    broken = TargetChooser(no_model, VlmServerSettings())
     broken.warm_up(["mailbox"])
     assert "warming up the target chooser failed" in caplog.text
 
@@ -405,7 +409,7 @@ def test_a_request_during_the_warm_up_waits_for_it_instead_of_embedding_again() 
                     changed.wait_for(lambda: len(encoded) >= 3, timeout=0.5)
             return get_embedder().encode(texts)
 
-    chooser = TargetChooser(lambda: Counting(), VlmServerSettings())
+    chooser = TargetChooser(lambda: cast(SentenceEmbedder, Counting()), VlmServerSettings())
     warm_up = threading.Thread(target=chooser.warm_up, args=(["mailbox"],))
     warm_up.start()
     with changed:

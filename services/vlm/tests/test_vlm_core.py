@@ -361,11 +361,11 @@ def test_settings_defaults_and_environment(monkeypatch: pytest.MonkeyPatch) -> N
     ],
 )
 def test_each_backend_has_a_default_url(backend: str, url: str) -> None:
-    assert VlmSettings(backend=backend).chat_url == url  # type: ignore[arg-type]
+    assert VlmSettings(backend=backend).chat_url == url
 
 
 def test_ollama_base_url_drops_the_openai_suffix() -> None:
-    settings = VlmSettings(backend="ollama", base_url="http://gpu:11434/v1/")  # type: ignore[arg-type]
+    settings = VlmSettings(backend="ollama", base_url="http://gpu:11434/v1/")
     assert settings.chat_url == "http://gpu:11434/api/chat"
 
 
@@ -393,7 +393,7 @@ def test_settings_reject_bad_values(kwargs: dict[str, object]) -> None:
 
 # ---------------------------------------------------------------- several alike, describe, choose
 
-CHAIRS = {
+CHAIRS: dict[str, Any] = {
     "target": "chair",
     "found": True,
     "reply": "I have located two chairs.",

@@ -185,7 +185,10 @@ def test_a_reused_connection_dropped_on_the_request_is_retried_once_fresh(
 def test_a_fresh_connection_dropped_without_an_answer_is_disconnected(
     serve: Callable[[Script], ScriptedServer],
 ) -> None:
-    server = serve(lambda server, conn, index: server.read_request(conn) and None)
+    def read_and_close(server: ScriptedServer, conn: socket.socket, index: int) -> None:
+        server.read_request(conn)
+
+    server = serve(read_and_close)
     pool = pool_for(server.port, proxies={})
     with pytest.raises(Disconnected):
         pool.post(b"{}")
