@@ -9,7 +9,7 @@ box it is ``deploy/zenoh/secrets/client.password``::
         .venv/bin/python examples/follow_events.py            # or --json
 
 It prints one line per event of every request of every robot (``--json``: the event as
-published, a ``RequestEvent`` of ``shared/shared/messages.py``) until Ctrl-C. Only
+published, a ``RequestEvent`` of ``shared/shared/messages/requests.py``) until Ctrl-C. Only
 ``eclipse-zenoh`` and the standard library are needed: copy it into your app.
 """
 

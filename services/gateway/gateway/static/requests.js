@@ -54,7 +54,7 @@ const NAV2_WORDS = {
   208: ["No way leads there.", "Ask for a place the robot can reach."],
 };
 
-// The coordinator's error codes (shared/shared/messages.py ErrorCode).
+// The coordinator's error codes (shared/shared/messages/base.py ErrorCode).
 const ERROR_WORDS = {
   no_frame: ["The robot's camera sends no picture.", "Check the camera, then try again."],
   tf_unavailable: ["The robot does not know where its camera points.", "Try again in a moment."],
