@@ -12,10 +12,12 @@ import pytest
 import uvicorn
 from websockets.sync.client import connect
 
+from gateway.adapters.service import GatewayService
 from gateway.app import create_app
 from gateway.config import GatewaySettings
 from shared.bus import InMemoryBus
 from shared.messages import RequestEvent
+from tooling.procs import free_port
 
 
 @pytest.fixture
@@ -66,3 +68,29 @@ def test_real_server_serves_http_and_the_chat_socket(server_url, coordinator):
             if event.stage.terminal:
                 break
         assert seqs == [0, 1, 2, 3, 4]
+
+
+def _service(bus: InMemoryBus, lost: threading.Event) -> GatewayService:
+    settings = GatewaySettings(port=free_port(), query_timeout_s=2.0)
+    service = GatewayService(bus, settings, on_lost=lost.set)
+    service.start()
+    assert httpx.get(f"http://127.0.0.1:{settings.port}/health/live", timeout=5).status_code == 200
+    return service
+
+
+def test_a_gateway_whose_server_stops_on_its_own_stops_its_process(bus):
+    lost = threading.Event()
+    service = _service(bus, lost)
+    server = service._server
+    assert server is not None
+    server.should_exit = True  # uvicorn leaves its loop as if it had failed
+    assert lost.wait(10), "the process was not told to stop"
+    with pytest.raises(SystemExit, match="stopped serving on its own"):
+        service.close()  # so the process exits 1 and is restarted
+
+
+def test_a_gateway_closed_on_purpose_stops_quietly(bus):
+    lost = threading.Event()
+    service = _service(bus, lost)
+    service.close()
+    assert not lost.is_set()

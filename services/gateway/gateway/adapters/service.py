@@ -4,9 +4,11 @@
 from __future__ import annotations
 
 import logging
+import signal
 import socket
 import threading
 import uuid
+from collections.abc import Callable
 
 import uvicorn
 from fastapi import FastAPI
@@ -27,6 +29,11 @@ START_TIMEOUT_S = 30.0
 """Bound on uvicorn's start (binding the port)."""
 STOP_TIMEOUT_S = 10.0
 """Bound on uvicorn's graceful stop (open connections closed); then it is told to quit now."""
+
+
+def _stop_process() -> None:
+    # run_service waits in the main thread for SIGTERM; Python runs the handler there.
+    signal.raise_signal(signal.SIGTERM)
 
 
 def server_config(app: FastAPI, settings: GatewaySettings) -> uvicorn.Config:
@@ -65,19 +72,25 @@ class _Server(uvicorn.Server):
 class GatewayService:
     """Serves the REST API, the chat websocket and the page, and announces the gateway."""
 
-    def __init__(self, bus: Bus, settings: GatewaySettings) -> None:
+    def __init__(
+        self, bus: Bus, settings: GatewaySettings, *, on_lost: Callable[[], None] = _stop_process
+    ) -> None:
+        """``on_lost``: how to stop the process when uvicorn stops serving on its own."""
         self._bus = bus
         self._settings = settings
         self._handles = Handles()
         self._server: _Server | None = None
         self._workers = Workers(log)
+        self._on_lost = on_lost
+        self._closing = threading.Event()
+        self._lost = False
 
     def start(self) -> None:
         """Announce the gateway and serve HTTP; stop with the reason if uvicorn cannot start."""
         settings = self._settings
         self._handles.add(self._bus.declare_token(keys.alive("gateway", uuid.uuid4().hex[:12])))
         self._server = _Server(server_config(create_app(self._bus, settings), settings))
-        self._workers.spawn("uvicorn", self._server.run)
+        self._workers.spawn("uvicorn", self._serve, self._server)
         address = f"http://{settings.host}:{settings.port}"
         if not self._server.start_over.wait(START_TIMEOUT_S) or not self._server.started:
             # uvicorn has logged why (the port is in use, ...).
@@ -85,8 +98,23 @@ class GatewayService:
         clients = ", ".join(sorted(settings.keys())) or "none: loopback only, no key"
         log.info("gateway on %s (API keys: %s)", address, clients)
 
+    def _serve(self, server: _Server) -> None:
+        try:
+            server.run()
+        finally:
+            if server.started and not self._closing.is_set():
+                # A process that serves nothing must not look alive: it exits (status 1) and
+                # is restarted, as compose's restart policy and the launcher do for a crash.
+                self._lost = True
+                log.error("uvicorn stopped serving on its own: the gateway stops, to restart")
+                self._on_lost()
+
     def close(self) -> None:
-        """Stop serving (open connections closed, bounded), then withdraw the token."""
+        """Stop serving (open connections closed, bounded), then withdraw the token.
+
+        Raises ``SystemExit`` (status 1) after closing when uvicorn had stopped on its own.
+        """
+        self._closing.set()
         if self._server is not None:
             self._server.should_exit = True
             if not self._workers.close(STOP_TIMEOUT_S):
@@ -97,3 +125,5 @@ class GatewayService:
                 self._server.force_exit = True
                 self._workers.close(STOP_TIMEOUT_S)
         self._handles.close()
+        if self._lost:
+            raise SystemExit("langnav-gateway: uvicorn stopped serving on its own")
