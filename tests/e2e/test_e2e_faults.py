@@ -22,18 +22,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import select
 import signal
-import socket
 import threading
 import time
-import urllib.error
-import urllib.request
 import uuid
 from collections import defaultdict, deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -61,6 +56,7 @@ from shared.messages import (
 )
 from shared.zenoh_bus import ZenohBus, open_session
 from tooling import access
+from tooling.fake_vlm import Call, FakeVlmServer, Reply, forward
 from tooling.procs import free_port, wait_until
 from tooling.stack import Stack
 from tooling.wiring import RestartPolicy, StackConfig
@@ -104,96 +100,35 @@ class SlowVlm:
         self.in_flight = 0
         self.max_in_flight = 0
         self._lock = threading.Lock()
-        self._server = ThreadingHTTPServer(("127.0.0.1", 0), _slow_handler(self))
-        self._server.daemon_threads = True
-        self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
+        self._server = FakeVlmServer(self.answer, record=False)
 
     @property
     def base_url(self) -> str:
-        return f"http://127.0.0.1:{self._server.server_address[1]}/v1"
+        return self._server.base_url
 
-    def enter(self) -> None:
+    def answer(self, call: Call) -> Reply:
+        """Forward ``call`` upstream, a chat call after ``delay`` s unless its client leaves."""
+        if call.method != "POST":
+            return forward(self.upstream, call)
         with self._lock:
             self.calls += 1
             self.in_flight += 1
             self.max_in_flight = max(self.max_in_flight, self.in_flight)
-
-    def leave(self, *, abandoned: bool) -> None:
-        with self._lock:
-            self.in_flight -= 1
-            self.abandoned += abandoned
+        abandoned = False
+        try:
+            abandoned = call.client_gone(self.delay)
+            return Reply(0, b"") if abandoned else forward(self.upstream, call)
+        finally:
+            with self._lock:
+                self.in_flight -= 1
+                self.abandoned += abandoned
 
     def __enter__(self) -> SlowVlm:
-        self._thread.start()
+        self._server.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._server.shutdown()
-        self._server.server_close()
-        self._thread.join(timeout=5)
-
-
-def _peer_closed(conn: socket.socket, timeout: float) -> bool:
-    """Wait up to ``timeout`` s; True as soon as the peer closes ``conn``."""
-    deadline = time.monotonic() + timeout
-    while (left := deadline - time.monotonic()) > 0:
-        readable, _, _ = select.select([conn], [], [], left)
-        if readable:
-            try:
-                return conn.recv(1, socket.MSG_PEEK) == b""
-            except OSError:
-                return True
-    return False
-
-
-def _slow_handler(vlm: SlowVlm) -> type[BaseHTTPRequestHandler]:
-    class Handler(BaseHTTPRequestHandler):
-        protocol_version = "HTTP/1.1"  # keep-alive, as the vlm service's httpx pool expects
-
-        def do_GET(self) -> None:  # noqa: N802 - http.server's naming
-            self._forward(None)
-
-        def do_POST(self) -> None:  # noqa: N802
-            body = self.rfile.read(int(self.headers.get("Content-Length", "0")))
-            vlm.enter()
-            abandoned = False
-            try:
-                abandoned = _peer_closed(self.connection, vlm.delay)
-                if abandoned:
-                    self.close_connection = True
-                    return
-                self._forward(body)
-            finally:
-                vlm.leave(abandoned=abandoned)
-
-        def _forward(self, body: bytes | None) -> None:
-            path = self.path.removeprefix("/v1")
-            request = urllib.request.Request(  # noqa: S310 - loopback only
-                vlm.upstream + path,
-                data=body,
-                headers={"Content-Type": "application/json"},
-                method="POST" if body is not None else "GET",
-            )
-            try:
-                with urllib.request.urlopen(request, timeout=60) as resp:  # noqa: S310
-                    status, answer = int(resp.status), resp.read()
-            except urllib.error.HTTPError as exc:
-                status, answer = int(exc.code), exc.read()
-            except OSError as exc:
-                status, answer = 502, json.dumps({"error": {"message": str(exc)}}).encode()
-            try:
-                self.send_response(status)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(answer)))
-                self.end_headers()
-                self.wfile.write(answer)
-            except OSError:
-                self.close_connection = True  # the client went away meanwhile
-
-        def log_message(self, format: str, *args: Any) -> None:  # noqa: A002
-            pass
-
-    return Handler
+        self._server.close()
 
 
 # ---------------------------------------------------------------- what the bus says

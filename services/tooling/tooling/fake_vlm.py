@@ -54,8 +54,11 @@ class Call:
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
             readable, _, _ = select.select([self.connection], [], [], left)
-            if readable and self.connection.recv(1, socket.MSG_PEEK) == b"":
-                return True
+            if readable:
+                try:
+                    return self.connection.recv(1, socket.MSG_PEEK) == b""
+                except OSError:  # reset by the client
+                    return True
         return False
 
 
