@@ -744,13 +744,16 @@ def test_a_paused_simulator_is_reported_then_the_drive_ends(
     seen = len(obs.events[request_id])
     os.kill(sim, signal.SIGSTOP)
     try:
+        # A progress event already on its way when the simulator stopped may still come:
+        # what must come is the word that the robot is silent, and no end.
         stall = obs.event(
             request_id,
-            lambda e: e.seq >= seen and not e.stage.terminal,
+            lambda e: e.seq >= seen and (e.stage.terminal or e.progress is None),
             timeout=STALL_S + 5.0,
             what="an event while the robot is silent",
         )
-        assert stall.stage is RequestStage.NAVIGATING and stall.progress is None, stall
+        assert stall.stage is RequestStage.NAVIGATING, stall
+        assert "has not reported" in stall.message, stall
         time.sleep(2.0)  # past the coordinator's frame_max_age_s (2 s)
         health = _health(http)
         assert health["status"] != "ok", health
