@@ -270,11 +270,14 @@ def test_tf_keeps_its_rate_through_a_long_plan_on_a_real_router(router: str) -> 
             assert {_base(p) for t, p in rec.since(one.tf_key, t0) if t <= t1} == {
                 (start.x, start.y)
             }
+            # Both robots' /tf flow while the planner works. A planner that held the robots'
+            # loop would leave one gap as long as the plan; a loaded machine's scheduler leaves
+            # gaps of a few periods (0.39 s seen at load 12), which is not what this looks for.
+            bound = max(5.0 / TF_RATE, 0.5 * (t1 - t0))
             for key in (one.tf_key, two.tf_key):
                 times = [t for t, _ in rec.since(key, t0) if t <= t1]
-                # Both robots' /tf on time while the planner works: no gap of 5 periods.
-                assert len(times) >= 0.7 * TF_RATE * (t1 - t0), (key, len(times), t1 - t0)
-                assert max(_gaps(times)) < 5.0 / TF_RATE, (key, max(_gaps(times)))
+                assert len(times) >= 0.5 * TF_RATE * (t1 - t0), (key, len(times), t1 - t0)
+                assert max(_gaps(times)) < bound, (key, max(_gaps(times)), bound)
             _cancel(client, one, gid)
             _wait_status(one, gid, GoalStatus.CANCELED)
         finally:
