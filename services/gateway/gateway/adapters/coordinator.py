@@ -29,7 +29,7 @@ from gateway.core.errors import ApiError
 from gateway.core.frames import STARTS_REQUEST, EventSequencer
 from gateway.core.health import Health, assess_health
 from shared import keys
-from shared.bus import Bus, Closeable, Reply, Sample
+from shared.bus import ZENOH_TIMEOUT_REPLY, Bus, Closeable, Reply, Sample
 from shared.errors import error_of
 from shared.messages import (
     CancelReply,
@@ -82,11 +82,16 @@ class CoordinatorClient:
         self._events = EventHub(bus)
 
     async def _query(self, key: str, payload: bytes | None = None) -> tuple[list[Reply], bool]:
-        """Return the replies and whether the query ran into its timeout."""
+        """Return the replies and whether the query ran into its timeout.
+
+        Zenoh's own error for a queryable that did not answer in time is not a reply: it says
+        the coordinator was silent, not that it failed.
+        """
         start = time.monotonic()
         replies = await asyncio.to_thread(self._bus.query, key, payload, timeout=self.timeout)
+        answers = [r for r in replies if r.ok or r.payload != ZENOH_TIMEOUT_REPLY.encode()]
         # A query with no matching queryable ends at once; only a silent one waits it out.
-        return replies, time.monotonic() - start >= self.timeout
+        return answers, len(answers) < len(replies) or time.monotonic() - start >= self.timeout
 
     async def coordinators(self) -> int:
         """Count live coordinator instances (liveliness tokens)."""
