@@ -431,16 +431,21 @@ class InMemoryBus:
             cancel.on_cancel(lambda: stopped.set_result(None))
         deadline = time.monotonic() + timeout
         replies: list[Reply] = []
+        unanswered = False
         for fut, query in zip(futures, queries, strict=True):
             if fut is not None:
                 left = max(0.0, deadline - time.monotonic())
                 wait([fut, stopped], timeout=left, return_when=FIRST_COMPLETED)
                 if not fut.done():
-                    continue  # out of time, or cancelled: what others answered still counts
+                    unanswered = True  # what the others answered still counts
+                    continue
                 if (error := fut.exception()) is not None:
                     log.error("in-memory queryable failed on %s", key, exc_info=error)
                     query.reply_err(internal_error_reply())
             replies.extend(query.replies)
+        if unanswered and not stopped.done():
+            # Zenoh ends a query that a queryable left unanswered with one error reply.
+            replies.append(Reply(key=key, payload=ZENOH_TIMEOUT_REPLY.encode(), ok=False))
         return replies
 
     def declare_token(self, key: str) -> Closeable:

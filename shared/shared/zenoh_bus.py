@@ -175,15 +175,22 @@ class ZenohBus:
             token = zenoh.CancellationToken()
             cancel.on_cancel(token.cancel)
         replies: list[Reply] = []
-        for reply in self.session.get(
-            key,
-            payload=payload,
-            attachment=attachment,
-            timeout=timeout,
-            target=zenoh.QueryTarget.BEST_MATCHING,
-            accept_replies=zenoh.ReplyKeyExpr.ANY if accept_any_key else None,
-            cancellation_token=token,
-        ):
+        try:
+            answers = self.session.get(
+                key,
+                payload=payload,
+                attachment=attachment,
+                timeout=timeout,
+                target=zenoh.QueryTarget.BEST_MATCHING,
+                accept_replies=zenoh.ReplyKeyExpr.ANY if accept_any_key else None,
+                cancellation_token=token,
+            )
+        except zenoh.ZError:
+            # Zenoh refuses to start a query whose token is cancelled already.
+            if cancel is not None and cancel.cancelled:
+                return replies
+            raise
+        for reply in answers:
             if reply.ok is not None:
                 s = reply.ok
                 replies.append(

@@ -99,6 +99,36 @@ def test_query_with_nobody_serving_is_service_unavailable(buses: tuple[Bus, Bus]
     assert time.monotonic() - start < 3
 
 
+def test_a_queryable_that_does_not_answer_in_time_ends_the_query_with_a_timeout(
+    buses: tuple[Bus, Bus],
+) -> None:
+    a, b = buses
+    release = threading.Event()
+
+    def stuck(query: Query) -> None:
+        release.wait(5)
+
+    served = [
+        a.serve(keys.robot_status("bot1"), lambda q: q.reply(b"bot1")),
+        a.serve(keys.robot_status("bot2"), stuck),
+    ]
+    _settle(a)
+    try:
+        replies = b.query(keys.robot_status(), timeout=1.5)
+        # The answers that came, and Zenoh's own error for the rest.
+        assert sorted((r.ok, r.payload) for r in replies) == [(False, b"Timeout"), (True, b"bot1")]
+        with pytest.raises(BusError) as err:
+            query_model(b, keys.robot_status("bot2"), SubmitReply, timeout=1, service="coord")
+        assert err.value.timed_out and "did not answer within 1 s" in err.value.error.message
+        cancel = Cancellation()
+        cancel.cancel()
+        assert b.query(keys.robot_status("bot2"), timeout=5, cancel=cancel) == []
+    finally:
+        release.set()
+        for s in served:
+            s.close()
+
+
 def test_wildcard_query_collects_every_robot(buses: tuple[Bus, Bus]) -> None:
     a, b = buses
     served = [
