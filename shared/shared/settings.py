@@ -8,11 +8,30 @@ import re
 import socket
 from enum import StrEnum
 from pathlib import Path
+from typing import TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict, SettingsError
+
+from shared.errors import all_errors
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+S = TypeVar("S", bound=BaseSettings)
+
+
+def load_settings(settings: type[S], program: str) -> S:
+    """Read ``settings`` from the environment, or stop (status 1) with one line naming each
+    bad setting: a service started wrong says why, without a traceback."""
+    try:
+        return settings()
+    except ValidationError as exc:
+        prefix = settings.model_config.get("env_prefix") or ""
+        raise SystemExit(
+            f"{program}: invalid settings ({prefix}*): {all_errors(exc, 'settings')}"
+        ) from None
+    except SettingsError as exc:  # a value that should be JSON (a list, a mapping) is not
+        raise SystemExit(f"{program}: invalid settings: {exc}") from None
 
 
 class ZenohSettings(BaseSettings):

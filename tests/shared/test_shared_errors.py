@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from shared.errors import QUOTE_CHARS, error_of, first_error
+from shared.errors import QUOTE_CHARS, all_errors, error_of, first_error
 from shared.messages import ErrorCode, ErrorInfo, GoalQuery, ServiceError, encode
 from shared.runtime import Handles
 
@@ -17,6 +17,14 @@ def test_first_error_names_the_field_or_the_whole():
     with pytest.raises(ValidationError) as whole:
         GoalQuery.model_validate_json(b"[1]")
     assert first_error(whole.value, "attachment").startswith("attachment: ")
+
+
+def test_all_errors_says_each_complaint_up_to_a_limit():
+    with pytest.raises(ValidationError) as three:
+        ErrorInfo.model_validate({"code": "nonsense", "message": 3, "extra": 1})
+    said = all_errors(three.value)
+    assert said.count("; ") == 2 and said.startswith("code: Input should be ")
+    assert all_errors(three.value, limit=1).endswith("; and 2 more")
 
 
 def test_error_of_reads_a_service_error_else_quotes_the_start_of_what_came():

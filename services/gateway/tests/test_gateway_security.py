@@ -12,9 +12,9 @@ import pydantic
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
-from gateway.__main__ import load_settings
 from gateway.config import GatewaySettings
 from gateway.core.access import KeyRing, RateLimiter, is_loopback, origin_allowed
+from shared.settings import load_settings
 
 from .conftest import JSON, assert_error
 
@@ -53,7 +53,7 @@ def test_the_gateway_process_will_not_start_exposed_without_a_key():
 def test_load_settings_names_each_bad_setting(monkeypatch):
     monkeypatch.setenv("LANGNAV_GATEWAY_API_KEYS", '{"bad name": "k"}')
     with pytest.raises(SystemExit, match="does not match"):
-        load_settings()
+        load_settings(GatewaySettings, "langnav-gateway")
 
 
 @pytest.mark.parametrize(

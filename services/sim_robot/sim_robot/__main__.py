@@ -13,10 +13,10 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from shared.runtime import run_service
-from shared.settings import configure_logging
+from shared.settings import configure_logging, load_settings
 from sim_robot.adapters.simulator import Simulator
 from sim_robot.config import SimSettings
-from sim_robot.core.world import load_world
+from sim_robot.core.world import WorldError, load_world
 
 log = logging.getLogger("sim_robot")
 
@@ -26,9 +26,12 @@ BUS_WORKERS = 64
 
 def main() -> None:
     """Run the simulated robots and VLM server until SIGINT/SIGTERM."""
-    settings = SimSettings()
+    settings = load_settings(SimSettings, "langnav-sim-robot")
     configure_logging(settings.log_level)
-    world = load_world(settings.world)
+    try:
+        world = load_world(settings.world)
+    except WorldError as exc:
+        raise SystemExit(f"langnav-sim-robot: {exc}") from None
     run_service(settings.zenoh, lambda bus: Simulator(bus, world, settings), workers=BUS_WORKERS)
     log.info("simulator stopped")
 

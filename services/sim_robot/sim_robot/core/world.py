@@ -17,6 +17,8 @@ from typing import Annotated, Any, Literal, Self
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from shared.errors import all_errors
+
 WORLDS_PACKAGE = "sim_robot"
 WORLDS_DIR = "worlds"
 
@@ -403,11 +405,5 @@ def parse_world(text: str, *, source: str = "<string>") -> World:
     try:
         return World.model_validate(data)
     except ValidationError as exc:
-        errors = exc.errors(include_url=False, include_input=False)
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in err['loc']) or '(top)'}: {err['msg']}"
-            for err in errors[:MAX_PROBLEMS]
-        )
-        if len(errors) > MAX_PROBLEMS:
-            problems += f"; and {len(errors) - MAX_PROBLEMS} more"
+        problems = all_errors(exc, "(top)", limit=MAX_PROBLEMS)
         raise WorldError(f"world {source}: {problems}") from None
