@@ -14,13 +14,13 @@ from shared.bus import (
     Bus,
     BusError,
     Cancellation,
-    InMemoryBus,
     Query,
     fetch_latched,
     query_model,
     reply_error,
     reply_model,
 )
+from shared.memory_bus import InMemoryBus
 from shared.messages import ErrorCode, SubmitReply
 from shared.settings import ZenohSettings
 from shared.zenoh_bus import ZenohBus, open_session, zenoh_config

@@ -24,16 +24,8 @@ from coordinator.config import CoordinatorSettings
 from coordinator.core.tf import RigidTransform
 from shared import keys
 from shared.action import goal_id_text, new_goal_id
-from shared.bus import (
-    Bus,
-    InMemoryBus,
-    Query,
-    Sample,
-    publish_model,
-    query_model,
-    reply_error,
-    reply_model,
-)
+from shared.bus import Bus, Query, Sample, publish_model, query_model, reply_error, reply_model
+from shared.memory_bus import InMemoryBus
 from shared.messages import (
     BBox,
     CancelReply,

@@ -14,7 +14,8 @@ from coordinator.core.book import BusyPolicy, DuplicateRequest, RequestBook, aft
 from coordinator.core.lifecycle import RequestRun
 from coordinator.core.memory import ObjectMemory
 from shared import keys
-from shared.bus import InMemoryBus, Sample
+from shared.bus import Sample
+from shared.memory_bus import InMemoryBus
 from shared.messages import (
     BBox,
     Detection,

@@ -10,7 +10,8 @@ import pytest
 
 from coordinator.adapters.events import EventPublisher
 from shared import keys
-from shared.bus import BusError, InMemoryBus, Sample, query_model
+from shared.bus import BusError, Sample, query_model
+from shared.memory_bus import InMemoryBus
 from shared.messages import (
     CancelReply,
     ErrorCode,

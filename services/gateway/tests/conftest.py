@@ -24,7 +24,8 @@ from starlette.testclient import WebSocketTestSession
 from gateway.app import create_app
 from gateway.config import GatewaySettings
 from shared import keys
-from shared.bus import Bus, Closeable, InMemoryBus, Query, publish_model, reply_error, reply_model
+from shared.bus import Bus, Closeable, Query, publish_model, reply_error, reply_model
+from shared.memory_bus import InMemoryBus
 from shared.messages import (
     BBox,
     CancelReply,

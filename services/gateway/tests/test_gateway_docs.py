@@ -10,7 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from gateway.config import GatewaySettings
-from shared.bus import InMemoryBus
+from shared.memory_bus import InMemoryBus
 
 from .test_gateway_page import CHROMIUM, CHROMIUM_ARGS, serving
 

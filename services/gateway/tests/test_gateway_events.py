@@ -9,7 +9,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 from gateway.adapters.coordinator import EventHub, EventSubscription
 from shared import keys
-from shared.bus import Closeable, InMemoryBus, Sample
+from shared.bus import Closeable, Sample
+from shared.memory_bus import InMemoryBus
 
 
 class CountingBus(InMemoryBus):

@@ -25,7 +25,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from gateway.app import create_app
 from gateway.config import GatewaySettings
-from shared.bus import InMemoryBus
+from shared.memory_bus import InMemoryBus
 from shared.messages import ErrorCode
 
 from .conftest import CoordinatorDouble, receive_frame

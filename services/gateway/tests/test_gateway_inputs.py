@@ -19,7 +19,7 @@ from gateway.adapters.service import server_config
 from gateway.app import create_app
 from gateway.config import GatewaySettings
 from gateway.core.inputs import MAX_JSON_DEPTH, json_depth
-from shared.bus import InMemoryBus
+from shared.memory_bus import InMemoryBus
 from shared.messages import RequestEvent
 
 from .conftest import JSON, assert_error

@@ -20,7 +20,7 @@ import uvicorn
 from gateway.adapters.service import server_config
 from gateway.app import create_app
 from gateway.config import GatewaySettings
-from shared.bus import InMemoryBus
+from shared.memory_bus import InMemoryBus
 from shared.messages import ErrorCode, ErrorInfo, NavOutcome, NavResult, RequestStage
 
 from .conftest import progress

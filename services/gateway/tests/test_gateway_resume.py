@@ -12,7 +12,8 @@ import pytest
 
 from gateway.config import GatewaySettings
 from shared import keys
-from shared.bus import Closeable, InMemoryBus, Sample
+from shared.bus import Closeable, Sample
+from shared.memory_bus import InMemoryBus
 
 from .conftest import CoordinatorDouble, receive_frame
 

@@ -15,7 +15,7 @@ from websockets.sync.client import connect
 from gateway.adapters.service import GatewayService
 from gateway.app import create_app
 from gateway.config import GatewaySettings
-from shared.bus import InMemoryBus
+from shared.memory_bus import InMemoryBus
 from shared.messages import RequestEvent
 from tooling.procs import free_port
 

@@ -20,8 +20,9 @@ from PIL import Image
 from gateway.config import GatewaySettings
 from gateway.view import downscale, thin_path
 from shared import keys
-from shared.bus import Closeable, InMemoryBus, Query, Sample, reply_model
+from shared.bus import Closeable, Query, Sample, reply_model
 from shared.keys import robot_keys
+from shared.memory_bus import InMemoryBus
 from shared.messages import MemoryQuery, MemorySnapshot, Point3, Pose2D, RememberedObject, decode
 from shared.ros.codec import OCCUPANCY_GRID, RosCodec
 from shared.ros.convert import path_message, seconds_to_stamp

@@ -17,7 +17,8 @@ from grounding.adapters.goal_service import serve_goal
 from grounding.adapters.maps import MapCache
 from grounding.core import GroundingParameters
 from shared import keys
-from shared.bus import BusError, InMemoryBus, query_model
+from shared.bus import BusError, query_model
+from shared.memory_bus import InMemoryBus
 from shared.messages import (
     BBox,
     CameraIntrinsics,

@@ -18,7 +18,8 @@ from navigator.config import NavigatorSettings
 from navigator.core.goals import send_goal_values
 from shared import keys
 from shared.action import goal_id_text, new_goal_id
-from shared.bus import BusError, InMemoryBus, Sample, query_model
+from shared.bus import BusError, Sample, query_model
+from shared.memory_bus import InMemoryBus
 from shared.messages import (
     CancelReply,
     ErrorCode,

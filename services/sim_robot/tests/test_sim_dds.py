@@ -20,7 +20,8 @@ from typing import Any
 import pytest
 from cyclonedds import pub, sub, topic
 
-from shared.bus import InMemoryBus, Sample
+from shared.bus import Sample
+from shared.memory_bus import InMemoryBus
 from shared.messages import Pose2D
 from shared.ros.codec import (
     CAMERA_INFO,

@@ -15,7 +15,8 @@ from collections.abc import Callable, Iterator, Sequence
 
 import pytest
 
-from shared.bus import Bus, InMemoryBus, Sample
+from shared.bus import Bus, Sample
+from shared.memory_bus import InMemoryBus
 from shared.messages import Pose2D, SimRobotState, decode
 from shared.ros.codec import (
     CANCEL_GOAL_REQUEST,

@@ -6,7 +6,7 @@ import os
 import threading
 import time
 
-from shared.bus import InMemoryBus
+from shared.memory_bus import InMemoryBus
 from shared.settings import RobotConfig
 from sim_robot.adapters.priority import MAX_NICE, lower_this_thread
 from sim_robot.adapters.simulator import Simulator

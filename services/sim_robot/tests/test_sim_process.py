@@ -12,7 +12,8 @@ import pytest
 from pydantic import ValidationError
 
 from shared import keys
-from shared.bus import InMemoryBus, Sample
+from shared.bus import Sample
+from shared.memory_bus import InMemoryBus
 from shared.messages import (
     ErrorCode,
     Pose2D,

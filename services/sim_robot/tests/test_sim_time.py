@@ -8,7 +8,8 @@ import uuid
 
 import pytest
 
-from shared.bus import InMemoryBus, Sample
+from shared.bus import Sample
+from shared.memory_bus import InMemoryBus
 from shared.messages import Pose2D
 from shared.ros.codec import (
     CAMERA_INFO,

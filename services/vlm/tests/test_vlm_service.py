@@ -14,7 +14,8 @@ import pytest
 from PIL import Image
 
 from shared import keys
-from shared.bus import BusError, InMemoryBus, query_model
+from shared.bus import BusError, query_model
+from shared.memory_bus import InMemoryBus
 from shared.messages import (
     ChooseQuery,
     ChooseResult,
