@@ -208,7 +208,7 @@ def test_a_preempted_request_abandons_its_vlm_call_at_once(world) -> None:
         assert world.submit(TEXT, "r1").accepted
         assert world.vlm.called.wait(WAIT_S)
         assert world.submit(TEXT, "r2", navigate=False).accepted  # estimate-only: no preemption
-        assert world.events.of("r1")[-1].stage is S.LOCATING
+        assert world.events.wait_stage("r1", S.LOCATING)[-1].stage is S.LOCATING
         assert world.cancel("r1").accepted
         events = world.events.wait_terminal("r1")
         assert events[-1].stage is S.CANCELED

@@ -371,7 +371,7 @@ def test_a_second_simulator_process_shares_the_world(
         env=env,
         ready=token_up(client, "sim_robot", "bot2"),
         what="the second simulator",
-        timeout=20.0,
+        timeout=60.0,  # a process start: importing numpy and the world took 20+ s at load 12
         stdout=subprocess.DEVNULL,
     ) as proc:
         wait_until(
