@@ -180,31 +180,35 @@ down:
 logs:
 	$(DOCKER_COMPOSE) --profile sim --profile robot --profile robot-sim logs --follow --tail=200 $(SERVICE)
 
+# One cargo target directory for the three Rust builds: they share most of zenoh's crates, so
+# those compile once. Measured idle, in make test's order: zenohd 6 min, then the bridge 6.7 min
+# (283 crates left to compile of the 406 it builds alone), the REST plugin 3.4 min (131 of 361).
+CARGO_TARGET := $(LANGNAV_CACHE)/cargo-target
+
 $(LANGNAV_ZENOHD):
 	@echo "building zenohd $(ZENOH_VERSION) from crates.io (once, ~6 min)"
-	nice -n 19 cargo install zenohd --locked --version $(ZENOH_VERSION) --root "$(abspath $(@D)/..)"
+	nice -n 19 cargo install zenohd --locked --version $(ZENOH_VERSION) \
+		--root "$(abspath $(@D)/..)" --target-dir "$(CARGO_TARGET)"
 
 zenohd: $(LANGNAV_ZENOHD)
 
 # zenohd's REST plugin (deploy/zenoh-plugin-rest), which the router image's healthcheck needs.
-ZENOH_REST_TARGET_DIR := $(LANGNAV_CACHE)/zenoh-rest-target
 $(LANGNAV_ZENOH_REST): deploy/zenoh-plugin-rest/Cargo.toml deploy/zenoh-plugin-rest/Cargo.lock \
 		deploy/zenoh-plugin-rest/src/lib.rs
 	@echo "building zenohd's REST plugin $(ZENOH_VERSION) (deploy/zenoh-plugin-rest, once)"
-	CARGO_TARGET_DIR="$(ZENOH_REST_TARGET_DIR)" nice -n 19 cargo build --release --locked \
+	CARGO_TARGET_DIR="$(CARGO_TARGET)" nice -n 19 cargo build --release --locked \
 		--manifest-path deploy/zenoh-plugin-rest/Cargo.toml
-	install -D -m 644 "$(ZENOH_REST_TARGET_DIR)/release/liblangnav_zenoh_plugin_rest.so" "$@"
+	install -D -m 644 "$(CARGO_TARGET)/release/liblangnav_zenoh_plugin_rest.so" "$@"
 
 zenoh-rest: $(LANGNAV_ZENOH_REST)
 
 # Our zenoh-bridge-ros2dds (deploy/bridge): CycloneDDS is built from source by the cyclors crate,
 # with cmake and bindgen (libclang).
-BRIDGE_TARGET_DIR := $(LANGNAV_CACHE)/bridge-target
 $(LANGNAV_BRIDGE): deploy/bridge/Cargo.toml deploy/bridge/Cargo.lock deploy/bridge/src/main.rs
 	@dpkg -s libclang-dev >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq libclang-dev; }
 	@echo "building zenoh-bridge-ros2dds $(ZENOH_VERSION) (deploy/bridge; once, ~10 min)"
-	CARGO_TARGET_DIR="$(BRIDGE_TARGET_DIR)" nice -n 19 cargo build --release --locked \
+	CARGO_TARGET_DIR="$(CARGO_TARGET)" nice -n 19 cargo build --release --locked \
 		--manifest-path deploy/bridge/Cargo.toml
-	install -D -m 755 "$(BRIDGE_TARGET_DIR)/release/langnav-bridge-ros2dds" "$@"
+	install -D -m 755 "$(CARGO_TARGET)/release/langnav-bridge-ros2dds" "$@"
 
 bridge: $(LANGNAV_BRIDGE)
