@@ -181,8 +181,8 @@ logs:
 	$(DOCKER_COMPOSE) --profile sim --profile robot --profile robot-sim logs --follow --tail=200 $(SERVICE)
 
 # One cargo target directory for the three Rust builds: they share most of zenoh's crates, so
-# those compile once. Measured idle, in make test's order: zenohd 6 min, then the bridge 6.7 min
-# (283 crates left to compile of the 406 it builds alone), the REST plugin 3.4 min (131 of 361).
+# those compile once. Measured idle: zenohd 6 min; then the REST plugin 3.4 min (131 crates left
+# to compile of the 361 it builds alone); then the bridge 6.7 min (283 of 406).
 CARGO_TARGET := $(LANGNAV_CACHE)/cargo-target
 
 $(LANGNAV_ZENOHD):
