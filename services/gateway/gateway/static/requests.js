@@ -67,7 +67,12 @@ const ERROR_WORDS = {
   ],
   invalid_depth: ["The robot cannot tell how far away it is.", "Try from another spot."],
   grounding_failed: ["The robot could not place that on its map.", "Try again from closer."],
-  navigation_unavailable: ["The navigator is not running: the robot did not move.", "Start it."],
+  // Not "the robot did not move": a goal Nav2 took and then ended, and one nothing on the robot's
+  // side answered for (it may have reached Nav2 all the same), end with this code too.
+  navigation_unavailable: [
+    "The robot's navigation did not take the goal: the navigator or Nav2 is not answering.",
+    "The robot is most likely not moving: watch it to be sure, and check that both run.",
+  ],
   navigation_rejected: ["The robot refused to go there.", "Ask for another spot."],
   timeout: ["The robot took too long and was stopped.", "Try again, or a nearer spot."],
   stop_unconfirmed: [
