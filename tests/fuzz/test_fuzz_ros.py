@@ -292,8 +292,8 @@ def test_a_written_depth_image_reads_back(depth: np.ndarray, encoding: str) -> N
     back = image_to_array(codec.decode(cdr, IMAGE))
     if encoding == "32FC1":
         assert np.array_equal(back, depth)
-    else:  # whole millimetres
-        assert np.abs(back - depth).max() <= 0.0005 + 1e-6
+    else:  # whole millimetres, read back as float32 (its step near 65 m is 7.6e-6 m)
+        assert np.abs(back - depth).max() <= 0.0005 + 1e-5
 
 
 @FUZZ

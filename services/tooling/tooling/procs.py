@@ -29,12 +29,23 @@ from typing import IO
 from shared import keys
 from shared.bus import Bus
 
+_GIVEN: set[int] = set()
+
 
 def free_port() -> int:
-    """Return a TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    """Return a TCP port on 127.0.0.1 that was free a moment ago, never one given before.
+
+    The kernel may hand out a port just released again: two calls in a row (two routers'
+    ports) could then get the same one, and the second router fails to listen.
+    """
+    for _ in range(100):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind(("127.0.0.1", 0))
+            port = int(s.getsockname()[1])
+        if port not in _GIVEN:
+            _GIVEN.add(port)
+            return port
+    raise RuntimeError("no TCP port on 127.0.0.1 that was not given already, in 100 tries")
 
 
 def wait_until(predicate: Callable[[], bool], *, timeout: float, what: str) -> None:
