@@ -198,6 +198,7 @@ def _edge_zid(folder: Path) -> str:
     path = folder / EDGE_ZID
     zid = path.read_text().strip() if path.is_file() else ""
     if not zid:
-        zid = secrets.token_hex(16)
+        # Zenoh refuses an id with a leading 0 ("Leading 0s are not valid"): 1 in 16 did.
+        zid = secrets.token_hex(16).lstrip("0") or "1"
         _write(path, zid + "\n")
     return zid
